@@ -1,0 +1,40 @@
+"""Controllers: SMC (eq. 10), FSMC (eq. 11–16), computed-torque PD, and the interface.
+
+`make_controller` builds one from a scenario's ``controller:`` section; a user's
+own controller subclasses `Controller`.
+"""
+
+from __future__ import annotations
+
+from fsmc_mj import scenario as sc
+from fsmc_mj.controllers.base import Command, Controller
+from fsmc_mj.controllers.fsmc import FSMC
+from fsmc_mj.controllers.pd import PD
+from fsmc_mj.controllers.smc import SMC
+from fsmc_mj.model import ModelParams
+
+__all__ = ["FSMC", "PD", "SMC", "Command", "Controller", "make_controller"]
+
+
+def make_controller(cfg: sc.Controller, period: float) -> Controller:
+    """The controller for a scenario's ``controller:`` section."""
+    params = ModelParams(**cfg.model.model_dump())
+    match cfg:
+        case sc.SmcConfig():
+            return SMC(period, lam=cfg.lambda_, k=cfg.k, params=params)
+        case sc.FsmcConfig():
+            return FSMC(
+                period,
+                alpha=cfg.alpha,
+                C=cfg.C,
+                K=cfg.K,
+                epsilon=cfg.epsilon,
+                phi=cfg.phi,
+                method=cfg.fractional.method,
+                derivative=cfg.fractional.derivative,
+                options=cfg.fractional.options,
+                params=params,
+            )
+        case sc.PdConfig():
+            return PD(period, kp=cfg.kp, kd=cfg.kd, params=params)
+    raise TypeError(f"unknown controller config {cfg!r}")

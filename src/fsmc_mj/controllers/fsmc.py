@@ -1,0 +1,118 @@
+"""Fractional-order sliding-mode control, the paper's eq. (11)–(16), derived consistently."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from fsmc_mj.controllers.base import Command, Controller
+from fsmc_mj.fractional import Caputo
+from fsmc_mj.model import PAPER, ModelParams
+from fsmc_mj.references import ReferenceSample
+
+
+class FSMC(Controller):
+    """Fractional-order sliding-mode controller.
+
+    Surface, eq. (11), with :math:`e = q_d - q`:
+
+    .. math::
+
+        s = \\dot e + C e + D^\\alpha e
+
+    Imposing the reaching law of the paper's Lyapunov argument (eq. 14–16),
+    :math:`\\dot s = -K s - \\varepsilon \\tanh(s/\\phi)`, on the plant of eq. (7)
+    gives the control law
+
+    .. math::
+
+        T_2 = M(q)\\left[\\ddot q_d + C\\dot e + D^{1+\\alpha} e + K s
+              + \\varepsilon \\tanh(s/\\phi)\\right] + B(q, \\dot q)\\dot q + G(q)
+
+    The printed eq. (13) cannot be implemented as it stands (it multiplies by
+    Γ(e), the gamma function of the error, and mixes fractional derivatives of
+    q and q_d); this is the law its eq. (16) argues for. See docs/reproduction.md.
+
+    :math:`D^\\alpha` is a Caputo operator (`fsmc_mj.fractional`). How
+    :math:`D^{1+\\alpha} e = \\frac{d}{dt} D^\\alpha e` is formed is the option
+    ``derivative``:
+
+    - ``"caputo"``: the Caputo derivative of order 1 + α of e (= Caputo
+      :math:`D^\\alpha \\dot e`); it differs from :math:`\\frac{d}{dt}D^\\alpha e`
+      by :math:`\\dot e(0)\\,t^{-\\alpha}/\\Gamma(1-\\alpha)`, zero when ė(0) = 0.
+    - ``"difference"``: the backward difference of the :math:`D^\\alpha e` output
+      over one control period, which makes the discrete ṡ follow the reaching
+      law exactly but spikes at t = 0 when ė(0) ≠ 0.
+
+    Parameters
+    ----------
+    period : float
+        Control period, s (the fractional operators' step).
+    alpha : float
+        Fractional order, 0 < α < 1.
+    C, K, epsilon, phi : array_like, shape (2,)
+        Surface gain, linear reaching gain, tanh gain and tanh width per joint.
+    method : str
+        Fractional operator (``soe``, ``l1``, ``gl``, ``gl_short``, ``oustaloup``).
+    derivative : {"caputo", "difference"}
+        How D^(1+α) e is formed.
+    options : dict
+        Options of the fractional operator.
+    params : ModelParams
+        Nominal model.
+    """
+
+    def __init__(
+        self,
+        period: float,
+        alpha: float = 0.5,
+        C=(20.0, 20.0),
+        K=(5.0, 5.0),
+        epsilon=(1.0, 1.0),
+        phi=(1.0, 1.0),
+        method: str = "soe",
+        derivative: Literal["caputo", "difference"] = "caputo",
+        options: dict[str, Any] | None = None,
+        params: ModelParams = PAPER,
+    ) -> None:
+        super().__init__(period, params)
+        if not 0.0 < alpha < 1.0:
+            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+        if derivative not in ("caputo", "difference"):
+            raise ValueError(f"derivative must be 'caputo' or 'difference', got {derivative!r}")
+        self.alpha = float(alpha)
+        self.C = np.asarray(C, dtype=float).reshape(2)
+        self.K = np.asarray(K, dtype=float).reshape(2)
+        self.epsilon = np.asarray(epsilon, dtype=float).reshape(2)
+        self.phi = np.asarray(phi, dtype=float).reshape(2)
+        self.derivative = derivative
+        options = dict(options or {})
+        self._d_alpha = Caputo(alpha, period, method=method, channels=2, **options)
+        self._d_one_alpha = (
+            Caputo(1.0 + alpha, period, method=method, channels=2, **options)
+            if derivative == "caputo"
+            else None
+        )
+        self._previous = np.zeros(2)
+
+    def reset(self) -> None:
+        self._d_alpha.reset()
+        if self._d_one_alpha is not None:
+            self._d_one_alpha.reset()
+        self._previous = np.zeros(2)
+
+    def compute(self, t, q, qdot, ref: ReferenceSample) -> Command:
+        e = ref.q - q
+        edot = ref.qdot - qdot
+        d_alpha = self._d_alpha.step(e)
+        if self._d_one_alpha is not None:
+            d_one_alpha = self._d_one_alpha.step(e)
+        else:
+            # The Caputo D^α e is 0 at t = 0, so starting from zero history is exact.
+            d_one_alpha = (d_alpha - self._previous) / self.period
+            self._previous = d_alpha.copy()
+        s = edot + self.C * e + d_alpha
+        reach = self.K * s + self.epsilon * np.tanh(s / self.phi)
+        accel = ref.qddot + self.C * edot + d_one_alpha + reach
+        return Command(self.torque_for(q, qdot, accel), s)

@@ -1,0 +1,44 @@
+"""Computed-torque PD: the baseline a practitioner would pick instead of SMC."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fsmc_mj.controllers.base import Command, Controller
+from fsmc_mj.model import PAPER, ModelParams
+from fsmc_mj.references import ReferenceSample
+
+
+class PD(Controller):
+    """Computed-torque PD on the nominal model (not in the paper).
+
+    .. math::
+
+        T = M(q)\\left[\\ddot q_d + K_d \\dot e + K_p e\\right] + B(q, \\dot q)\\dot q + G(q)
+
+    Fault-free and on the nominal model the error obeys
+    :math:`\\ddot e + K_d \\dot e + K_p e = 0`. Its sliding variable is reported
+    as zero.
+
+    Parameters
+    ----------
+    period : float
+        Control period, s.
+    kp, kd : array_like, shape (2,)
+        Gains per joint.
+    params : ModelParams
+        Nominal model.
+    """
+
+    def __init__(self, period: float, kp=(400.0, 400.0), kd=(40.0, 40.0),
+                 params: ModelParams = PAPER) -> None:
+        super().__init__(period, params)
+        self.kp = np.asarray(kp, dtype=float).reshape(2)
+        self.kd = np.asarray(kd, dtype=float).reshape(2)
+        self._zero = np.zeros(2)
+
+    def compute(self, t, q, qdot, ref: ReferenceSample) -> Command:
+        e = ref.q - q
+        edot = ref.qdot - qdot
+        accel = ref.qddot + self.kd * edot + self.kp * e
+        return Command(self.torque_for(q, qdot, accel), self._zero)

@@ -1,0 +1,161 @@
+"""The paper's two-link arm model, eq. (7)–(8): the controllers' nominal model.
+
+Plant (eq. 7), with :math:`q` measured from the horizontal, positive up:
+
+.. math::
+
+    M(q)\\ddot q + B(q, \\dot q)\\dot q + G(q) = T + \\omega
+
+Every controller evaluates these terms from its *own* `ModelParams` (by default the
+paper's values); it never reads MuJoCo's internals, so a plant that differs from the
+nominal model is a genuine model-mismatch experiment. `models/two_link.xml` is built
+so that MuJoCo's dynamics equal these functions for the default parameters
+(checked by ``fsmc-mj model-check`` and tests/test_model.py).
+
+All functions accept a leading batch shape: ``q`` of shape ``(..., 2)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Coefficients of eq. (8).
+
+    Attributes
+    ----------
+    v : float
+        Inertia term of joint 1's connector (paper: 13.3).
+    q01 : float
+        Inertia term of joint 2's connector (paper: 8.98).
+    q02 : float
+        Coupling term :math:`m_2 l_1 c_2` (paper: 8.75).
+    gc1 : float
+        Gravity coefficient of :math:`\\cos q_1` in :math:`G_1` (paper: 15).
+    gc2 : float
+        Gravity coefficient of :math:`\\cos(q_1 + q_2)` (paper: 8.75).
+    g : float
+        Gravitational acceleration, m/s² (paper: 9.8).
+    """
+
+    v: float = 13.3
+    q01: float = 8.98
+    q02: float = 8.75
+    gc1: float = 15.0
+    gc2: float = 8.75
+    g: float = 9.8
+
+
+PAPER = ModelParams()
+
+
+def _check_state(q: np.ndarray, name: str = "q") -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1:] != (2,):
+        raise ValueError(f"{name} must have shape (..., 2), got {q.shape}")
+    return q
+
+
+def mass_matrix(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
+    """Inertia matrix of eq. (8).
+
+    .. math::
+
+        M(q) = \\begin{bmatrix} v + q_{01} + 2 q_{02}\\cos q_2 & q_{01} + q_{02}\\cos q_2 \\\\
+                                q_{01} + q_{02}\\cos q_2 & q_{01} \\end{bmatrix}
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 2)
+        Joint angles, rad.
+    p : ModelParams
+        Model coefficients.
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+    """
+    q = _check_state(q)
+    c2 = np.cos(q[..., 1])
+    # Filled in place: np.stack costs more than the arithmetic for 2x2 matrices.
+    out = np.empty((*q.shape[:-1], 2, 2))
+    out[..., 0, 0] = p.v + p.q01 + 2.0 * p.q02 * c2
+    out[..., 0, 1] = out[..., 1, 0] = p.q01 + p.q02 * c2
+    out[..., 1, 1] = p.q01
+    return out
+
+
+def coriolis_matrix(q: np.ndarray, qdot: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
+    """Coriolis/centrifugal matrix :math:`B(q, \\dot q)` of eq. (8).
+
+    .. math::
+
+        B(q, \\dot q) = \\begin{bmatrix}
+            -q_{02}\\dot q_2 \\sin q_2 & -q_{02}(\\dot q_1 + \\dot q_2)\\sin q_2 \\\\
+             q_{02}\\dot q_1 \\sin q_2 & 0 \\end{bmatrix}
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 2)
+    """
+    q = _check_state(q)
+    qdot = _check_state(qdot, "qdot")
+    h = p.q02 * np.sin(q[..., 1])
+    out = np.empty((*q.shape[:-1], 2, 2))
+    out[..., 0, 0] = -h * qdot[..., 1]
+    out[..., 0, 1] = -h * (qdot[..., 0] + qdot[..., 1])
+    out[..., 1, 0] = h * qdot[..., 0]
+    out[..., 1, 1] = 0.0
+    return out
+
+
+def gravity(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
+    """Gravity vector of eq. (8).
+
+    .. math::
+
+        G(q) = \\begin{bmatrix} 15 g\\cos q_1 + 8.75 g\\cos(q_1 + q_2) \\\\
+                                8.75 g \\cos(q_1 + q_2) \\end{bmatrix}
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    q = _check_state(q)
+    out = np.empty(q.shape)
+    out[..., 1] = p.gc2 * p.g * np.cos(q[..., 0] + q[..., 1])
+    out[..., 0] = p.gc1 * p.g * np.cos(q[..., 0]) + out[..., 1]
+    return out
+
+
+def computed_torque(
+    q: np.ndarray, qdot: np.ndarray, accel: np.ndarray, p: ModelParams = PAPER
+) -> np.ndarray:
+    """Inverse dynamics of eq. (7): the torque that gives acceleration ``accel``.
+
+    .. math::
+
+        T = M(q)\\,a + B(q, \\dot q)\\dot q + G(q)
+
+    This is the common form of every law in the paper (eq. 10, 13) and of the
+    computed-torque PD baseline: each controller only chooses the acceleration
+    :math:`a`.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    accel = _check_state(accel, "accel")
+    qdot = _check_state(qdot, "qdot")
+    return _matvec(mass_matrix(q, p), accel) + _matvec(coriolis_matrix(q, qdot, p), qdot) + (
+        gravity(q, p)
+    )
+
+
+def _matvec(m: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(..., 2, 2) @ (..., 2) by columns: cheaper than einsum/matmul for tiny matrices."""
+    return m[..., 0] * x[..., :1] + m[..., 1] * x[..., 1:]

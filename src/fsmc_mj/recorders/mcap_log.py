@@ -1,0 +1,783 @@
+"""MCAP run logs that Foxglove and Rerun open as they are, and that rebuild a `RunResult`.
+
+One file per run, profile ``""``, zstd chunks, two message encodings:
+
+* ROS 2 CDR: ``/joint_states`` (``sensor_msgs/msg/JointState``) and
+  ``/robot_description`` (``std_msgs/msg/String`` holding a URDF);
+* protobuf: ``/tf`` (``foxglove.FrameTransforms``), ``/scene``
+  (``foxglove.SceneUpdate``) and one flat message of doubles per controller signal
+  (`FLAT_TOPICS`, package ``fsmc_mj``).
+
+Every message is stamped with the simulation time (``log_time = publish_time =
+round(t * 1e9)``) and no payload holds wall-clock time, so one scenario run twice
+gives byte-identical messages. The float ``t`` of each sample is stored as the
+``t`` double of every flat message, which makes `load_log` an exact inverse.
+
+Crash safety: the recorder writes ``NAME.mcap.part``, ends the open chunk and
+fsyncs every ``flush_every`` samples, and renames the file to ``NAME.mcap`` only
+in `McapRecorder.finish`. A killed run leaves the ``.part``; `recover` rewrites
+its complete chunks into a valid file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import struct
+from collections.abc import Iterator, Mapping
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import IO, Any
+
+import mujoco
+import numpy as np
+import zstandard
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
+from foxglove_schemas_protobuf.CylinderPrimitive_pb2 import CylinderPrimitive
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.exceptions import McapError
+from mcap.reader import McapReader, make_reader
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    DataEnd,
+    Header,
+    McapRecord,
+    Message,
+    Metadata,
+    Schema,
+)
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+from mcap_protobuf.schema import register_schema as register_protobuf_schema
+from mcap_ros2._dynamic import serialize_dynamic
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
+from fsmc_mj.provenance import version as package_version
+from fsmc_mj.recorders import RunInfo
+from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.urdf import (
+    WORLD_FRAME,
+    Primitive,
+    body_primitives,
+    link_name,
+    site_name,
+    urdf_from_model,
+)
+
+__all__ = [
+    "FLAT_TOPICS",
+    "METRICS_METADATA",
+    "RUN_METADATA",
+    "RUN_START_METADATA",
+    "McapRecorder",
+    "load_log",
+    "log_summary",
+    "recover",
+]
+
+#: Metadata record describing the run and how it ended, written by `McapRecorder.finish`
+#: (and by `recover`).
+RUN_METADATA = "fsmc_mj.run"
+#: The same description with status ``running``, written at start so that a ``.part``
+#: still says what it was. A separate name: Rerun merges same-named records and warns.
+RUN_START_METADATA = "fsmc_mj.run_start"
+#: Metadata record with the flattened metrics (dotted keys, JSON values).
+METRICS_METADATA = "fsmc_mj.metrics"
+#: Status `recover` writes; `load_log` reports it as ``interrupted``.
+RECOVERED = "recovered"
+RECOVERED_REASON = "recovered from truncated log"
+
+JOINT_NAMES: tuple[str, str] = ("joint1", "joint2")
+JOINT_STATES = "/joint_states"
+TF = "/tf"
+ROBOT_DESCRIPTION = "/robot_description"
+SCENE = "/scene"
+
+JOINT_STATE_MSGDEF = """\
+std_msgs/Header header
+string[] name
+float64[] position
+float64[] velocity
+float64[] effort
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"""
+STRING_MSGDEF = "string data\n"
+
+#: Flat protobuf messages of package ``fsmc_mj``: name -> double fields after ``t``.
+FLAT_MESSAGES: dict[str, tuple[str, ...]] = {
+    "Reference": ("q1", "q2", "qdot1", "qdot2", "qddot1", "qddot2"),
+    "TrackingError": ("joint1", "joint2", "joint1_rate", "joint2_rate"),
+    "JointPair": ("joint1", "joint2"),
+    "Lyapunov": ("V", "V_dot"),
+    "Fault": ("gain_joint1", "gain_joint2", "offset_joint1", "offset_joint2"),
+}
+#: Flat channels: topic -> (message, the (N, 2) arrays whose columns fill its fields in
+#: order). ``lyapunov`` is derived from ``s``; every other source is a `RunResult` array.
+FLAT_TOPICS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "/reference": ("Reference", ("q_ref", "qdot_ref", "qddot_ref")),
+    "/tracking_error": ("TrackingError", ("e", "edot")),
+    "/torque/commanded": ("JointPair", ("tau_cmd",)),
+    "/torque/applied": ("JointPair", ("tau_applied",)),
+    "/sliding_surface": ("JointPair", ("s",)),
+    "/lyapunov": ("Lyapunov", ("lyapunov",)),
+    "/fault": ("Fault", ("fault_gain", "fault_offset")),
+    "/disturbance": ("JointPair", ("disturbance",)),
+}
+#: The flat channel whose ``t`` field `load_log` takes the sample times from.
+TIME_TOPIC = "/reference"
+#: Channels with one message per sample, in the order each sample is written.
+SAMPLE_TOPICS: tuple[str, ...] = (JOINT_STATES, TF, *FLAT_TOPICS)
+
+
+def _build_flat_types() -> dict[str, type]:
+    """Protobuf classes of `FLAT_MESSAGES`, from a programmatic file descriptor."""
+    proto = descriptor_pb2.FileDescriptorProto(
+        name="fsmc_mj/signals.proto", package="fsmc_mj", syntax="proto3"
+    )
+    for name, fields in FLAT_MESSAGES.items():
+        message = proto.message_type.add(name=name)
+        for number, field in enumerate(("t", *fields), start=1):
+            message.field.add(
+                name=field,
+                number=number,
+                type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
+                label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL,
+            )
+    # A private pool: re-importing the module must not clash with the default pool.
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(proto)
+    return {
+        name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"fsmc_mj.{name}"))
+        for name in FLAT_MESSAGES
+    }
+
+
+FLAT_TYPES: dict[str, type] = _build_flat_types()
+_ENCODE_JOINT_STATE = serialize_dynamic("sensor_msgs/msg/JointState", JOINT_STATE_MSGDEF)[
+    "sensor_msgs/msg/JointState"
+]
+_ENCODE_STRING = serialize_dynamic("std_msgs/msg/String", STRING_MSGDEF)["std_msgs/msg/String"]
+# A cut file fails in one of these ways at its first incomplete record.
+_TRUNCATION_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError)
+
+
+def _encode_flat(message: str, columns: np.ndarray) -> list[bytes]:
+    """One serialized flat ``message`` per row of ``columns`` (``t``, then its fields).
+
+    About 1.5 µs a message. Proto3 leaves 0.0 off the wire, which decodes back to the
+    same bits; ``-0.0`` is written.
+    """
+    cls, fields = FLAT_TYPES[message], ("t", *FLAT_MESSAGES[message])
+    return [
+        cls(**dict(zip(fields, row, strict=True))).SerializeToString() for row in columns.tolist()
+    ]
+
+
+def _stamps(t: np.ndarray) -> list[int]:
+    """``round(t * 1e9)`` for each sample, as Python ints for the MCAP writer."""
+    return np.rint(np.asarray(t) * 1e9).astype(np.int64).tolist()
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
+    """Nested metrics as ``{"a.b": json}`` (json keeps every float digit)."""
+    flat: dict[str, str] = {}
+    for key, value in tree.items():
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            # tolist() turns NumPy scalars and arrays into plain JSON types.
+            flat[f"{prefix}{key}"] = json.dumps(value, default=lambda v: v.tolist())
+    return flat
+
+
+def _unflatten(flat: Mapping[str, str]) -> dict[str, Any]:
+    tree: dict[str, Any] = {}
+    for key, value in flat.items():
+        *parents, leaf = key.split(".")
+        node = tree
+        for parent in parents:
+            node = node.setdefault(parent, {})
+        node[leaf] = json.loads(value)
+    return tree
+
+
+def _with_status(
+    run: Mapping[str, str],
+    status: str,
+    status_time: float | None,
+    reason: str,
+    count: int,
+    first_t: float,
+    last_t: float,
+) -> dict[str, str]:
+    """``run`` with the keys that describe how the run ended and what the log holds."""
+    return {
+        **run,
+        "status": status,
+        "status_time": "" if status_time is None else repr(float(status_time)),
+        "status_reason": reason,
+        "sample_count": str(count),
+        "duration_s": repr(float(last_t - first_t)) if count else "0.0",
+    }
+
+
+def _create_unique(directory: Path, stem: str, part_suffix: str) -> tuple[Path, IO[bytes]]:
+    """A final path ``stem[-k].mcap`` that exists nowhere yet, and its temporary file
+    (final path + ``part_suffix``), created exclusively so that no run overwrites another."""
+    for counter in range(10_000):
+        final = directory / (f"{stem}.mcap" if counter == 0 else f"{stem}-{counter}.mcap")
+        if final.exists():
+            continue
+        try:
+            return final, open(final.with_name(final.name + part_suffix), "xb")
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free log name for {stem!r} in {directory}")
+
+
+def _commit(file: IO[bytes], final: Path) -> None:
+    """fsync and close ``file`` and atomically rename it to ``final``."""
+    file.flush()
+    os.fsync(file.fileno())
+    file.close()
+    os.replace(file.name, final)
+    # The rename is durable only once the directory entry is on disk.
+    dir_fd = os.open(final.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def _xyzw(quat_wxyz: np.ndarray) -> Quaternion:
+    w, x, y, z = (float(v) for v in quat_wxyz)
+    return Quaternion(x=x, y=y, z=z, w=w)
+
+
+def _vector(values: np.ndarray) -> Vector3:
+    x, y, z = (float(v) for v in values)
+    return Vector3(x=x, y=y, z=z)
+
+
+#: `Primitive` kind -> (foxglove primitive, `SceneEntity` field).
+_SCENE_PRIMITIVES: dict[str, tuple[type, str]] = {
+    "cylinder": (CylinderPrimitive, "cylinders"),
+    "sphere": (SpherePrimitive, "spheres"),
+    "box": (CubePrimitive, "cubes"),
+}
+
+
+def _scene(model: mujoco.MjModel) -> SceneUpdate:
+    """One entity per link with geometry (the world's static geoms included), locked to
+    the link frame that ``/tf`` moves."""
+    scene = SceneUpdate()
+    for b in range(model.nbody):
+        shapes: list[Primitive] = body_primitives(model, b)
+        if not shapes:
+            continue
+        name = link_name(model, b)
+        entity = scene.entities.add(id=name, frame_id=name, frame_locked=True)
+        for shape in shapes:
+            r, g, bl, a = (float(v) for v in shape.rgba)
+            primitive_type, field = _SCENE_PRIMITIVES[shape.kind]
+            primitive = primitive_type(
+                pose=Pose(position=_vector(shape.pos), orientation=_xyzw(shape.quat)),
+                size=_vector(shape.size),
+                color=Color(r=r, g=g, b=bl, a=a),
+            )
+            if shape.kind == "cylinder":
+                primitive.bottom_scale = primitive.top_scale = 1.0
+            getattr(entity, field).append(primitive)
+    return scene
+
+
+class _Poses:
+    """World poses of every body (but the world) and every site of a model, encoded as
+    ``foxglove.FrameTransforms``."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self._model = model
+        # A private MjData: the simulation's own must not be touched by a recorder.
+        self._data = mujoco.MjData(model)
+        self._qpos = [int(model.joint(name).qposadr[0]) for name in JOINT_NAMES]
+        self._site_quat = np.empty((model.nsite, 4))
+        self._msg = FrameTransforms()
+        frames = [link_name(model, b) for b in range(1, model.nbody)]
+        frames += [site_name(model, s) for s in range(model.nsite)]
+        for name in frames:
+            self._msg.transforms.add(parent_frame_id=WORLD_FRAME, child_frame_id=name)
+
+    def payloads(self, q: np.ndarray, stamps: list[int]) -> list[bytes]:
+        model, data, site_quat = self._model, self._data, self._site_quat
+        transforms, out = self._msg.transforms, []
+        for qk, stamp in zip(q, stamps, strict=True):
+            data.qpos[self._qpos] = qk
+            mujoco.mj_kinematics(model, data)
+            for s in range(model.nsite):
+                mujoco.mju_mat2Quat(site_quat[s], data.site_xmat[s])
+            positions = np.concatenate((data.xpos[1:], data.site_xpos)).tolist()
+            quats = np.concatenate((data.xquat[1:], site_quat)).tolist()
+            seconds, nanos = divmod(stamp, 1_000_000_000)
+            for tr, (x, y, z), (qw, qx, qy, qz) in zip(transforms, positions, quats, strict=True):
+                tr.timestamp.seconds, tr.timestamp.nanos = seconds, nanos
+                tr.translation.x, tr.translation.y, tr.translation.z = x, y, z
+                tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = qx, qy, qz, qw
+            out.append(self._msg.SerializeToString(deterministic=True))
+        return out
+
+
+def _joint_state_payloads(
+    stamps: list[int], q: np.ndarray, qdot: np.ndarray, effort: np.ndarray
+) -> list[bytes]:
+    stamp = {"sec": 0, "nanosec": 0}
+    msg = {"header": {"stamp": stamp, "frame_id": ""}, "name": list(JOINT_NAMES)}
+    out = []
+    for ns, qk, vk, ek in zip(stamps, q.tolist(), qdot.tolist(), effort.tolist(), strict=True):
+        stamp["sec"], stamp["nanosec"] = divmod(ns, 1_000_000_000)
+        msg["position"], msg["velocity"], msg["effort"] = qk, vk, ek
+        out.append(_ENCODE_JOINT_STATE(msg))
+    return out
+
+
+class McapRecorder:
+    """`Recorder` that writes a run to one crash-safe MCAP file.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Directory of the log; created if missing.
+    flush_every : int, default 2000
+        Samples between two flushes: the open chunk is ended, written and fsynced,
+        so a killed process loses at most this many samples.
+
+    Attributes
+    ----------
+    path : Path or None
+        Final path of the log, set by `start`; the file exists under this name only
+        after `finish` (``path`` + ``.part`` until then).
+
+    Notes
+    -----
+    `abort` leaves the ``.part`` file in place (its complete chunks flushed) so that
+    `recover` can rescue the samples written before the failure.
+    """
+
+    def __init__(self, out_dir: Path, *, flush_every: int = 2000) -> None:
+        if flush_every < 1:
+            raise ValueError(f"flush_every must be >= 1, got {flush_every}")
+        self.out_dir = Path(out_dir)
+        self.flush_every = flush_every
+        self.path: Path | None = None
+        self._file: IO[bytes] | None = None
+        self._writer: Writer | None = None
+
+    def start(self, info: RunInfo) -> None:
+        """Create ``NAME.mcap.part``; write schemas, channels, run metadata, attachments
+        and the static ``/robot_description`` and ``/scene`` messages, then flush."""
+        if self._writer is not None:
+            raise RuntimeError("McapRecorder.start called twice")
+        # What can fail on a model the URDF cannot describe runs before any file exists.
+        urdf = _ENCODE_STRING({"data": urdf_from_model(info.model)})
+        scene = _scene(info.model).SerializeToString(deterministic=True)
+        self._poses = _Poses(info.model)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%f")
+        safe_name = re.sub(r"[^A-Za-z0-9._-]+", "_", info.scenario_name) or "run"
+        self.path, self._file = _create_unique(self.out_dir, f"{safe_name}-{stamp}", ".part")
+        writer = self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        writer.start(profile="", library=f"fsmc_mj/{package_version()} {LIBRARY_IDENTIFIER}")
+
+        def ros2_schema(name: str, msgdef: str) -> int:
+            return writer.register_schema(name, SchemaEncoding.ROS2, msgdef.encode())
+
+        string_schema = ros2_schema("std_msgs/msg/String", STRING_MSGDEF)
+        joint_state_schema = ros2_schema("sensor_msgs/msg/JointState", JOINT_STATE_MSGDEF)
+        scene_schema = register_protobuf_schema(writer, SceneUpdate)
+        tf_schema = register_protobuf_schema(writer, FrameTransforms)
+        flat_schemas = {
+            name: register_protobuf_schema(writer, cls) for name, cls in FLAT_TYPES.items()
+        }
+        cdr, protobuf = MessageEncoding.CDR, MessageEncoding.Protobuf
+        description_channel = writer.register_channel(ROBOT_DESCRIPTION, cdr, string_schema)
+        scene_channel = writer.register_channel(SCENE, protobuf, scene_schema)
+        self._channels = {
+            JOINT_STATES: writer.register_channel(JOINT_STATES, cdr, joint_state_schema),
+            TF: writer.register_channel(TF, protobuf, tf_schema),
+            **{
+                topic: writer.register_channel(topic, protobuf, flat_schemas[message])
+                for topic, (message, _) in FLAT_TOPICS.items()
+            },
+        }
+
+        self._run = {
+            **info.metadata,
+            "scenario_name": info.scenario_name,
+            "fsmc_mj_version": package_version(),
+            "mujoco_version": mujoco.__version__,
+            "numpy_version": np.__version__,
+            "git_commit": info.metadata.get("git_commit", "unknown"),
+            "seed": str(info.seed),
+        }
+        start_record = _with_status(self._run, "running", None, "", 0, 0, 0)
+        writer.add_metadata(RUN_START_METADATA, start_record)
+        attachments = [
+            ("scenario.yaml", "application/yaml", info.scenario_text),
+            ("scenario.resolved.yaml", "application/yaml", info.resolved_yaml),
+            ("two_link.xml", "application/xml", info.mjcf_xml),
+        ]
+        for name, media_type, text in attachments:
+            if text is not None:
+                # Times are 0, not wall clock, so that reruns give identical files.
+                writer.add_attachment(0, 0, name, media_type, text.encode())
+        writer.add_message(description_channel, 0, urdf, 0)
+        writer.add_message(scene_channel, 0, scene, 0)
+
+        self._written = self._since_flush = 0
+        self._first_t = self._last_t = 0.0
+        self._last_v_t: tuple[float, float] | None = None  # (V, t) of the last sample
+        self._flush()
+
+    def write(self, chunk: RunResult) -> None:
+        """Write every channel's messages for the samples of ``chunk``, sample by sample,
+        flushing each time `flush_every` samples have accumulated."""
+        writer = self._require_writer()
+        n = len(chunk)
+        if n == 0:
+            return
+        stamps = _stamps(chunk.t)
+        payloads = [
+            _joint_state_payloads(stamps, chunk.q, chunk.qdot, chunk.tau_applied),
+            self._poses.payloads(chunk.q, stamps),
+        ]
+        sources = {**chunk.arrays(), "lyapunov": self._lyapunov(chunk.t, chunk.s)}
+        for message, arrays in FLAT_TOPICS.values():
+            columns = np.column_stack([chunk.t, *(sources[a] for a in arrays)])
+            payloads.append(_encode_flat(message, columns))
+        per_sample = list(zip(*payloads, strict=True))
+        channels = [self._channels[topic] for topic in SAMPLE_TOPICS]
+        add = writer.add_message
+        start = 0
+        while start < n:
+            stop = min(n, start + self.flush_every - self._since_flush)
+            for k in range(start, stop):
+                seq, stamp = (self._written + k) & 0xFFFFFFFF, stamps[k]
+                for channel, data in zip(channels, per_sample[k], strict=True):
+                    add(channel, stamp, data, stamp, seq)
+            self._since_flush += stop - start
+            if self._since_flush == self.flush_every:
+                self._flush()
+            start = stop
+        if self._written == 0:
+            self._first_t = float(chunk.t[0])
+        self._last_t = float(chunk.t[-1])
+        self._written += n
+
+    def finish(self, result: RunResult) -> None:
+        """Write samples of ``result`` not yet written, the final run and metrics
+        metadata and the summary; fsync and rename ``.part`` to `path`."""
+        writer = self._require_writer()
+        if len(result) > self._written:
+            self.write(result.window(self._written, len(result)))
+        run = _with_status(
+            self._run,
+            result.status,
+            result.status_time,
+            result.status_reason,
+            self._written,
+            self._first_t,
+            self._last_t,
+        )
+        writer.add_metadata(RUN_METADATA, run)
+        writer.add_metadata(METRICS_METADATA, _flatten(result.metrics))
+        writer.finish()
+        assert self._file is not None and self.path is not None
+        _commit(self._file, self.path)
+        self._file = self._writer = None
+
+    def abort(self) -> None:
+        """Flush what was written, close the file and leave ``path.part`` for `recover`."""
+        if self._writer is None or self._file is None:
+            return
+        try:
+            self._flush()
+        finally:
+            self._file.close()
+            self._file = self._writer = None
+
+    def _require_writer(self) -> Writer:
+        if self._writer is None:
+            raise RuntimeError("McapRecorder is not started (or already finished)")
+        return self._writer
+
+    def _flush(self) -> None:
+        # Writer.flush ends the open chunk and flushes the stream; fsync makes it durable.
+        assert self._writer is not None and self._file is not None
+        self._writer.flush()
+        os.fsync(self._file.fileno())
+        self._since_flush = 0
+
+    def _lyapunov(self, t: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """``[V, V_dot]`` per sample: V = ½ sᵀs, V_dot a backward difference that
+        continues across chunks and is 0 at the first sample."""
+        # A diverging run may overflow to inf and inf - inf: nan is the honest value.
+        with np.errstate(over="ignore", invalid="ignore"):
+            v = 0.5 * (s[:, 0] * s[:, 0] + s[:, 1] * s[:, 1])
+            prev_v, prev_t = self._last_v_t if self._last_v_t is not None else (v[0], t[0])
+            dv = np.diff(v, prepend=prev_v)
+            dt = np.diff(t, prepend=prev_t)
+            v_dot = np.divide(dv, dt, out=np.zeros_like(dv), where=dt != 0)
+        self._last_v_t = (float(v[-1]), float(t[-1]))
+        return np.column_stack((v, v_dot))
+
+
+def _read_metadata(reader: McapReader) -> tuple[dict[str, str], dict[str, Any]]:
+    """The `RUN_METADATA` record and the decoded metrics of a log."""
+    run: dict[str, str] = {}
+    metrics: dict[str, Any] = {}
+    for record in reader.iter_metadata():
+        if record.name == RUN_METADATA:
+            run = dict(record.metadata)
+        elif record.name == METRICS_METADATA:
+            metrics = _unflatten(record.metadata)
+    return run, metrics
+
+
+def load_log(path: Path) -> RunResult:
+    """Rebuild the `RunResult` of a log written by `McapRecorder` (or `recover`).
+
+    Every array is bit-identical to the one recorded. A recovered log whose last
+    chunk was cut mid-sample is trimmed to the samples every channel holds; its
+    status is ``interrupted`` at its last sample.
+
+    Parameters
+    ----------
+    path : Path
+        A finished ``.mcap`` log.
+
+    Returns
+    -------
+    RunResult
+        Arrays, status, metrics and scenario name of the run.
+    """
+    topics = (JOINT_STATES, *FLAT_TOPICS)
+    rows: dict[str, list[Any]] = {topic: [] for topic in topics}
+    with open(path, "rb") as f:
+        # Fresh factories per file: the protobuf one caches classes by schema id.
+        reader = make_reader(f, decoder_factories=[Ros2DecoderFactory(), ProtobufDecoderFactory()])
+        run, metrics = _read_metadata(reader)
+        for _, channel, _, decoded in reader.iter_decoded_messages(topics, log_time_order=False):
+            rows[channel.topic].append(decoded)
+    n = min(len(msgs) for msgs in rows.values())
+    states = rows[JOINT_STATES][:n]
+    arrays: dict[str, np.ndarray] = {
+        "q": np.array([m.position for m in states], dtype=float).reshape(n, 2),
+        "qdot": np.array([m.velocity for m in states], dtype=float).reshape(n, 2),
+    }
+    for topic, (message, sources) in FLAT_TOPICS.items():
+        fields = ("t", *FLAT_MESSAGES[message])
+        values = np.array([[getattr(m, f) for f in fields] for m in rows[topic][:n]], dtype=float)
+        values = values.reshape(n, len(fields))
+        if topic == TIME_TOPIC:
+            arrays["t"] = values[:, 0].copy()
+        for i, name in enumerate(sources):
+            arrays[name] = values[:, 1 + 2 * i : 3 + 2 * i].copy()
+    if run.get("status") == RECOVERED:
+        status, reason = "interrupted", RECOVERED_REASON
+        status_time = float(arrays["t"][-1]) if n else None
+    else:
+        status, reason = run.get("status", "ok"), run.get("status_reason", "")
+        status_time = float(run["status_time"]) if run.get("status_time") else None
+    return RunResult(
+        t=arrays["t"],
+        **{name: arrays[name] for name in JOINT_ARRAYS},
+        status=status,
+        status_time=status_time,
+        status_reason=reason,
+        metrics=metrics,
+        scenario_name=run.get("scenario_name", ""),
+    )
+
+
+def _complete_records(stream: IO[bytes]) -> Iterator[McapRecord]:
+    """Records of a possibly truncated MCAP stream, chunks expanded, up to the first
+    incomplete or corrupt record (a chunk counts only if its CRC matches)."""
+    records = StreamReader(stream, emit_chunks=True).records
+    while True:
+        try:
+            record = next(records)
+            expanded = (
+                breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
+            )
+        except (StopIteration, *_TRUNCATION_ERRORS):
+            return  # the end, or the cut: every complete record is out
+        yield from expanded
+
+
+def recover(part_path: Path) -> Path:
+    """Rewrite the complete part of a truncated log into a valid ``NAME.mcap``.
+
+    Every message of every complete chunk, every attachment and metadata record are
+    copied unchanged; a `RUN_METADATA` record (taken from `RUN_START_METADATA`
+    unless the cut came after `McapRecorder.finish` wrote one) is added with status
+    ``recovered`` and the sample count, duration and time of the last complete sample. The
+    output is written to ``NAME.mcap.recover.part`` and renamed; ``part_path`` is
+    left untouched. An existing ``NAME.mcap`` is never overwritten (a counter
+    suffix is added).
+
+    Parameters
+    ----------
+    part_path : Path
+        The ``NAME.mcap.part`` of a run that did not finish.
+
+    Returns
+    -------
+    Path
+        The recovered log.
+
+    Raises
+    ------
+    ValueError
+        If ``part_path`` holds no complete message.
+    """
+    part_path = Path(part_path)
+    stem = part_path.name.removesuffix(".part").removesuffix(".mcap")
+    final, out = _create_unique(part_path.parent, stem, ".recover.part")
+    try:
+        with open(part_path, "rb") as src:
+            _copy_records(_complete_records(src), Writer(out), part_path)
+    except BaseException:
+        out.close()
+        os.unlink(out.name)
+        raise
+    _commit(out, final)
+    return final
+
+
+def _copy_records(records: Iterator[McapRecord], writer: Writer, source: Path) -> None:
+    """Copy ``records`` into ``writer`` and finish it with a ``recovered`` run record."""
+    header = next(records, None)
+    if not isinstance(header, Header):
+        raise ValueError(f"{source}: not an MCAP file, or cut before its header")
+    writer.start(profile=header.profile, library=header.library)
+    schema_ids: dict[int, int] = {}
+    channels: dict[int, tuple[int, str]] = {}  # old id -> (new id, topic)
+    counts = dict.fromkeys(SAMPLE_TOPICS, 0)
+    times: list[bytes] = []  # TIME_TOPIC payloads, to find the last complete sample
+    run: dict[str, str] = {}
+    start: dict[str, str] = {}
+    n_messages = 0
+    for record in records:
+        if isinstance(record, DataEnd):
+            break  # what follows is the summary, which the writer rebuilds
+        if isinstance(record, Schema):
+            schema_ids[record.id] = writer.register_schema(
+                record.name, record.encoding, record.data
+            )
+        elif isinstance(record, Channel):
+            new_id = writer.register_channel(
+                record.topic,
+                record.message_encoding,
+                schema_ids.get(record.schema_id, 0),
+                record.metadata,
+            )
+            channels[record.id] = (new_id, record.topic)
+        elif isinstance(record, Message):
+            new_id, topic = channels[record.channel_id]
+            writer.add_message(
+                new_id, record.log_time, record.data, record.publish_time, record.sequence
+            )
+            n_messages += 1
+            if topic in counts:
+                counts[topic] += 1
+            if topic == TIME_TOPIC:
+                times.append(record.data)
+        elif isinstance(record, Attachment):
+            writer.add_attachment(
+                record.create_time, record.log_time, record.name, record.media_type, record.data
+            )
+        elif isinstance(record, Metadata):
+            if record.name == RUN_METADATA:
+                run = dict(record.metadata)  # replaced by the recovered one below
+                continue
+            if record.name == RUN_START_METADATA:
+                start = dict(record.metadata)
+            writer.add_metadata(record.name, record.metadata)
+    if n_messages == 0:
+        raise ValueError(f"{source}: no complete message (truncated before its first chunk)")
+    n = min(counts.values())
+    time_type = FLAT_TYPES[FLAT_TOPICS[TIME_TOPIC][0]]
+    first_t, last_t = (time_type.FromString(times[i]).t for i in (0, n - 1)) if n else (0.0, 0.0)
+    writer.add_metadata(
+        RUN_METADATA,
+        _with_status(
+            run or start, RECOVERED, last_t if n else None, RECOVERED_REASON, n, first_t, last_t
+        ),
+    )
+    writer.finish()
+
+
+def log_summary(path: Path) -> dict[str, Any]:
+    """What a log holds, read from its summary and metadata (no message is decoded).
+
+    Parameters
+    ----------
+    path : Path
+        A finished ``.mcap`` log.
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``status`` (as recorded: ``recovered`` stays ``recovered``),
+        ``status_time``, ``status_reason``, ``channels`` (topic -> message count),
+        ``sample_count``, ``duration`` (s), ``metrics``, ``attachments`` (names) and
+        ``run`` (the whole `RUN_METADATA` record).
+
+    Raises
+    ------
+    ValueError
+        If ``path`` is not a finished log (an unfinished ``.part``: `recover` it).
+    """
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        try:
+            summary = reader.get_summary()
+        except _TRUNCATION_ERRORS as exc:
+            raise ValueError(f"{path}: not a finished MCAP log; run `recover` on it") from exc
+        if summary is None or summary.statistics is None:
+            raise ValueError(f"{path}: MCAP log without summary statistics")
+        counts = summary.statistics.channel_message_counts
+        channels = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
+        run, metrics = _read_metadata(reader)
+        attachments = [index.name for index in summary.attachment_indexes]
+    status_time = run.get("status_time")
+    return {
+        "scenario": run.get("scenario_name", ""),
+        "status": run.get("status", ""),
+        "status_time": float(status_time) if status_time else None,
+        "status_reason": run.get("status_reason", ""),
+        "channels": channels,
+        "sample_count": min(channels.get(topic, 0) for topic in SAMPLE_TOPICS),
+        "duration": float(run.get("duration_s", "0")),
+        "metrics": metrics,
+        "attachments": attachments,
+        "run": run,
+    }

@@ -1,0 +1,711 @@
+"""Scenario files: one YAML document describes one run, validated strictly.
+
+`load_scenario` reads a file (or takes a mapping), applies ``--set`` style
+overrides, validates every key with pydantic and returns a `Scenario` with every
+default filled in. Any mistake raises `UserError` naming the file, the key path
+and the line, e.g. ``cgf.yaml:7: controller.alpha: must be in (0, 1), got 1.5``.
+
+Only ``yaml.safe_load``-level YAML is accepted (no Python object tags).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+from fsmc_mj.errors import UserError
+
+JOINTS: tuple[str, str] = ("joint1", "joint2")
+
+# --------------------------------------------------------------------------- types
+
+
+def _finite(x: Any) -> Any:
+    # bool is an int in Python; a YAML `true` in a number field is a mistake.
+    if isinstance(x, bool):
+        raise ValueError(f"must be a number, got {x!r}")
+    if isinstance(x, int | float) and not math.isfinite(x):
+        raise ValueError(f"must be finite, got {x!r}")
+    return x
+
+
+def _pair(x: Any) -> Any:
+    """Per-joint values: a scalar applies to both joints, a list gives each."""
+    if isinstance(x, list | tuple):
+        if len(x) != 2:
+            raise ValueError(f"must be a number or a list of 2 numbers (one per joint), got {x!r}")
+        return tuple(x)
+    if isinstance(x, int | float) and not isinstance(x, bool):
+        return (x, x)
+    raise ValueError(f"must be a number or a list of 2 numbers (one per joint), got {x!r}")
+
+
+Real = Annotated[float, BeforeValidator(_finite)]
+Pair = Annotated[tuple[Real, Real], BeforeValidator(_pair)]
+
+
+class Strict(BaseModel):
+    """Base of every scenario section: unknown keys and type coercion are errors."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, populate_by_name=True)
+
+
+def _positive_pair(v: tuple[float, float]) -> tuple[float, float]:
+    if min(v) <= 0:
+        raise ValueError(f"must be > 0 for each joint, got {list(v)}")
+    return v
+
+
+def _nonneg_pair(v: tuple[float, float]) -> tuple[float, float]:
+    if min(v) < 0:
+        raise ValueError(f"must be >= 0 for each joint, got {list(v)}")
+    return v
+
+
+# ------------------------------------------------------------------ initial state
+
+
+class Initial(Strict):
+    """Initial plant state; ``from_reference: true`` starts on the reference."""
+
+    q: Pair = (0.0, 0.0)
+    qdot: Pair = (0.0, 0.0)
+    from_reference: bool = False
+
+
+# --------------------------------------------------------------------- references
+
+
+class PaperSinusoid(Strict):
+    """The paper's references (section 4.2): q1d = cos(π t), q2d = sin(π t)."""
+
+    kind: Literal["paper_sinusoid"]
+
+
+class StepReference(Strict):
+    """A step from ``initial`` to ``final`` at time ``at`` (s)."""
+
+    kind: Literal["step"]
+    initial: Pair = (0.0, 0.0)
+    final: Pair = (1.0, 1.0)
+    at: Real = Field(default=0.0, ge=0.0)
+
+
+class SinusoidReference(Strict):
+    """q_d = offset + amplitude·sin(2π·frequency·t + phase); frequency in Hz."""
+
+    kind: Literal["sinusoid"]
+    amplitude: Pair = (1.0, 1.0)
+    frequency: Pair = (0.5, 0.5)
+    phase: Pair = (0.0, 0.0)
+    offset: Pair = (0.0, 0.0)
+
+
+class ConstantReference(Strict):
+    """A constant set point."""
+
+    kind: Literal["constant"]
+    value: Pair = (0.0, 0.0)
+
+
+Reference = Annotated[
+    PaperSinusoid | StepReference | SinusoidReference | ConstantReference,
+    Field(discriminator="kind"),
+]
+
+# -------------------------------------------------------------------- controllers
+
+
+class NominalModel(Strict):
+    """The controller's own eq. (8) coefficients (default: the paper's)."""
+
+    v: Real = 13.3
+    q01: Real = 8.98
+    q02: Real = 8.75
+    gc1: Real = 15.0
+    gc2: Real = 8.75
+    g: Real = 9.8
+
+
+class SmcConfig(Strict):
+    """Conventional SMC, eq. (9)–(10): s = ė + λe, switching gain k (paper: 1, 1)."""
+
+    kind: Literal["smc"]
+    lambda_: Pair = Field(default=(1.0, 1.0), alias="lambda")
+    k: Pair = (1.0, 1.0)
+    model: NominalModel = NominalModel()
+
+    _positive = field_validator("lambda_", "k")(_positive_pair)
+
+
+FractionalMethod = Literal["soe", "l1", "gl", "gl_short", "oustaloup"]
+
+
+class FractionalConfig(Strict):
+    """How D^α e and D^(1+α) e are computed (see docs/fractional.md).
+
+    ``derivative``: ``caputo`` computes D^(1+α) e as the Caputo derivative of
+    order 1 + α; ``difference`` differentiates the D^α e output by a backward
+    difference, which makes ṡ = −K s − ε tanh(s/φ) hold exactly even when
+    ė(0) ≠ 0 (at the price of a t^(−α) torque spike at the start).
+    ``options`` are passed to the operator (e.g. ``tol`` for soe, ``memory``
+    for gl_short, ``band``/``order`` for oustaloup).
+    """
+
+    method: FractionalMethod = "soe"
+    derivative: Literal["caputo", "difference"] = "caputo"
+    options: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("options", mode="before")
+    @classmethod
+    def _options_are_plain(cls, v: Any) -> Any:
+        if not isinstance(v, dict):
+            raise ValueError(f"must be a mapping, got {v!r}")
+        for key, value in v.items():
+            if not isinstance(key, str):
+                raise ValueError(f"option names must be strings, got {key!r}")
+            items = value if isinstance(value, list) else [value]
+            for item in items:
+                if isinstance(item, bool) or not isinstance(item, int | float):
+                    raise ValueError(f"option {key!r} must be a number or a list of numbers")
+                if not math.isfinite(item):
+                    raise ValueError(f"option {key!r} must be finite, got {item!r}")
+        return v
+
+
+class FsmcConfig(Strict):
+    """Fractional-order SMC, eq. (11)–(16), law derived consistently (docs/reproduction.md).
+
+    s = ė + C e + D^α e;  τ = M[q̈_d + C ė + D^(1+α) e + K s + ε tanh(s/φ)] + B q̇ + G.
+    Paper: C = 20 I, K = 5 I. α, ε and φ are not given by the paper: the defaults
+    (α = 0.5, ε = 1 as the SMC's k, φ = 1 as the printed tanh(S2)) are ours.
+    """
+
+    kind: Literal["fsmc"]
+    alpha: Real = 0.5
+    C: Pair = (20.0, 20.0)
+    K: Pair = (5.0, 5.0)
+    epsilon: Pair = (1.0, 1.0)
+    phi: Pair = (1.0, 1.0)
+    fractional: FractionalConfig = FractionalConfig()
+    model: NominalModel = NominalModel()
+
+    @field_validator("alpha")
+    @classmethod
+    def _alpha_range(cls, v: float) -> float:
+        if not 0.0 < v < 1.0:
+            raise ValueError(f"must be in (0, 1), got {v}")
+        return v
+
+    _positive = field_validator("C", "phi")(_positive_pair)
+    _nonneg = field_validator("K", "epsilon")(_nonneg_pair)
+
+
+class PdConfig(Strict):
+    """Computed-torque PD baseline: τ = M[q̈_d + K_d ė + K_p e] + B q̇ + G.
+
+    Defaults put both closed-loop poles at −20 rad/s (critically damped,
+    the bandwidth of the FSMC's C = 20).
+    """
+
+    kind: Literal["pd"]
+    kp: Pair = (400.0, 400.0)
+    kd: Pair = (40.0, 40.0)
+    model: NominalModel = NominalModel()
+
+    _nonneg = field_validator("kp", "kd")(_nonneg_pair)
+
+
+Controller = Annotated[SmcConfig | FsmcConfig | PdConfig, Field(discriminator="kind")]
+
+# ------------------------------------------------------------------------- faults
+
+Joint = Literal["joint1", "joint2"]
+
+
+class _FaultWindow(Strict):
+    joint: Joint
+    start: Real = Field(default=0.0, ge=0.0)
+    end: Real | None = None
+
+    @model_validator(mode="after")
+    def _window(self) -> _FaultWindow:
+        if self.end is not None and self.end <= self.start:
+            raise ValueError(f"end must be after start ({self.start}), got {self.end}")
+        return self
+
+
+class GainFault(_FaultWindow):
+    """Constant gain fault: applied = ρ·u (ρ = ``value``; 0.4 keeps 40 % of the torque)."""
+
+    kind: Literal["gain"]
+    value: Real = Field(ge=0.0)
+
+
+class OffsetFault(_FaultWindow):
+    """Constant deviation fault: applied = u + T_off (``value`` in N·m)."""
+
+    kind: Literal["offset"]
+    value: Real
+
+
+class MixedFault(_FaultWindow):
+    """Both at once: applied = ρ·u + T_off."""
+
+    kind: Literal["mixed"]
+    gain: Real = Field(ge=0.0)
+    offset: Real
+
+
+Fault = Annotated[GainFault | OffsetFault | MixedFault, Field(discriminator="kind")]
+
+# -------------------------------------------------------------------- disturbance
+
+
+class NoDisturbance(Strict):
+    kind: Literal["none"]
+
+
+class ConstantDisturbance(Strict):
+    """ω = value (N·m per joint)."""
+
+    kind: Literal["constant"]
+    value: Pair
+
+
+class SinusoidDisturbance(Strict):
+    """ω = offset + amplitude·sin(2π·frequency·t + phase); frequency in Hz."""
+
+    kind: Literal["sinusoid"]
+    amplitude: Pair
+    frequency: Pair = (1.0, 1.0)
+    phase: Pair = (0.0, 0.0)
+    offset: Pair = (0.0, 0.0)
+
+
+Disturbance = Annotated[
+    NoDisturbance | ConstantDisturbance | SinusoidDisturbance, Field(discriminator="kind")
+]
+
+# ------------------------------------------------------------------- the scenario
+
+
+class Plant(Strict):
+    """The simulated arm. ``model`` is an MJCF path relative to the scenario file
+    (default: the packaged models/two_link.xml)."""
+
+    model: str | None = None
+
+
+class Metrics(Strict):
+    """How runs are measured (docs/metrics.md).
+
+    ``steady_state_from``: start of the steady-state window, s (null: the second half
+    of the run); ``band``: the settling band as a fraction of the step size;
+    ``chatter_cutoff``: frequency above which torque power counts as chattering, Hz;
+    ``boundary_layer``: |s| below which the Lyapunov monitor ignores V̇ > 0.
+    """
+
+    steady_state_from: Real | None = Field(default=None, ge=0.0)
+    band: Real = Field(default=0.05, gt=0.0, lt=1.0)
+    chatter_cutoff: Real = Field(default=20.0, gt=0.0)
+    boundary_layer: Real = Field(default=0.01, ge=0.0)
+
+
+class Divergence(Strict):
+    """A run whose joint speed exceeds ``max_velocity`` (rad/s), or whose state or
+    torque turns non-finite, ends with status ``diverged``."""
+
+    max_velocity: Real = Field(default=1000.0, gt=0.0)
+
+
+class ScenarioSpec(Strict):
+    """The validated content of a scenario file, every default filled in."""
+
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")
+    description: str = ""
+    duration: Real = Field(gt=0.0)
+    timestep: Real = Field(default=0.001, gt=0.0)
+    control_period: Real | None = Field(default=None, gt=0.0)
+    integrator: Literal["rk4", "euler", "implicitfast"] = "rk4"
+    seed: int = Field(default=0, ge=0)
+    initial: Initial = Initial()
+    reference: Reference = PaperSinusoid(kind="paper_sinusoid")
+    controller: Controller = FsmcConfig(kind="fsmc")
+    faults: list[Fault] = Field(default_factory=list)
+    disturbance: Disturbance = NoDisturbance(kind="none")
+    plant: Plant = Plant()
+    metrics: Metrics = Metrics()
+    divergence: Divergence = Divergence()
+
+    @field_validator("duration")
+    @classmethod
+    def _not_huge(cls, v: float) -> float:
+        if v > 1e6:
+            raise ValueError(f"must be at most 1e6 s, got {v}")
+        return v
+
+    @field_validator("control_period")
+    @classmethod
+    def _whole_multiple(cls, v: float | None, info: ValidationInfo) -> float | None:
+        step = info.data.get("timestep")
+        if v is None or step is None:
+            return v
+        ratio = v / step
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ValueError(f"must be a whole multiple of timestep ({step}), got {v}")
+        return v
+
+    @field_validator("metrics")
+    @classmethod
+    def _window_inside_run(cls, v: Metrics, info: ValidationInfo) -> Metrics:
+        duration = info.data.get("duration")
+        if duration is not None and v.steady_state_from is not None and (
+            v.steady_state_from >= duration
+        ):
+            raise ValueError(
+                f"steady_state_from ({v.steady_state_from}) must be before the end of the run "
+                f"({duration})"
+            )
+        return v
+
+    @model_validator(mode="after")
+    def _samples(self) -> ScenarioSpec:
+        period = self.control_period if self.control_period is not None else self.timestep
+        if self.duration < period:
+            raise ValueError(f"duration ({self.duration}) is shorter than one control period")
+        if self.duration / period > 1e8:
+            raise ValueError(f"duration / control_period is {self.duration / period:.3g} samples")
+        return self
+
+
+class Scenario(ScenarioSpec):
+    """A validated scenario plus where it came from.
+
+    Attributes beyond the YAML keys: ``source_path`` (the file, or None),
+    ``source_text`` (the file as given), ``plant_path`` (resolved MJCF path).
+    """
+
+    _source_path: Path | None = PrivateAttr(default=None)
+    _source_text: str | None = PrivateAttr(default=None)
+
+    @property
+    def source_path(self) -> Path | None:
+        return self._source_path
+
+    @property
+    def source_text(self) -> str | None:
+        return self._source_text
+
+    @property
+    def period(self) -> float:
+        """Control period, s (the physics step when not given)."""
+        return self.control_period if self.control_period is not None else self.timestep
+
+    @property
+    def steady_state_from(self) -> float:
+        """Start of the steady-state window, s (default: half the duration)."""
+        given = self.metrics.steady_state_from
+        return given if given is not None else self.duration / 2
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control period."""
+        return round(self.period / self.timestep)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of control periods in the run."""
+        return max(1, round(self.duration / self.period))
+
+    @property
+    def plant_path(self) -> Path:
+        from fsmc_mj.plant import default_model_path
+
+        if self.plant.model is None:
+            return default_model_path()
+        path = Path(self.plant.model)
+        if not path.is_absolute() and self._source_path is not None:
+            path = self._source_path.parent / path
+        return path.resolve()
+
+    def resolved(self) -> dict[str, Any]:
+        """Every key with its value (defaults filled), as plain data."""
+        return self.model_dump(mode="json", by_alias=True)
+
+    def resolved_yaml(self) -> str:
+        return yaml.safe_dump(self.resolved(), sort_keys=False)
+
+
+# --------------------------------------------------------------------- loading
+
+_MAX_NODES = 100_000
+
+
+def _line_index(text: str, file: str) -> dict[tuple[Any, ...], int]:
+    """Map each key path of the YAML document to its 1-based line; reject duplicate keys."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except RecursionError:
+        raise UserError("YAML nesting is too deep", file=file) from None
+    except yaml.YAMLError as exc:
+        raise _yaml_error(exc, file) from None
+    index: dict[tuple[Any, ...], int] = {}
+    stack: list[tuple[tuple[Any, ...], yaml.Node]] = [((), root)] if root is not None else []
+    visited = 0
+    while stack:
+        path, node = stack.pop()
+        visited += 1
+        if visited > _MAX_NODES:
+            raise UserError(f"document has more than {_MAX_NODES} nodes", file=file)
+        if isinstance(node, yaml.MappingNode):
+            seen: set[Any] = set()
+            for key_node, value_node in node.value:
+                key = key_node.value
+                if key in seen:
+                    raise UserError(
+                        "duplicate key",
+                        file=file,
+                        key=_dotted((*path, key)),
+                        line=key_node.start_mark.line + 1,
+                    )
+                seen.add(key)
+                index[(*path, key)] = key_node.start_mark.line + 1
+                stack.append(((*path, key), value_node))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                index[(*path, i)] = item.start_mark.line + 1
+                stack.append(((*path, i), item))
+    return index
+
+
+def _yaml_error(exc: yaml.YAMLError, file: str) -> UserError:
+    mark = getattr(exc, "problem_mark", None)
+    line = mark.line + 1 if mark is not None else None
+    problem = getattr(exc, "problem", None) or str(exc)
+    return UserError(f"invalid YAML: {problem}", file=file, line=line)
+
+
+def _dotted(path: Iterable[Any]) -> str:
+    return ".".join(str(p) for p in path)
+
+
+def _parse_text(text: str, file: str) -> tuple[Any, dict[tuple[Any, ...], int]]:
+    index = _line_index(text, file)
+    try:
+        data = yaml.safe_load(text)
+    except RecursionError:
+        raise UserError("YAML nesting is too deep", file=file) from None
+    except yaml.YAMLError as exc:
+        raise _yaml_error(exc, file) from None
+    return data, index
+
+
+def _read(path: Path) -> str:
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise UserError("no such file", file=str(path)) from None
+    except IsADirectoryError:
+        raise UserError("is a directory, not a scenario file", file=str(path)) from None
+    except OSError as exc:
+        raise UserError(f"cannot read: {exc.strerror}", file=str(path)) from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise UserError(f"not UTF-8 text (byte {exc.start})", file=str(path)) from None
+
+
+def parse_override(text: str) -> tuple[list[Any], Any]:
+    """Split ``controller.alpha=0.7`` into a key path and a YAML scalar value."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise UserError(f"--set {text!r}: expected KEY=VALUE, e.g. controller.alpha=0.7")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        raise UserError(f"--set {key}: value {raw!r} is not valid YAML") from None
+    path: list[Any] = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
+    return path, value
+
+
+def _has(node: Any, part: Any) -> bool:
+    """Whether ``node[part]`` exists in parsed YAML (a mapping key or a list index)."""
+    if isinstance(node, dict):
+        return part in node
+    return isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node)
+
+
+def _apply_override(data: dict[str, Any], text: str) -> None:
+    path, value = parse_override(text)
+    node: Any = data
+    for depth, part in enumerate(path[:-1]):
+        where = _dotted(path[: depth + 1])
+        if isinstance(node, dict):
+            node = node.setdefault(part, {})
+        elif _has(node, part):
+            node = node[part]
+        else:
+            raise UserError(f"--set {_dotted(path)}: {where} does not exist")
+    last = path[-1]
+    if isinstance(node, dict) or _has(node, last):
+        node[last] = value
+    else:
+        raise UserError(f"--set {_dotted(path)}: cannot set {_dotted(path)}")
+
+
+def _field_names(model: type[BaseModel], out: set[str]) -> set[str]:
+    for name, info in model.model_fields.items():
+        out.add(info.alias or name)
+        for arg in _model_args(info.annotation):
+            _field_names(arg, out)
+    return out
+
+
+def _model_args(tp: Any) -> Iterable[type[BaseModel]]:
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        yield tp
+    for arg in getattr(tp, "__args__", ()) or ():
+        yield from _model_args(arg)
+
+
+KNOWN_KEYS: frozenset[str] = frozenset(_field_names(ScenarioSpec, set()))
+
+
+def _clean_loc(loc: tuple[Any, ...], data: Any) -> tuple[Any, ...]:
+    """Drop pydantic's union tags from ``loc``: keep only steps into the raw data."""
+    out: list[Any] = []
+    node = data
+    for part in loc:
+        if _has(node, part):
+            node = node[part]
+        elif isinstance(node, dict) and part == node.get("kind"):
+            continue  # the discriminated-union member pydantic descended into
+        else:
+            out.append(part)  # a missing key (or a value inside a non-container)
+            break
+        out.append(part)
+    return tuple(out)
+
+
+def _describe(err: dict[str, Any]) -> str:
+    """A one-line message for one pydantic error."""
+    kind = err["type"]
+    ctx = err.get("ctx", {}) or {}
+    if kind == "extra_forbidden":
+        return "unknown key"
+    if kind == "missing":
+        return "missing required key"
+    if kind == "union_tag_invalid":
+        expected = ctx.get("expected_tags", "")
+        return f"unknown kind {ctx.get('tag')!r} (expected one of {expected})"
+    if kind == "union_tag_not_found":
+        return "missing key 'kind'"
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    msg = msg.replace("Input should be", "must be").replace("Input should", "must")
+    value = err.get("input")
+    if "got" not in msg and isinstance(value, int | float | str | bool) and value is not None:
+        msg = f"{msg}, got {value!r}"
+    return msg
+
+
+def _user_error(exc: ValidationError, data: Any, index: dict, file: str) -> UserError:
+    err = exc.errors(include_url=False)[0]
+    loc = _clean_loc(tuple(err["loc"]), data)
+    message = _describe(err)
+    if err["type"] == "union_tag_invalid":
+        loc = (*loc, "kind")
+    if err["type"] == "extra_forbidden" and loc:
+        close = difflib.get_close_matches(str(loc[-1]), sorted(KNOWN_KEYS), n=1)
+        if close:
+            message += f" (did you mean {close[0]!r}?)"
+    line = None
+    for n in range(len(loc), -1, -1):
+        if loc[:n] in index:
+            line = index[loc[:n]]
+            break
+    return UserError(message, file=file, key=_dotted(loc) or None, line=line)
+
+
+def load_scenario(
+    source: str | Path | Mapping[str, Any], overrides: Iterable[str] = ()
+) -> Scenario:
+    """Read, override and validate a scenario.
+
+    Parameters
+    ----------
+    source : path or mapping
+        A scenario YAML file, or an already-parsed mapping.
+    overrides : iterable of str
+        ``KEY=VALUE`` strings (``controller.alpha=0.7``, ``faults.0.value=0.4``);
+        values are parsed as YAML scalars.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    UserError
+        Naming the file, key path and line of the first mistake.
+    """
+    text: str | None = None
+    path: Path | None = None
+    if isinstance(source, Mapping):
+        file = "<scenario>"
+        data: Any = _deep_copy(source)
+        index: dict[tuple[Any, ...], int] = {}
+    else:
+        path = Path(source)
+        file = str(path)
+        text = _read(path)
+        data, index = _parse_text(text, file)
+        if data is None:
+            raise UserError("empty scenario file", file=file)
+    if not isinstance(data, dict):
+        kind = type(data).__name__
+        raise UserError(f"a scenario must be a mapping of keys, got {kind}", file=file)
+    for text_override in overrides:
+        _apply_override(data, text_override)
+    if path is not None and "name" not in data:
+        data["name"] = path.stem
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise _user_error(exc, data, index, file) from None
+    except RecursionError:
+        raise UserError("scenario nesting is too deep", file=file) from None
+    scenario._source_path = path.resolve() if path is not None else None
+    scenario._source_text = text
+    if scenario.plant.model is not None and not scenario.plant_path.is_file():
+        raise UserError(
+            f"no such MJCF file {str(scenario.plant_path)!r}",
+            file=file,
+            key="plant.model",
+            line=index.get(("plant", "model")),
+        )
+    return scenario
+
+
+def _deep_copy(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: _deep_copy(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_deep_copy(v) for v in value]
+    return value

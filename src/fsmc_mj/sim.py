@@ -1,0 +1,208 @@
+"""The simulation loop: reference → controller → fault layer → MuJoCo, once per period.
+
+An explicit zero-order-hold loop, not ``mujoco.set_mjcb_control``: the callback is
+called four times per RK4 step (it would advance the fractional memory four times)
+and is process-global. Each control period:
+
+1. measure q, q̇ (``data.qpos``, ``data.qvel``) and evaluate the reference at t_k;
+2. the controller computes the commanded torque u from them and its nominal model;
+3. the fault layer writes the active ρ, T_off into the actuators and u into ``ctrl``;
+   the disturbance ω goes into ``qfrc_applied``;
+4. MuJoCo takes ``substeps`` physics steps; ``actuator_force`` is the applied torque.
+
+The run ends early with status ``diverged`` (non-finite state or torque, a joint
+speed above the limit, or MuJoCo's bad-acceleration warning) or ``interrupted``
+(Ctrl-C); `simulate` never raises for a run that goes wrong.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from fsmc_mj import metrics as metrics_mod
+from fsmc_mj import provenance
+from fsmc_mj.controllers import Controller, make_controller
+from fsmc_mj.disturbances import make_disturbance
+from fsmc_mj.errors import UserError
+from fsmc_mj.faults import ActuatorFaults
+from fsmc_mj.plant import build_model
+from fsmc_mj.recorders import Recorder, RunInfo
+from fsmc_mj.references import make_reference
+from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.scenario import Scenario
+
+#: Samples handed to the recorders at a time.
+CHUNK = 1000
+
+
+@dataclass
+class Setup:
+    """Everything one run is built from; `prepare` raises `UserError` for bad input."""
+
+    scenario: Scenario
+    model: mujoco.MjModel
+    controller: Controller
+
+
+def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
+    """Build the plant and controller of a scenario (the checks that need them)."""
+    model = build_model(scenario)
+    if controller is None:
+        try:
+            controller = make_controller(scenario.controller, scenario.period)
+        except (ValueError, TypeError) as exc:
+            raise UserError(
+                str(exc),
+                file=str(scenario.source_path or "<scenario>"),
+                key="controller.fractional.options",
+            ) from None
+    return Setup(scenario, model, controller)
+
+
+def run_info(setup: Setup) -> RunInfo:
+    """What recorders are told about a run before it starts."""
+    sc = setup.scenario
+    return RunInfo(
+        scenario_name=sc.name,
+        scenario_text=sc.source_text,
+        resolved_yaml=sc.resolved_yaml(),
+        mjcf_xml=sc.plant_path.read_text(),
+        model=setup.model,
+        seed=sc.seed,
+        metadata=provenance.metadata(),
+    )
+
+
+def simulate(
+    scenario: Scenario,
+    recorders: Sequence[Recorder] = (),
+    controller: Controller | None = None,
+) -> RunResult:
+    """Run one scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From `fsmc_mj.load_scenario`.
+    recorders : sequence of Recorder
+        Sinks fed with the samples as they are produced (e.g. the MCAP log).
+    controller : Controller, optional
+        Use this controller instead of the scenario's ``controller:`` section.
+
+    Returns
+    -------
+    RunResult
+        Sampled once per control period, with ``status`` and ``metrics``.
+    """
+    setup = prepare(scenario, controller)
+    info = run_info(setup) if recorders else None
+    for rec in recorders:
+        rec.start(info)
+    try:
+        result = _loop(setup, recorders)
+    except BaseException:
+        for rec in recorders:
+            rec.abort()
+        raise
+    for rec in recorders:
+        rec.finish(result)
+    return result
+
+
+def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
+    sc, model, controller = setup.scenario, setup.model, setup.controller
+    data = mujoco.MjData(model)
+    reference = make_reference(sc.reference)
+    disturbance = make_disturbance(sc.disturbance)
+    faults = ActuatorFaults(sc.faults, model)
+    controller.reset()
+
+    if sc.initial.from_reference:
+        start = reference(0.0)
+        data.qpos[:], data.qvel[:] = start.q, start.qdot
+    else:
+        data.qpos[:], data.qvel[:] = sc.initial.q, sc.initial.qdot
+    mujoco.mj_forward(model, data)
+
+    n, period, substeps = sc.n_samples, sc.period, sc.substeps
+    vmax = sc.divergence.max_velocity
+    # Measured signals; e and ė are derived from them in _window (same arithmetic).
+    buf = {"t": np.empty(n), **{name: np.empty((n, 2)) for name in _MEASURED}}
+    t_buf, q_buf, qdot_buf = buf["t"], buf["q"], buf["qdot"]
+    qref_buf, qdref_buf, qddref_buf = buf["q_ref"], buf["qdot_ref"], buf["qddot_ref"]
+    cmd_buf, applied_buf, s_buf = buf["tau_cmd"], buf["tau_applied"], buf["s"]
+    dist_buf, gain_buf, offset_buf = buf["disturbance"], buf["fault_gain"], buf["fault_offset"]
+    status, status_time, reason = "ok", None, ""
+    flushed = k = 0
+    bad_qacc = data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+    try:
+        for k in range(n):
+            t = k * period
+            q, qdot = data.qpos.copy(), data.qvel.copy()
+            ref = reference(t)
+            tau, s = controller.compute(t, q, qdot, ref)
+            tau0, tau1 = tau
+            if not (math.isfinite(tau0) and math.isfinite(tau1)):
+                status, status_time, reason = "diverged", t, f"controller torque {tau}"
+                break
+            gain, offset = faults.update(t)
+            omega = disturbance(t)
+            data.ctrl[:] = tau
+            data.qfrc_applied[:] = omega
+            warnings_before = bad_qacc.number
+            for _ in range(substeps):
+                mujoco.mj_step(model, data)
+
+            t_buf[k], q_buf[k], qdot_buf[k] = t, q, qdot
+            qref_buf[k], qdref_buf[k], qddref_buf[k] = ref
+            cmd_buf[k], applied_buf[k], s_buf[k] = tau, data.actuator_force, s
+            dist_buf[k], gain_buf[k], offset_buf[k] = omega, gain, offset
+
+            v0, v1 = data.qvel
+            if bad_qacc.number > warnings_before:
+                status, reason = "diverged", "MuJoCo: bad acceleration (state reset)"
+            elif not math.isfinite(data.qpos[0] + data.qpos[1] + v0 + v1):
+                status, reason = "diverged", "non-finite state"
+            elif abs(v0) > vmax or abs(v1) > vmax:
+                status, reason = "diverged", f"joint speed above {vmax:g} rad/s"
+            if status != "ok":
+                status_time = t + period
+                k += 1  # the sample that led there is kept
+                break
+            if recorders and k + 1 - flushed >= CHUNK:
+                _write(recorders, _window(buf, sc.name, flushed, k + 1))
+                flushed = k + 1
+        else:
+            k = n
+    except KeyboardInterrupt:
+        status, status_time, reason = "interrupted", k * period, "interrupted by the user"
+    if recorders and k > flushed:
+        _write(recorders, _window(buf, sc.name, flushed, k))
+    result = _window(buf, sc.name, 0, k)
+    result.status, result.status_time, result.status_reason = status, status_time, reason
+    result.metrics = metrics_mod.compute(result, sc)
+    return result
+
+
+_MEASURED = tuple(name for name in JOINT_ARRAYS if name not in ("e", "edot"))
+
+
+def _window(buf: dict[str, np.ndarray], name: str, start: int, stop: int) -> RunResult:
+    """Samples ``start:stop`` of the buffers as a `RunResult`, with e = q_d − q, ė = q̇_d − q̇."""
+    rows = {key: arr[start:stop] for key, arr in buf.items()}
+    return RunResult(
+        **rows,
+        e=rows["q_ref"] - rows["q"],
+        edot=rows["qdot_ref"] - rows["qdot"],
+        scenario_name=name,
+    )
+
+
+def _write(recorders: Sequence[Recorder], chunk: RunResult) -> None:
+    for rec in recorders:
+        rec.write(chunk)

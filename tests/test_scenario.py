@@ -1,0 +1,245 @@
+"""Scenario validation: every bad input is one clear line naming file, key and line."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fsmc_mj import UserError, load_scenario
+from tests.conftest import SCENARIOS
+
+GOOD = """\
+name: good
+duration: 1.0
+timestep: 0.001
+controller:
+  kind: fsmc
+  alpha: 0.5
+faults:
+  - {joint: joint1, kind: gain, value: 0.4}
+"""
+
+# (description, file text, expected fragment of the one-line message)
+BAD = [
+    ("malformed YAML", "name: x\nduration: [1.0\n", "bad.yaml:3: invalid YAML"),
+    (
+        "unknown key",
+        GOOD + "durration: 2\n",
+        "bad.yaml:9: durration: unknown key (did you mean 'duration'?)",
+    ),
+    (
+        "unknown nested key",
+        GOOD.replace("alpha: 0.5", "alhpa: 0.5"),
+        "bad.yaml:6: controller.alhpa: unknown key (did you mean 'alpha'?)",
+    ),
+    (
+        "alpha out of range",
+        GOOD.replace("alpha: 0.5", "alpha: 1.5"),
+        "bad.yaml:6: controller.alpha: must be in (0, 1), got 1.5",
+    ),
+    (
+        "wrong type",
+        GOOD.replace("duration: 1.0", "duration: fast"),
+        "bad.yaml:2: duration: must be a valid number",
+    ),
+    (
+        "NaN",
+        GOOD.replace("duration: 1.0", "duration: .nan"),
+        "bad.yaml:2: duration: must be finite",
+    ),
+    (
+        "inf",
+        GOOD.replace("alpha: 0.5", "alpha: .inf"),
+        "bad.yaml:6: controller.alpha: must be finite",
+    ),
+    (
+        "non-positive duration",
+        GOOD.replace("duration: 1.0", "duration: 0"),
+        "bad.yaml:2: duration: must be greater than 0",
+    ),
+    (
+        "non-positive step",
+        GOOD.replace("timestep: 0.001", "timestep: -0.001"),
+        "bad.yaml:3: timestep: must be greater than 0",
+    ),
+    (
+        "period not a multiple",
+        GOOD + "control_period: 0.0015\n",
+        "bad.yaml:9: control_period: must be a whole multiple of timestep (0.001), got 0.0015",
+    ),
+    (
+        "unknown joint",
+        GOOD.replace("joint: joint1", "joint: joint3"),
+        "bad.yaml:8: faults.0.joint: must be 'joint1' or 'joint2'",
+    ),
+    (
+        "unknown fault kind",
+        GOOD.replace("kind: gain", "kind: stuckk"),
+        "bad.yaml:8: faults.0.kind: unknown kind 'stuckk'",
+    ),
+    (
+        "unknown controller kind",
+        GOOD.replace("kind: fsmc", "kind: lqr"),
+        "bad.yaml:5: controller.kind: unknown kind 'lqr'",
+    ),
+    ("missing required key", "name: x\n", "bad.yaml: duration: missing required key"),
+    (
+        "fault window backwards",
+        GOOD.replace("value: 0.4}", "value: 0.4, start: 2, end: 1}"),
+        "bad.yaml:8: faults.0: end must be after start",
+    ),
+    (
+        "bool in number",
+        GOOD.replace("alpha: 0.5", "alpha: true"),
+        "controller.alpha: must be a number",
+    ),
+    (
+        "string in number",
+        GOOD.replace("alpha: 0.5", "alpha: '0.5'"),
+        "controller.alpha: must be a valid number",
+    ),
+    ("duplicate key", GOOD + "duration: 3\n", "bad.yaml:9: duration: duplicate key"),
+    (
+        "per-joint list of 3",
+        GOOD.replace("alpha: 0.5", "C: [1, 2, 3]"),
+        "bad.yaml:6: controller.C: must be a number or a list of 2 numbers",
+    ),
+    ("not a mapping", "- 1\n- 2\n", "bad.yaml: a scenario must be a mapping"),
+    ("empty file", "", "bad.yaml: empty scenario file"),
+    (
+        "python tag",
+        GOOD + "x: !!python/object/apply:os.system ['true']\n",
+        "bad.yaml:9: invalid YAML",
+    ),
+    (
+        "missing MJCF",
+        GOOD + "plant: {model: nowhere.xml}\n",
+        "bad.yaml:9: plant.model: no such MJCF file",
+    ),
+    (
+        "steady window after end",
+        GOOD + "metrics: {steady_state_from: 5.0}\n",
+        "bad.yaml:9: metrics: steady_state_from (5.0) must be before the end of the run (1.0)",
+    ),
+]
+
+
+@pytest.mark.parametrize(("what", "text", "expected"), BAD, ids=[b[0] for b in BAD])
+def test_bad_scenario_message(tmp_path, what, text, expected):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(UserError) as info:
+        load_scenario(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert expected.replace("bad.yaml", str(path)) in message, message
+
+
+def test_non_utf8_file(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_bytes(b"name: \xff\xfe\n")
+    with pytest.raises(UserError, match="not UTF-8"):
+        load_scenario(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(UserError, match="no such file"):
+        load_scenario(tmp_path / "absent.yaml")
+
+
+def test_good_scenario_fills_defaults(tmp_path):
+    path = tmp_path / "good.yaml"
+    path.write_text(GOOD)
+    sc = load_scenario(path)
+    assert sc.controller.C == (20.0, 20.0) and sc.controller.K == (5.0, 5.0)
+    assert sc.period == 0.001 and sc.substeps == 1 and sc.n_samples == 1000
+    assert sc.source_text == GOOD
+    resolved = sc.resolved()
+    assert resolved["controller"]["fractional"]["method"] == "soe"
+    assert resolved["faults"][0]["end"] is None
+    # The resolved form is itself a valid scenario that resolves to the same thing.
+    assert load_scenario(resolved).resolved() == resolved
+
+
+def test_overrides(tmp_path):
+    path = tmp_path / "good.yaml"
+    path.write_text(GOOD)
+    sc = load_scenario(path, ["controller.alpha=0.7", "faults.0.value=0.25", "seed=3"])
+    assert sc.controller.alpha == 0.7 and sc.faults[0].value == 0.25 and sc.seed == 3
+    sc = load_scenario(path, ["controller={kind: smc}", "controller.k=30"])
+    assert sc.controller.kind == "smc" and sc.controller.k == (30.0, 30.0)
+    with pytest.raises(UserError, match="expected KEY=VALUE"):
+        load_scenario(path, ["controller.alpha"])
+    with pytest.raises(UserError, match=r"controller.alpha: must be in \(0, 1\), got 1.5"):
+        load_scenario(path, ["controller.alpha=1.5"])
+    with pytest.raises(UserError, match=r"faults\.5\.value"):
+        load_scenario(path, ["faults.5.value=1"])
+
+
+def test_paper_scenarios_validate_under_every_controller():
+    paths = sorted(p for pattern in ("cgf_*", "cdf_*", "hw_*")
+                   for p in (SCENARIOS / "paper").glob(f"{pattern}.yaml"))
+    assert len(paths) == 9
+    for path in paths:
+        for kind in ("smc", "fsmc", "pd"):
+            sc = load_scenario(path, [f"controller.kind={kind}"])
+            assert sc.controller.kind == kind and sc.name == path.stem
+
+
+@pytest.mark.parametrize(("what", "text", "expected"), BAD[:4], ids=[b[0] for b in BAD[:4]])
+def test_cli_bad_input_exit_2_one_line_nothing_written(tmp_path, what, text, expected):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    out = tmp_path / "logs"
+    out.mkdir()
+    proc = subprocess.run(
+        [sys.executable, "-m", "fsmc_mj.cli", "run", str(path), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert expected.replace("bad.yaml", str(path)) in lines[0]
+    assert list(out.iterdir()) == []
+
+
+def test_cli_one_bad_file_among_good_writes_nothing(tmp_path):
+    good, bad = tmp_path / "good.yaml", tmp_path / "bad.yaml"
+    good.write_text(GOOD)
+    bad.write_text(GOOD.replace("alpha: 0.5", "alpha: 2"))
+    out = tmp_path / "logs"
+    out.mkdir()
+    proc = subprocess.run(
+        [sys.executable, "-m", "fsmc_mj.cli", "run", str(good), str(bad), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 2 and list(out.iterdir()) == []
+
+
+def test_relative_plant_path_resolves_against_scenario_file(tmp_path):
+    from fsmc_mj.plant import default_model_path
+
+    (tmp_path / "arm.xml").write_text(Path(default_model_path()).read_text())
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    path = sub / "s.yaml"
+    path.write_text(GOOD + "plant: {model: ../arm.xml}\n")
+    assert load_scenario(path).plant_path == (tmp_path / "arm.xml").resolve()
+
+
+def test_every_scenario_key_is_documented():
+    from fsmc_mj.scenario import KNOWN_KEYS
+
+    doc = (SCENARIOS.parent / "docs" / "scenarios.md").read_text()
+    missing = sorted(k for k in KNOWN_KEYS if not re.search(rf"[`.]{re.escape(k)}[`.]", doc))
+    assert missing == []
