@@ -4,10 +4,28 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import mujoco
 import pytest
+
+from fsmc_mj.recorders import RunInfo
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
+MODEL_PATH = ROOT / "models" / "two_link.xml"
+
+
+def make_run_info(**metadata: str) -> RunInfo:
+    """A RunInfo for recorder tests, on the real arm, with the given metadata."""
+    mjcf = MODEL_PATH.read_text()
+    return RunInfo(
+        scenario_name="unit test",
+        scenario_text="name: unit test\n",
+        resolved_yaml="name: unit test\nduration: 3.0\n",
+        mjcf_xml=mjcf,
+        model=mujoco.MjModel.from_xml_string(mjcf),
+        seed=42,
+        metadata={"git_commit": "0123abc", **metadata},
+    )
 
 
 def base_scenario(**changes) -> dict:

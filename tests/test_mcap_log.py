@@ -33,43 +33,15 @@ from fsmc_mj.recorders.mcap_log import (
 )
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import urdf_from_model
+from tests.conftest import make_run_info
 
-MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "two_link.xml"
 # Stand-in with the same names, used until models/two_link.xml exists.
-FALLBACK_MJCF = """
-<mujoco model="two_link">
-  <worldbody>
-    <body name="link1">
-      <joint name="joint1" type="hinge" axis="0 -1 0"/>
-      <geom type="capsule" fromto="0 0 0 1 0 0" size="0.05"/>
-      <body name="link2" pos="1 0 0">
-        <joint name="joint2" type="hinge" axis="0 -1 0"/>
-        <geom type="capsule" fromto="0 0 0 1.75 0 0" size="0.04"/>
-        <site name="tip" pos="1.75 0 0"/>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor joint="joint1"/>
-    <motor joint="joint2"/>
-  </actuator>
-</mujoco>
-"""
 N = 3000
 
 
 @pytest.fixture(scope="module")
 def info() -> RunInfo:
-    mjcf = MODEL_PATH.read_text() if MODEL_PATH.exists() else FALLBACK_MJCF
-    return RunInfo(
-        scenario_name="unit test",
-        scenario_text="name: unit test\n",
-        resolved_yaml="name: unit test\nduration: 3.0\n",
-        mjcf_xml=mjcf,
-        model=mujoco.MjModel.from_xml_string(mjcf),
-        seed=42,
-        metadata={"git_commit": "0123abc", "host": "ci"},
-    )
+    return make_run_info(host="ci")
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -69,6 +71,44 @@ def _output_dir(out: Path | None) -> Path:
     return out
 
 
+class RerunMode(StrEnum):
+    save = "save"
+    connect = "connect"
+    spawn = "spawn"
+
+
+DEFAULT_RERUN_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def _has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _spawn_viewer() -> bool:
+    """Start a Rerun viewer if a display exists; otherwise say so in one line."""
+    if not _has_display():
+        print("fsmc-mj: no display: not spawning a Rerun viewer, running headless",
+              file=sys.stderr)
+        return False
+    import rerun as rr
+
+    rr.spawn(connect=False)
+    return True
+
+
+def _rerun_recorders(mode: RerunMode | None, url: str, mcap_path) -> list:
+    """The Rerun recorder for ``--rerun``, if any (``mcap_path()`` names the .rrd)."""
+    if mode is None:
+        return []
+    from fsmc_mj.recorders.rerun_rec import RerunRecorder
+
+    if mode is RerunMode.save:
+        return [RerunRecorder(rrd_path=lambda: mcap_path().with_suffix(".rrd"))]
+    if mode is RerunMode.spawn and not _spawn_viewer():
+        return []
+    return [RerunRecorder(connect=url)]
+
+
 def _load_all(paths: list[Path], overrides: list[str]):
     """Validate every scenario (and build its plant and controller) before running any."""
     from fsmc_mj.scenario import load_scenario
@@ -93,6 +133,13 @@ def run(
         typer.Option("--set", help="Override a key, e.g. --set controller.alpha=0.7."),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print results as JSON.")] = False,
+    rerun: Annotated[
+        RerunMode | None,
+        typer.Option(help="Also send each run to Rerun: save NAME.rrd beside the log, "
+                     "connect to a viewer at --rerun-url, or spawn a viewer."),
+    ] = None,
+    rerun_url: Annotated[str, typer.Option(help="Viewer gRPC URL for --rerun connect.")] = (
+        DEFAULT_RERUN_URL),
 ) -> None:
     """Run scenarios, write one MCAP log each, print their metrics."""
     from fsmc_mj.recorders.mcap_log import McapRecorder
@@ -103,7 +150,8 @@ def run(
     rows = []
     for scenario in loaded:
         recorder = McapRecorder(out_dir)
-        result = simulate(scenario, recorders=[recorder])
+        sinks = [recorder, *_rerun_recorders(rerun, rerun_url, lambda r=recorder: r.path)]
+        result = simulate(scenario, recorders=sinks)
         rows.append({
             "scenario": scenario.name,
             "status": result.status,
@@ -130,6 +178,8 @@ def run(
         console.print(table)
         for row in rows:
             console.print(f"log: {row['log']}")
+            if rerun is RerunMode.save:
+                console.print(f"rrd: {Path(row['log']).with_suffix('.rrd')}")
     statuses = {row["status"] for row in rows}
     if "interrupted" in statuses:
         raise typer.Exit(130)
@@ -171,6 +221,192 @@ def model_check(
                   f"(tolerance {tolerance:g})")
     if not ok:
         raise typer.Exit(1)
+
+
+def _progress(desc: str):
+    """A tqdm progress bar over an iterable of known length (stderr, disabled if not a tty)."""
+    from tqdm import tqdm
+
+    def wrap(items, total):
+        return tqdm(items, total=total, desc=desc, unit="run", disable=None)
+
+    return wrap
+
+
+def _print_report(report: dict[str, Any]) -> None:
+    from fsmc_mj.paper import HARDWARE_METRICS, TABLE_HEADER, hardware_rows, table_rows
+
+    titles = {
+        "table1": f"Table 1 — max steady-state error (rad) [{report['metric']['table1']}]",
+        "table2": f"Table 2 — time to the 5 % band (s) [{report['metric']['table2']}]",
+    }
+    for table, title in titles.items():
+        t = Table(title=f"{title} — profile {report['profile']}")
+        for col in TABLE_HEADER:
+            t.add_column(col, justify="right" if col in ("paper", "ours", "ours/paper") else "left")
+        for row in table_rows(report, table):
+            t.add_row(*row)
+        console.print(t)
+    t = Table(title="Hardware extremes (Figs. 6, 7 analog): torque ripple")
+    for col in ("case", "law", "joint", *HARDWARE_METRICS):
+        t.add_column(col)
+    for row in hardware_rows(report):
+        t.add_row(*row)
+    console.print(t)
+    t = Table(title="The paper's claims")
+    t.add_column("claim")
+    t.add_column("held")
+    for c in report["claims"].values():
+        t.add_row(c["text"], "held" if c["held"] else "NOT HELD")
+    console.print(t)
+
+
+@app.command()
+def paper(
+    profile: Annotated[str, typer.Option(help="literal | calibrated.")] = "literal",
+    out: Annotated[Path | None, typer.Option(help="Report directory "
+                                             "(default logs/paper-PROFILE).")] = None,
+    json_file: Annotated[Path | None, typer.Option("--json", help="Also write the report "
+                                                   "JSON here.")] = None,
+    check: Annotated[bool, typer.Option("--check", help="Exit 1 unless the report meets "
+                                        "scenarios/paper/expected.yaml.")] = False,
+    workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs "
+                                                "(default: all cores).")] = None,
+    figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
+    study: Annotated[str | None, typer.Option(help="Instead of the tables: 'sensitivity' "
+                                              "(each reading flipped) or 'timestep'.")] = None,
+) -> None:
+    """Run the paper's experiments and print them beside the paper's numbers."""
+    from fsmc_mj import paper as paper_mod
+
+    prof = paper_mod.load_profile(profile)
+    expected = paper_mod.load_expected()
+    if study is not None:
+        _study(study, prof, expected, out, workers)
+        return
+    if out is None:
+        out = DEFAULT_OUT / f"paper-{prof.name}"
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create output directory: {exc.strerror}",
+                            file=str(out)) from None
+    out = _output_dir(out)
+    log_dir = out / "mcap"
+    log_dir.mkdir(exist_ok=True)
+    runs = paper_mod.run_cells(paper_mod.all_cells(), prof, workers=workers, log_dir=log_dir,
+                               progress=_progress(f"paper ({prof.name})"))
+    report = paper_mod.build_report(prof, runs, expected)
+    failures = paper_mod.check(report, expected) if check else None
+    paper_mod.write_outputs(report, out, failures)
+    if json_file is not None:
+        paper_mod._atomic_write(json_file, json.dumps(report, indent=2) + "\n")
+    if figures:
+        from fsmc_mj.figures import write_figures
+        from fsmc_mj.scenario import load_scenario
+
+        first = load_scenario(paper_mod.paper_dir() / "cgf_60.yaml")
+        write_figures(runs, out, first.steady_state_from, first.metrics.band)
+    _print_report(report)
+    console.print(f"report: {out / 'report.md'} (and report.json, cells.csv, figures, mcap/)")
+    if failures:
+        console.print(f"[bold red]check failed[/]: {len(failures)} problem(s)")
+        for failure in failures:
+            console.print(f"  - {failure}")
+        raise typer.Exit(1)
+    if check:
+        console.print("[bold green]check passed[/]")
+
+
+def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> None:
+    from fsmc_mj import sensitivity
+
+    if kind not in ("sensitivity", "timestep"):
+        raise UserError(f"--study: unknown study {kind!r} (expected sensitivity or timestep)")
+    out = _output_dir(out) if out is not None else DEFAULT_OUT
+    DEFAULT_OUT.mkdir(exist_ok=True)
+    text = sensitivity.markdown(kind, sensitivity.study(kind, prof, expected, workers))
+    path = out / f"{kind}-{prof.name}.md"
+    path.write_text(f"Profile `{prof.name}`.\n\n{text}")
+    print(text)
+    console.print(f"written: {path}")
+
+
+@app.command()
+def calibrate(
+    trials: Annotated[int, typer.Option(min=1, help="Optuna trials.")] = 60,
+    seed: Annotated[int, typer.Option(help="Sampler seed.")] = 0,
+    workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs per trial.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Profile file (default "
+                                             "scenarios/paper/calibrated.yaml).")] = None,
+) -> None:
+    """Fit the values the paper omits to its Tables 1 and 2 (the calibrated profile)."""
+    from tqdm import tqdm
+
+    from fsmc_mj import calibrate as calibrate_mod
+    from fsmc_mj.paper import paper_dir
+
+    path = out or paper_dir() / "calibrated.yaml"
+    with tqdm(total=trials, desc="calibrate", unit="trial", disable=None) as bar:
+        def tick(study, trial):
+            bar.update(1)
+            bar.set_postfix(best=f"{study.best_value:.4g}")
+
+        profile = calibrate_mod.calibrate(trials=trials, seed=seed, workers=workers,
+                                          progress=tick)
+    calibrate_mod.write_profile(profile, path)
+    console.print(f"fit objective {profile.fit['fit_objective']:.4g}, held-out "
+                  f"{profile.fit['held_out_objective']:.4g}")
+    for key, value in profile.fit["best_values"].items():
+        console.print(f"  {key} = {value:.6g}")
+    console.print(f"written: {path}")
+
+
+@app.command()
+def replay(
+    log: Annotated[Path, typer.Argument(help="An MCAP log written by fsmc-mj.")],
+    save: Annotated[Path | None, typer.Option(help="Write the recording to this .rrd.")] = None,
+    connect: Annotated[str | None, typer.Option(help="Stream to a viewer at this gRPC "
+                                                "URL.")] = None,
+    spawn: Annotated[bool, typer.Option("--spawn", help="Start a viewer (needs a "
+                                        "display).")] = False,
+) -> None:
+    """Turn an MCAP log into the Rerun recording and blueprint of the live run."""
+    from fsmc_mj.recorders.rerun_rec import replay as replay_log
+
+    _log_path(log)
+    if spawn and _spawn_viewer():
+        connect = connect or DEFAULT_RERUN_URL
+    if save is None and connect is None:
+        if not spawn:
+            raise UserError("replay needs --save OUT.rrd, --connect URL or --spawn",
+                            file=str(log))
+        return
+    try:
+        replay_log(log, rrd_path=save, connect=connect)
+    except ValueError as exc:
+        raise UserError(str(exc), file=str(log)) from None
+    if save is not None:
+        console.print(f"rrd: {save}")
+
+
+@app.command()
+def bench(
+    what: Annotated[str, typer.Argument(help="fractional | recording | paper | all")] = "all",
+    json_file: Annotated[Path | None, typer.Option("--json", help="Write the results "
+                                                   "here.")] = None,
+    quick: Annotated[bool, typer.Option(help="Smaller sizes (a smoke run).")] = False,
+) -> None:
+    """Measure: fractional operator cost, recording overhead, paper-suite wall time."""
+    from fsmc_mj import bench as bench_mod
+
+    try:
+        results = bench_mod.run(what, quick=quick)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    console.print(bench_mod.format_results(results))
+    if json_file is not None:
+        json_file.write_text(json.dumps(_jsonable(results), indent=2) + "\n")
 
 
 def _log_path(path: Path) -> Path:

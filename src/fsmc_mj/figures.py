@@ -1,0 +1,126 @@
+"""PNG analogs of the paper's Figs. 3, 4, 6 and 7 from the runs of ``fsmc-mj paper``.
+
+Plotting only: every number drawn comes from a `RunResult`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: no display on CI or servers
+import matplotlib.pyplot as plt
+import numpy as np
+
+from fsmc_mj.paper import EXPERIMENTS, LABELS, CellRun
+from fsmc_mj.plant import JOINT_NAMES
+
+COLORS = {"smc": "tab:red", "fsmc": "tab:blue", "pd": "tab:gray"}
+
+
+def _by_cell(runs: Sequence[CellRun]) -> dict[tuple[str, str], dict[str, CellRun]]:
+    out: dict[tuple[str, str], dict[str, CellRun]] = {}
+    for run in runs:
+        out.setdefault((run.cell.table, run.cell.column), {})[run.cell.controller] = run
+    return out
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    tmp = path.with_name(path.stem + ".part.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def _error_grid(runs: Sequence[CellRun], table: str, path: Path, row_height: float,
+                draw: Callable[[plt.Axes, dict[str, CellRun], int], str], legend: str) -> Path:
+    """One row per column of ``table``, one axis per joint; ``draw`` plots a cell and
+    returns its title suffix."""
+    cells = _by_cell(runs)
+    columns = list(EXPERIMENTS[table])
+    fig, axes = plt.subplots(len(columns), 2, figsize=(11, row_height * len(columns)),
+                             squeeze=False)
+    for row, column in enumerate(columns):
+        for j, joint in enumerate(JOINT_NAMES):
+            ax = axes[row, j]
+            suffix = draw(ax, cells[(table, column)], j)
+            ax.set_title(f"{column}: tracking error of {joint}{suffix}", fontsize=9)
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel("e (rad)")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc=legend, fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def fig3(runs: Sequence[CellRun], path: Path, steady_from: float) -> Path:
+    """Joint tracking errors under each CGF, SMC vs FSMC (and PD), with a steady-state inset."""
+
+    def draw(ax: plt.Axes, cell: dict[str, CellRun], j: int) -> str:
+        inset = ax.inset_axes([0.55, 0.55, 0.42, 0.4])
+        for ctrl, run in cell.items():
+            r = run.result
+            ax.plot(r.t, r.e[:, j], color=COLORS[ctrl], lw=0.8, label=LABELS[ctrl])
+            late = r.t >= steady_from
+            inset.plot(r.t[late], r.e[late, j], color=COLORS[ctrl], lw=0.6)
+        # Zoom on the FSMC's steady-state band, as the paper's yellow insets do.
+        fsmc = cell["fsmc"].result
+        late = fsmc.t >= steady_from
+        bound = 1.5 * float(np.abs(fsmc.e[late, j]).max()) if late.any() else 0.0
+        if bound > 0:
+            inset.set_ylim(-bound, bound)
+        inset.set_title(f"t ≥ {steady_from:g} s (zoom on FSMC)", fontsize=7)
+        inset.tick_params(labelsize=6)
+        return ""
+
+    return _error_grid(runs, "table1", path, 3.0, draw, "lower left")
+
+
+def fig4(runs: Sequence[CellRun], path: Path, band: float, horizon: float = 2.0) -> Path:
+    """Joint errors after the step under each CDF with the ±band·step lines drawn."""
+
+    def draw(ax: plt.Axes, cell: dict[str, CellRun], j: int) -> str:
+        for ctrl, run in cell.items():
+            r = run.result
+            shown = r.t <= horizon
+            ax.plot(r.t[shown], r.e[shown, j], color=COLORS[ctrl], lw=0.9, label=LABELS[ctrl])
+        r = cell["fsmc"].result
+        size = float(abs(r.q_ref[-1, j] - r.q[0, j])) or 1.0  # the step, from rest
+        for sign in (1, -1):
+            ax.axhline(sign * band * size, color="k", ls=":", lw=0.8)
+        return f" ({band:.0%} band dotted)"
+
+    return _error_grid(runs, "table2", path, 2.6, draw, "upper right")
+
+
+def torque_figure(runs: Sequence[CellRun], column: str, path: Path, title: str) -> Path:
+    """Commanded torque of each joint under SMC and FSMC (Figs. 6, 7 show the voltage)."""
+    cells = _by_cell(runs)[("hardware", column)]
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    for j, joint in enumerate(JOINT_NAMES):
+        ax = axes[j]
+        for ctrl in ("smc", "fsmc"):
+            r = cells[ctrl].result
+            ax.plot(r.t, r.tau_cmd[:, j], color=COLORS[ctrl], lw=0.7, label=LABELS[ctrl])
+        ax.set_ylabel(f"τ {joint} (N·m)")
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title, fontsize=10)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[1].set_xlabel("t (s)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def write_figures(runs: Sequence[CellRun], out: Path, steady_from: float, band: float
+                  ) -> list[Path]:
+    return [
+        fig3(runs, out / "fig3_cgf_errors.png", steady_from),
+        fig4(runs, out / "fig4_cdf_errors.png", band),
+        torque_figure(runs, "GAIN80", out / "fig6_gain80_torque.png",
+                      "Fig. 6 analog: commanded torque, actuators at 80 % output"),
+        torque_figure(runs, "OFFSET300", out / "fig7_offset300_torque.png",
+                      "Fig. 7 analog: commanded torque, 300 N·m deviation fault"),
+    ]

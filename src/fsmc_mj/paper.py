@@ -1,0 +1,488 @@
+"""The paper's experiments side by side with the paper's numbers.
+
+Table 1 (constant gain faults, sinusoid references), Table 2 (constant deviation
+faults, step references) and the two hardware extremes (Figs. 6, 7), each under
+SMC, FSMC and the PD baseline, in one of two profiles:
+
+- ``literal``: every value the paper states, every omitted value at the default
+  documented in docs/reproduction.md (the scenario files as they are);
+- ``calibrated``: the omitted values fitted to Tables 1 and 2 by
+  ``fsmc-mj calibrate`` and stored in scenarios/paper/calibrated.yaml.
+
+The paper's values and the tolerances of ``--check`` live in
+scenarios/paper/expected.yaml. Data flows one way: cells → runs (`simulate`) →
+`build_report` (tables, claims) → `check` / writers / figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from fsmc_mj.errors import UserError
+from fsmc_mj.plant import JOINT_NAMES
+from fsmc_mj.result import RunResult
+
+CONTROLLERS: tuple[str, ...] = ("smc", "fsmc", "pd")
+LABELS = {"smc": "SMC", "fsmc": "FSMC", "pd": "PD"}
+
+#: Table → column → scenario file stem in scenarios/paper/.
+EXPERIMENTS: dict[str, dict[str, str]] = {
+    "table1": {"CGF60": "cgf_60", "CGF40": "cgf_40", "CGF20": "cgf_20"},
+    "table2": {"CDF50": "cdf_50", "CDF100": "cdf_100", "CDF200": "cdf_200", "CDF300": "cdf_300"},
+    "hardware": {"GAIN80": "hw_gain_80", "OFFSET300": "hw_offset_300"},
+}
+#: Metrics shown for the hardware extremes (Figs. 6, 7: ripple of the control output).
+HARDWARE_METRICS = ("tv_per_s", "hf_power_share", "peak_torque", "max_steady_error")
+PROFILES = ("literal", "calibrated")
+#: Override groups of a profile: every cell, step-reference cells, one controller.
+GROUPS = ("all", "step", *CONTROLLERS)
+
+
+def paper_dir() -> Path:
+    """scenarios/paper: from the source tree, else the copy installed in the package."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here.parents[1] / "scenarios" / "paper", here / "scenarios" / "paper"):
+        if (candidate / "expected.yaml").is_file():
+            return candidate
+    raise FileNotFoundError("scenarios/paper/expected.yaml is missing from the installation")
+
+
+# ------------------------------------------------------------------ data files
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+JointValues = dict[Literal["joint1", "joint2"], float]
+
+
+class LooserCell(_Strict):
+    """A cell held to a looser tolerance, and why."""
+
+    cell: str = Field(pattern=r"^table[12]\.\w+\.(SMC|FSMC)\.joint[12]$")
+    tolerance: float = Field(gt=1.0)
+    reason: str = Field(min_length=10)
+
+
+class Expected(_Strict):
+    """scenarios/paper/expected.yaml: the paper's values and the check's tolerances."""
+
+    metric: dict[Literal["table1", "table2"], str]
+    tolerance: float = Field(gt=1.0)
+    table1: dict[str, dict[Literal["SMC", "FSMC"], JointValues]]
+    table2: dict[str, dict[Literal["SMC", "FSMC"], JointValues]]
+    exceptions: list[LooserCell] = Field(default_factory=list)
+
+    def paper(self, table: str, column: str, label: str, joint: str) -> float | None:
+        values = getattr(self, table, {}) if table in ("table1", "table2") else {}
+        return values.get(column, {}).get(label, {}).get(joint)
+
+    def tolerance_of(self, cell: str) -> float:
+        return next((x.tolerance for x in self.exceptions if x.cell == cell), self.tolerance)
+
+
+class Profile(_Strict):
+    """A reproduction profile: scenario overrides per group (`GROUPS`)."""
+
+    name: str
+    description: str = ""
+    overrides: dict[Literal["all", "step", "smc", "fsmc", "pd"], dict[str, Any]] = Field(
+        default_factory=dict
+    )
+    #: Provenance of a fitted profile (command, objective, fitted and held-out cells).
+    fit: dict[str, Any] = Field(default_factory=dict)
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        return yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise UserError("no such file", file=str(path)) from None
+    except yaml.YAMLError as exc:
+        raise UserError(f"invalid YAML: {exc}", file=str(path)) from None
+
+
+def _validated(model: type[BaseModel], data: Any, path: Path) -> Any:
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors(include_url=False)[0]
+        key = ".".join(str(p) for p in err["loc"])
+        raise UserError(err["msg"], file=str(path), key=key or None) from None
+
+
+def load_expected(path: Path | None = None) -> Expected:
+    path = path or paper_dir() / "expected.yaml"
+    return _validated(Expected, _read_yaml(path), path)
+
+
+def load_profile(name: str, directory: Path | None = None) -> Profile:
+    """``literal`` (no overrides) or a fitted profile read from ``NAME.yaml``."""
+    if name == "literal":
+        return Profile(
+            name="literal",
+            description="every value the paper states; omitted values at the documented "
+            "defaults (docs/reproduction.md)",
+        )
+    if name not in PROFILES:
+        raise UserError(f"unknown profile {name!r} (expected one of {', '.join(PROFILES)})")
+    path = (directory or paper_dir()) / f"{name}.yaml"
+    if not path.is_file():
+        raise UserError("profile file missing: run `fsmc-mj calibrate` first", file=str(path))
+    return _validated(Profile, _read_yaml(path), path)
+
+
+# ---------------------------------------------------------------------- cells
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of the suite: a paper experiment under one controller."""
+
+    table: str
+    column: str
+    controller: str
+
+    @property
+    def scenario(self) -> str:
+        return EXPERIMENTS[self.table][self.column]
+
+    @property
+    def label(self) -> str:
+        return LABELS[self.controller]
+
+    @property
+    def key(self) -> str:
+        return f"{self.table}.{self.column}.{self.label}"
+
+
+def all_cells(controllers: Sequence[str] = CONTROLLERS) -> list[Cell]:
+    return [
+        Cell(table, column, ctrl)
+        for table, columns in EXPERIMENTS.items()
+        for column in columns
+        for ctrl in controllers
+    ]
+
+
+def cell_overrides(cell: Cell, profile: Profile) -> list[str]:
+    """``KEY=VALUE`` overrides that turn the cell's scenario file into the cell."""
+    groups = ["all", *(["step"] if cell.table == "table2" else []), cell.controller]
+    out = [f"controller.kind={cell.controller}"]
+    for group in groups:
+        out += [f"{k}={json.dumps(v)}" for k, v in profile.overrides.get(group, {}).items()]
+    return out
+
+
+@dataclass
+class CellRun:
+    cell: Cell
+    result: RunResult
+    log: str | None
+
+
+def _run_cell(args: tuple[Cell, list[str], str, str | None]) -> CellRun:
+    from fsmc_mj.recorders.mcap_log import McapRecorder
+    from fsmc_mj.scenario import load_scenario
+    from fsmc_mj.sim import simulate
+
+    cell, overrides, directory, log_dir = args
+    scenario = load_scenario(Path(directory) / f"{cell.scenario}.yaml", overrides)
+    recorders = [McapRecorder(Path(log_dir))] if log_dir else []
+    result = simulate(scenario, recorders=recorders)
+    return CellRun(cell, result, str(recorders[0].path) if recorders else None)
+
+
+def run_cells(
+    cells: Sequence[Cell],
+    profile: Profile,
+    *,
+    workers: int | None = None,
+    log_dir: Path | None = None,
+    progress: Callable[[Iterable[CellRun], int], Iterable[CellRun]] | None = None,
+    directory: Path | None = None,
+    extra: Callable[[Cell], list[str]] | None = None,
+) -> list[CellRun]:
+    """Run cells in parallel over ``workers`` processes (default: all cores).
+
+    ``extra(cell)`` adds overrides after the profile's (the sensitivity studies).
+    Results do not depend on the worker count: every run is independent and
+    deterministic. Returned in the order of ``cells``.
+    """
+    directory = directory or paper_dir()
+    jobs = [(c, cell_overrides(c, profile) + (extra(c) if extra else []), str(directory),
+             str(log_dir) if log_dir else None) for c in cells]
+    # Validate every cell before starting any, so bad overrides write nothing.
+    from fsmc_mj.scenario import load_scenario
+
+    for cell, overrides, _, _ in jobs:
+        load_scenario(directory / f"{cell.scenario}.yaml", overrides)
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    if workers == 1:
+        done: Iterable[CellRun] = map(_run_cell, jobs)
+        runs = list(progress(done, len(jobs)) if progress else done)
+    else:
+        context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+        with ProcessPoolExecutor(workers, mp_context=context) as pool:
+            done = pool.map(_run_cell, jobs)
+            runs = list(progress(done, len(jobs)) if progress else done)
+    return runs
+
+
+# --------------------------------------------------------------------- report
+
+
+def _value(x: float) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def _ratio(ours: float | None, paper: float | None) -> float | None:
+    if ours is None or paper is None or paper == 0:
+        return None
+    return ours / paper
+
+
+def _entry(runs: dict[str, CellRun], cell: Cell, metric: str, expected: Expected) -> dict:
+    out = {}
+    result = runs[cell.key].result
+    for joint in JOINT_NAMES:
+        ours = result.metrics[joint][metric] if result.status == "ok" else math.nan
+        paper = expected.paper(cell.table, cell.column, cell.label, joint)
+        ours_v = _value(ours)
+        out[joint] = {"paper": paper, "ours": ours_v, "ratio": _ratio(ours_v, paper)}
+        if math.isinf(ours):
+            out[joint]["note"] = "never inside the band"
+    return out
+
+
+def _all(values: Iterable[bool | None]) -> bool:
+    vals = list(values)
+    return bool(vals) and all(v is True for v in vals)
+
+
+def _less(a: float | None, b: float | None) -> bool | None:
+    return None if a is None or b is None else a < b
+
+
+def _factor(a: float | None, b: float | None, at_least: float) -> bool | None:
+    return None if a is None or not b else a / b >= at_least
+
+
+def claims(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The paper's claims, each held (True) or not (False) in this report.
+
+    Stated factors ("about ten times") are held when at least half of them is
+    reached in every cell.
+    """
+    t1, t2, hw = report["table1"], report["table2"], report["hardware"]
+
+    def ours(table: dict, col: str, label: str, joint: str) -> float | None:
+        return table[col][label][joint]["ours"]
+
+    def every(table: dict, test: Callable[[str, str], bool | None]) -> bool:
+        return _all(test(col, j) for col in table for j in JOINT_NAMES)
+
+    def monotone(label: str) -> bool:
+        return _all(
+            _less(ours(t1, b, label, j), ours(t1, a, label, j))
+            for j in JOINT_NAMES
+            for a, b in (("CGF60", "CGF40"), ("CGF40", "CGF20"))
+        )
+
+    def flat(label: str) -> bool:
+        ok = []
+        for j in JOINT_NAMES:
+            vals = [ours(t2, col, label, j) for col in t2]
+            ok.append(None not in vals and max(vals) <= 1.5 * min(vals))
+        return _all(ok)
+
+    defs = {
+        "table1_fsmc_error_below_smc": (
+            "CGF: FSMC steady-state error below SMC's in every cell (Table 1)",
+            every(t1, lambda c, j: _less(ours(t1, c, "FSMC", j), ours(t1, c, "SMC", j)))),
+        "table1_joint1_about_10x": (
+            "CGF: joint 1 error about 10x smaller under FSMC (held: >= 5x in every cell)",
+            _all(_factor(ours(t1, c, "SMC", "joint1"), ours(t1, c, "FSMC", "joint1"), 5.0)
+                 for c in t1)),
+        "table1_joint2_about_5x": (
+            "CGF: joint 2 error about 5x smaller under FSMC (held: >= 2.5x in every cell)",
+            _all(_factor(ours(t1, c, "SMC", "joint2"), ours(t1, c, "FSMC", "joint2"), 2.5)
+                 for c in t1)),
+        "table1_error_falls_with_cgf": (
+            "CGF: error falls from CGF 60 % to 20 % under both laws",
+            monotone("SMC") and monotone("FSMC")),
+        "table2_fsmc_faster": (
+            "CDF: FSMC reaches the 5 % band before SMC in every cell (Table 2)",
+            every(t2, lambda c, j: _less(ours(t2, c, "FSMC", j), ours(t2, c, "SMC", j)))),
+        "table2_about_3x_faster": (
+            "CDF: FSMC about 3x faster (held: >= 1.5x in every cell)",
+            every(t2, lambda c, j: _factor(ours(t2, c, "SMC", j), ours(t2, c, "FSMC", j), 1.5))),
+        "table2_time_independent_of_cdf": (
+            "CDF: the response time hardly depends on the fault size (max/min <= 1.5)",
+            flat("SMC") and flat("FSMC")),
+        "fsmc_smoother_control": (
+            "FSMC torque smoother than SMC's (lower total variation) in both hardware cases",
+            _all(_less(hw[c]["FSMC"][j]["tv_per_s"], hw[c]["SMC"][j]["tv_per_s"])
+                 for c in hw for j in JOINT_NAMES)),
+    }
+    return {name: {"text": text, "held": bool(held)} for name, (text, held) in defs.items()}
+
+
+def build_report(profile: Profile, runs: Sequence[CellRun], expected: Expected) -> dict[str, Any]:
+    """The JSON-shaped report (the contract of ``fsmc-mj paper --json``)."""
+    by_key = {r.cell.key: r for r in runs}
+    report: dict[str, Any] = {"profile": profile.name, "description": profile.description,
+                              "overrides": profile.overrides, "metric": dict(expected.metric)}
+    for table in ("table1", "table2"):
+        report[table] = {
+            column: {
+                LABELS[c]: _entry(by_key, Cell(table, column, c), expected.metric[table], expected)
+                for c in CONTROLLERS
+            }
+            for column in EXPERIMENTS[table]
+        }
+    report["hardware"] = {
+        column: {
+            LABELS[c]: {
+                joint: {m: _value(by_key[Cell("hardware", column, c).key].result.metrics[joint][m])
+                        for m in HARDWARE_METRICS}
+                for joint in JOINT_NAMES
+            }
+            for c in CONTROLLERS
+        }
+        for column in EXPERIMENTS["hardware"]
+    }
+    report["claims"] = claims(report)
+    report["runs"] = [
+        {"scenario": r.cell.scenario, "controller": r.cell.controller, "cell": r.cell.key,
+         "status": r.result.status, "status_time": r.result.status_time, "log": r.log}
+        for r in runs
+    ]
+    return report
+
+
+#: Claims ``--check`` requires in the calibrated profile.
+REQUIRED_CLAIMS = ("table1_fsmc_error_below_smc", "table2_fsmc_faster")
+
+
+def check(report: dict[str, Any], expected: Expected) -> list[str]:
+    """Why the report fails the CI comparison (empty when it passes)."""
+    failures = [
+        f"claim not held: {report['claims'][name]['text']}"
+        for name in REQUIRED_CLAIMS
+        if not report["claims"][name]["held"]
+    ]
+    for table in ("table1", "table2"):
+        for column, row in report[table].items():
+            for label in ("SMC", "FSMC"):
+                for joint, cell in row[label].items():
+                    key = f"{table}.{column}.{label}.{joint}"
+                    tol = expected.tolerance_of(key)
+                    ratio = cell["ratio"]
+                    if ratio is None or not 1 / tol <= ratio <= tol:
+                        shown = "no value" if ratio is None else f"ratio {ratio:.3g}"
+                        failures.append(f"{key}: {shown} outside x{tol:g} "
+                                        f"(paper {cell['paper']}, ours {cell['ours']})")
+    failures += [f"{r['cell']}: run {r['status']}" for r in report["runs"] if r["status"] != "ok"]
+    return failures
+
+
+# -------------------------------------------------------------------- writers
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "—" if x is None else f"{x:.{digits}g}"
+
+
+def table_rows(report: dict[str, Any], table: str) -> list[list[str]]:
+    """Rows ``[column, law, joint, paper, ours, ratio]`` of Table 1 or 2."""
+    rows = []
+    for column, row in report[table].items():
+        for label, joints in row.items():
+            for joint, cell in joints.items():
+                rows.append([column, label, joint, _fmt(cell["paper"]), _fmt(cell["ours"]),
+                             _fmt(cell["ratio"])])
+    return rows
+
+
+def hardware_rows(report: dict[str, Any]) -> list[list[str]]:
+    return [
+        [column, label, joint, *(_fmt(vals[m]) for m in HARDWARE_METRICS)]
+        for column, row in report["hardware"].items()
+        for label, joints in row.items()
+        for joint, vals in joints.items()
+    ]
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+TABLE_HEADER = ("fault", "law", "joint", "paper", "ours", "ours/paper")
+
+
+def markdown(report: dict[str, Any], failures: Sequence[str] | None = None) -> str:
+    metric = report["metric"]
+    parts = [
+        f"# fsmc-mj paper reproduction — profile `{report['profile']}`",
+        report["description"],
+        f"Overrides: `{json.dumps(report['overrides'])}`" if report["overrides"] else "",
+        f"## Table 1 — max steady-state error (rad), metric `{metric['table1']}`",
+        _md_table(TABLE_HEADER, table_rows(report, "table1")),
+        f"## Table 2 — time to the 5 % band (s), metric `{metric['table2']}`",
+        _md_table(TABLE_HEADER, table_rows(report, "table2")),
+        "## Hardware extremes (Figs. 6, 7 analog) — torque ripple",
+        _md_table(("case", "law", "joint", *HARDWARE_METRICS), hardware_rows(report)),
+        "## The paper's claims",
+        _md_table(("claim", "held"), [[c["text"], "held" if c["held"] else "**not held**"]
+                                      for c in report["claims"].values()]),
+        "## Runs",
+        _md_table(("cell", "status", "log"),
+                  [[r["cell"], r["status"], r["log"] or "—"] for r in report["runs"]]),
+    ]
+    if failures is not None:
+        parts += ["## Check", "passed" if not failures else
+                  "\n".join(f"- {f}" for f in failures)]
+    return "\n\n".join(p for p in parts if p) + "\n"
+
+
+def write_outputs(report: dict[str, Any], out: Path, failures: Sequence[str] | None) -> list[Path]:
+    """report.md, report.json and cells.csv in ``out``, each written then renamed."""
+    files = {
+        "report.md": markdown(report, failures),
+        "report.json": json.dumps(report, indent=2, allow_nan=False) + "\n",
+    }
+    written = []
+    for name, text in files.items():
+        written.append(_atomic_write(out / name, text))
+    rows = [[t, *r] for t in ("table1", "table2") for r in table_rows(report, t)]
+    tmp = out / "cells.csv.part"
+    with tmp.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["table", *TABLE_HEADER])
+        w.writerows(rows)
+    os.replace(tmp, out / "cells.csv")
+    written.append(out / "cells.csv")
+    return written
+
+
+def _atomic_write(path: Path, text: str) -> Path:
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,610 @@
+"""Rerun recordings of a run: saved to ``.rrd``, streamed to a viewer, served, or replayed.
+
+`RerunRecorder` is a `Recorder`. It buffers nothing itself: each block of samples is
+sent with ``send_columns`` (one call per series, never ``rr.log`` per sample). `replay`
+feeds an MCAP log written by `McapRecorder` through the same recorder, so a replay
+and a live run give the same entities and blueprint.
+
+Entity paths (a contract; ``{joint}`` is ``joint1``/``joint2``, ``{link}`` a body
+name, ``{site}`` a site name, ``{geom}`` a geom name or ``geom{id}``):
+
+==================================  =========  ===============================================
+path                                when       content
+==================================  =========  ===============================================
+``world``                           static     ``ViewCoordinates`` right-handed, z up
+``world/base/{geom}``               static     geoms of the world body (the base cylinder)
+``world/arm/{link}``                sim_time   ``Transform3D``: world pose of the body frame
+``world/arm/{link}/{geom}``         static     ``Capsules3D``/``Cylinders3D``/``Boxes3D``/
+                                               ``Ellipsoids3D`` in the body frame
+``world/arm/{site}``                sim_time   ``Transform3D``: world pose of the site (``tip``)
+                                    static     ``Points3D`` marker at the site origin
+``plots/angle/{joint}/q``           sim_time   ``Scalars``: measured angle, rad
+``plots/angle/{joint}/q_ref``       sim_time   ``Scalars``: reference angle, rad
+``plots/error/{joint}``             sim_time   ``Scalars``: e = q_ref − q, rad
+``plots/torque/{joint}/commanded``  sim_time   ``Scalars``: τ commanded, N·m
+``plots/torque/{joint}/applied``    sim_time   ``Scalars``: τ applied by the actuator, N·m
+``plots/sliding_surface/{joint}``   sim_time   ``Scalars``: s
+``plots/lyapunov/V``                sim_time   ``Scalars``: V = ½ sᵀs
+``plots/fault/gain/{joint}``        sim_time   ``Scalars``: actuator gain ρ
+``plots/fault/offset/{joint}``      sim_time   ``Scalars``: actuator offset T_off, N·m
+``plots/disturbance/{joint}``       sim_time   ``Scalars``: external torque ω, N·m
+``run/scenario``                    static     ``TextDocument``: resolved scenario YAML
+``run/scenario_file``               static     ``TextDocument``: scenario file as given
+``run/status``                      static     ``TextDocument`` (markdown): ``running`` at start,
+                                               status, samples and run metadata at finish
+``run/metrics``                     static     ``TextDocument`` (markdown): metrics table
+``run/events``                      sim_time   ``TextLog`` at the time a run diverged or was
+                                               interrupted
+==================================  =========  ===============================================
+
+Every scalar entity also carries a static ``SeriesLines`` (legend name, colour). The
+timeline is ``sim_time``, a duration holding the simulation time rounded to the
+nanosecond like the MCAP ``log_time``. Wall-clock time appears only in Rerun's own
+recording properties.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import uuid
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+import rerun_bindings
+from mcap.reader import make_reader
+
+from fsmc_mj.plant import JOINT_NAMES
+from fsmc_mj.recorders import RunInfo
+from fsmc_mj.recorders.mcap_log import _commit, _flatten, load_log, log_summary
+from fsmc_mj.result import RunResult
+from fsmc_mj.sim import CHUNK
+from fsmc_mj.urdf import link_name, site_name
+
+__all__ = [
+    "DEFAULT_GRPC_PORT",
+    "SERIES",
+    "TIMELINE",
+    "RerunRecorder",
+    "Series",
+    "default_blueprint",
+    "recording_id",
+    "replay",
+]
+
+#: The timeline every temporal entity is logged on.
+TIMELINE = "sim_time"
+#: Port `RerunRecorder` serves on (Rerun's own default).
+DEFAULT_GRPC_PORT = 9876
+#: Longest wait for the sinks in `RerunRecorder.finish`, s.
+FLUSH_TIMEOUT_S = 30.0
+#: Attachments of an MCAP log that `replay` reads (see docs/logging.md).
+SCENARIO_ATTACHMENT = "scenario.yaml"
+RESOLVED_ATTACHMENT = "scenario.resolved.yaml"
+MJCF_ATTACHMENT = "two_link.xml"
+
+# uuid5 namespace of recording ids: fixed, so that ids are stable across versions.
+_RECORDING_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "fsmc_mj/rerun-recording")
+
+_BLUE, _ORANGE, _GREEN, _RED, _PURPLE = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+)
+#: Colour of each joint where both joints share a view.
+_JOINT_COLORS = (_BLUE, _GREEN)
+
+
+@dataclass(frozen=True)
+class Series:
+    """One plotted scalar signal.
+
+    Attributes
+    ----------
+    path : str
+        Entity path.
+    source : str
+        `RunResult` array it comes from, or ``"V"`` for ½ sᵀs.
+    column : int or None
+        Joint column of ``source`` (None for ``V``, which is one value per sample).
+    label : str
+        Legend name.
+    color : tuple of int
+        RGB colour.
+    """
+
+    path: str
+    source: str
+    column: int | None
+    label: str
+    color: tuple[int, int, int]
+
+
+def _series() -> tuple[Series, ...]:
+    rows: list[Series] = []
+    for j, joint in enumerate(JOINT_NAMES):
+        color = _JOINT_COLORS[j]
+        rows += [
+            Series(f"plots/angle/{joint}/q", "q", j, f"{joint} q", _BLUE),
+            Series(f"plots/angle/{joint}/q_ref", "q_ref", j, f"{joint} q_ref", _ORANGE),
+            Series(f"plots/error/{joint}", "e", j, f"{joint} e", _RED),
+            Series(f"plots/torque/{joint}/commanded", "tau_cmd", j, f"{joint} τ cmd", _BLUE),
+            Series(
+                f"plots/torque/{joint}/applied", "tau_applied", j, f"{joint} τ applied", _ORANGE
+            ),
+            Series(f"plots/sliding_surface/{joint}", "s", j, f"{joint} s", color),
+            Series(f"plots/fault/gain/{joint}", "fault_gain", j, f"{joint} ρ", color),
+            Series(f"plots/fault/offset/{joint}", "fault_offset", j, f"{joint} T_off", color),
+            Series(f"plots/disturbance/{joint}", "disturbance", j, f"{joint} ω", color),
+        ]
+    rows.append(Series("plots/lyapunov/V", "V", None, "V = ½ sᵀs", _PURPLE))
+    return tuple(rows)
+
+
+#: Every plotted series, in the order `RerunRecorder.write` sends them.
+SERIES: tuple[Series, ...] = _series()
+
+#: Rows of time-series views in the default blueprint: (origin, title) per view.
+_PLOT_ROWS: tuple[tuple[tuple[str, str], ...], ...] = (
+    tuple((f"plots/angle/{j}", f"{j}: angle q vs q_ref (rad)") for j in JOINT_NAMES),
+    tuple((f"plots/error/{j}", f"{j}: tracking error e (rad)") for j in JOINT_NAMES),
+    tuple((f"plots/torque/{j}", f"{j}: torque commanded vs applied (N·m)") for j in JOINT_NAMES),
+    (("plots/sliding_surface", "sliding surface s"), ("plots/lyapunov", "Lyapunov V = ½ sᵀs")),
+    (
+        ("plots/fault/gain", "active faults: gain ρ"),
+        ("plots/fault/offset", "active faults: offset T_off (N·m)"),
+        ("plots/disturbance", "disturbance ω (N·m)"),
+    ),
+)
+
+
+def default_blueprint() -> rrb.Blueprint:
+    """The layout every recording is sent with: the arm in 3D and the run's documents
+    on the left, the time series on the right."""
+    plots = rrb.Vertical(
+        *(
+            rrb.Horizontal(*(rrb.TimeSeriesView(origin=origin, name=name) for origin, name in row))
+            for row in _PLOT_ROWS
+        )
+    )
+    documents = rrb.Tabs(
+        rrb.TextDocumentView(origin="run/status", name="status"),
+        rrb.TextDocumentView(origin="run/metrics", name="metrics"),
+        rrb.TextDocumentView(origin="run/scenario", name="scenario"),
+    )
+    left = rrb.Vertical(rrb.Spatial3DView(origin="world", name="arm"), documents, row_shares=[3, 1])
+    return rrb.Blueprint(
+        rrb.Horizontal(left, plots, column_shares=[2, 3]), rrb.TimePanel(timeline=TIMELINE)
+    )
+
+
+def recording_id(scenario_name: str, seed: int) -> str:
+    """Recording id of a run: a UUID5 of scenario name and seed, so that every
+    recording of one run (live, replayed, replayed again) lands in the same recording."""
+    return str(uuid.uuid5(_RECORDING_NAMESPACE, f"{scenario_name}\0{seed}"))
+
+
+def _sim_time(t: np.ndarray) -> rr.TimeColumn:
+    # Rounded like the MCAP log_time; TimeColumn itself would truncate float seconds.
+    return rr.TimeColumn(TIMELINE, duration=np.rint(t * 1e9).astype("timedelta64[ns]"))
+
+
+def _xyzw(quat_wxyz: np.ndarray) -> np.ndarray:
+    """MuJoCo quaternions are w, x, y, z; Rerun's are x, y, z, w (last axis)."""
+    return quat_wxyz[..., [1, 2, 3, 0]]
+
+
+def _capsule(size: np.ndarray, pos: np.ndarray, quat: np.ndarray, **style: Any) -> Any:
+    radius, half = size[0], size[1]
+    axis = np.empty(3)
+    mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), quat)
+    # Rerun's capsule runs from its translation along +z; MuJoCo's is centred.
+    return rr.Capsules3D(
+        lengths=[2 * half],
+        radii=[radius],
+        translations=[pos - half * axis],
+        quaternions=[_xyzw(quat)],
+        **style,
+    )
+
+
+def _cylinder(size: np.ndarray, pos: np.ndarray, quat: np.ndarray, **style: Any) -> Any:
+    return rr.Cylinders3D(
+        lengths=[2 * size[1]], radii=[size[0]], centers=[pos], quaternions=[_xyzw(quat)], **style
+    )
+
+
+def _sphere(size: np.ndarray, pos: np.ndarray, quat: np.ndarray, **style: Any) -> Any:
+    return rr.Ellipsoids3D(
+        half_sizes=[np.full(3, size[0])], centers=[pos], quaternions=[_xyzw(quat)], **style
+    )
+
+
+def _ellipsoid(size: np.ndarray, pos: np.ndarray, quat: np.ndarray, **style: Any) -> Any:
+    return rr.Ellipsoids3D(half_sizes=[size], centers=[pos], quaternions=[_xyzw(quat)], **style)
+
+
+def _box(size: np.ndarray, pos: np.ndarray, quat: np.ndarray, **style: Any) -> Any:
+    return rr.Boxes3D(half_sizes=[size], centers=[pos], quaternions=[_xyzw(quat)], **style)
+
+
+#: MuJoCo geom type -> Rerun archetype builder. Planes, meshes and height fields are
+#: not drawn (the arm has none).
+_GEOM_BUILDERS: dict[int, Callable[..., Any]] = {
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): _capsule,
+    int(mujoco.mjtGeom.mjGEOM_CYLINDER): _cylinder,
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): _sphere,
+    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): _ellipsoid,
+    int(mujoco.mjtGeom.mjGEOM_BOX): _box,
+}
+
+
+def _part(name: str) -> str:
+    return rr.escape_entity_path_part(name)
+
+
+def _frame_path(model: mujoco.MjModel, body_id: int) -> str:
+    """Entity of a body frame: ``world/base`` for the world body, else ``world/arm/{link}``."""
+    return "world/base" if body_id == 0 else f"world/arm/{_part(link_name(model, body_id))}"
+
+
+def _geometry(model: mujoco.MjModel) -> dict[str, Any]:
+    """Static archetypes of the model: one per drawable geom, in its body's frame, and a
+    point marker per site."""
+    out: dict[str, Any] = {}
+    for g in range(model.ngeom):
+        build = _GEOM_BUILDERS.get(int(model.geom_type[g]))
+        if build is None:
+            continue
+        matid = model.geom_matid[g]
+        rgba = model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[g]
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+        path = f"{_frame_path(model, int(model.geom_bodyid[g]))}/{_part(name)}"
+        out[path] = build(
+            model.geom_size[g],
+            model.geom_pos[g],
+            model.geom_quat[g],
+            colors=[rgba],
+            fill_mode=rr.components.FillMode.Solid,
+        )
+    for s in range(model.nsite):
+        out[f"world/arm/{_part(site_name(model, s))}"] = rr.Points3D(
+            [[0.0, 0.0, 0.0]], radii=[model.site_size[s][0]], colors=[model.site_rgba[s]]
+        )
+    return out
+
+
+class _FramePoses:
+    """World poses of every body but the world, then of every site, from joint angles."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self._model = model
+        # A private MjData: the simulation's own must not be touched by a recorder.
+        self._data = mujoco.MjData(model)
+        self._qpos = [int(model.joint(name).qposadr[0]) for name in JOINT_NAMES]
+        self.paths = [_frame_path(model, b) for b in range(1, model.nbody)]
+        self.paths += [f"world/arm/{_part(site_name(model, s))}" for s in range(model.nsite)]
+
+    def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions, shape (N, frames, 3), and x, y, z, w quaternions, (N, frames, 4)."""
+        model, data = self._model, self._data
+        nb = model.nbody - 1
+        pos = np.empty((len(q), len(self.paths), 3))
+        quat = np.empty((len(q), len(self.paths), 4))
+        for k, qk in enumerate(q):
+            data.qpos[self._qpos] = qk
+            mujoco.mj_kinematics(model, data)
+            pos[k, :nb], pos[k, nb:] = data.xpos[1:], data.site_xpos
+            quat[k, :nb] = data.xquat[1:]
+            for s in range(model.nsite):
+                mujoco.mju_mat2Quat(quat[k, nb + s], data.site_xmat[s])
+        return pos, _xyzw(quat)
+
+
+def _markdown_table(rows: Mapping[str, str], header: tuple[str, str]) -> str:
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")  # a bare | would end the cell
+
+    lines = [f"| {header[0]} | {header[1]} |", "|---|---|"]
+    lines += [f"| {cell(key)} | `{cell(value)}` |" for key, value in rows.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _status_markdown(
+    status: str, rows: Mapping[str, str], metadata: Mapping[str, str]
+) -> rr.TextDocument:
+    """``# status``, then the ``rows`` describing how the run ended and its metadata."""
+    parts = [f"# {status}\n"]
+    if rows:
+        parts.append(_markdown_table(rows, ("field", "value")))
+    if metadata:
+        parts.append("## run\n\n" + _markdown_table(metadata, ("key", "value")))
+    return rr.TextDocument("\n".join(parts), media_type=rr.MediaType.MARKDOWN)
+
+
+class RerunRecorder:
+    """`Recorder` that sends a run to Rerun: an ``.rrd`` file, a viewer, a gRPC server.
+
+    One `rerun.RecordingStream` per run (never the global recording), with application
+    id ``application_id`` and recording id `recording_id` (scenario name, seed). At
+    least one of ``rrd_path``, ``connect``, ``serve`` must be given; any combination
+    works.
+
+    Parameters
+    ----------
+    rrd_path : Path, optional
+        Save to this ``.rrd``. The recording is written to ``rrd_path`` + ``.part``
+        and renamed in `finish` (replacing an existing file); `abort` deletes it.
+    connect : str, optional
+        Stream live to the gRPC server of a viewer (or ``rerun --serve-grpc``),
+        e.g. ``rerun+http://127.0.0.1:9876/proxy``. An unreachable viewer costs a
+        warning in `finish`, never the run.
+    serve : bool, default False
+        Host a gRPC server (all interfaces) that viewers connect to at `serve_uri`.
+        It buffers the whole run and stays up after `finish` until `close` or
+        `serve_until_interrupted`.
+    serve_port : int, default 9876
+        Port of that server.
+    application_id : str, default "fsmc_mj"
+        Rerun application id (the viewer groups recordings and blueprints by it).
+
+    Attributes
+    ----------
+    serve_uri : str or None
+        URL viewers connect to (``rerun URL``), set by `start` when serving.
+    """
+
+    def __init__(
+        self,
+        *,
+        rrd_path: Path | Callable[[], Path] | None = None,
+        connect: str | None = None,
+        serve: bool = False,
+        serve_port: int = DEFAULT_GRPC_PORT,
+        application_id: str = "fsmc_mj",
+    ) -> None:
+        if rrd_path is None and connect is None and not serve:
+            raise ValueError("RerunRecorder needs rrd_path, connect or serve")
+        # A callable is resolved in `start`, e.g. to name the .rrd after the MCAP log
+        # that a recorder started just before names itself.
+        self._rrd_source = rrd_path
+        self.rrd_path = None if rrd_path is None or callable(rrd_path) else Path(rrd_path)
+        self.connect = connect
+        self.serve = serve
+        self.serve_port = serve_port
+        self.application_id = application_id
+        self.serve_uri: str | None = None
+        self._rec: rr.RecordingStream | None = None
+        self._written = 0
+
+    @property
+    def part_path(self) -> Path | None:
+        """Where the ``.rrd`` is written until `finish` renames it to `rrd_path`."""
+        return (
+            None if self.rrd_path is None else self.rrd_path.with_name(self.rrd_path.name + ".part")
+        )
+
+    def start(self, info: RunInfo) -> None:
+        """Open the sinks with the default blueprint and log the static content: view
+        coordinates, the arm's geometry and site markers, series styles, the scenario
+        and a ``running`` status."""
+        if self._rec is not None:
+            raise RuntimeError("RerunRecorder.start called twice")
+        if callable(self._rrd_source):
+            self.rrd_path = Path(self._rrd_source())
+        self._poses = _FramePoses(info.model)
+        geometry = _geometry(info.model)
+        rec = rr.RecordingStream(
+            self.application_id, recording_id=recording_id(info.scenario_name, info.seed)
+        )
+        if not rec.is_enabled():
+            raise RuntimeError("Rerun logging is disabled (environment variable RERUN=off)")
+        self._rec, self._written, self._metadata = rec, 0, dict(info.metadata)
+        try:
+            rec.set_sinks(*self._sinks(), default_blueprint=default_blueprint())
+            rec.send_recording_name(f"{info.scenario_name} (seed {info.seed})")
+            rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            for path, archetype in geometry.items():
+                rec.log(path, archetype, static=True)
+            for series in SERIES:
+                rec.log(
+                    series.path,
+                    rr.SeriesLines(names=series.label, colors=series.color),
+                    static=True,
+                )
+            rec.log("run/scenario", rr.TextDocument(info.resolved_yaml), static=True)
+            if info.scenario_text is not None:
+                rec.log("run/scenario_file", rr.TextDocument(info.scenario_text), static=True)
+            rec.log("run/status", _status_markdown("running", {}, self._metadata), static=True)
+        except BaseException:
+            self.abort()
+            raise
+
+    def _sinks(self) -> list[Any]:
+        sinks: list[Any] = []
+        if self.part_path is not None:
+            self.part_path.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(self.part_path))
+        if self.connect is not None:
+            sinks.append(rr.GrpcSink(self.connect))
+        if self.serve:
+            server = rr.GrpcServerSink(port=self.serve_port)
+            self.serve_uri = server.uri
+            sinks.append(server)
+        return sinks
+
+    def write(self, chunk: RunResult) -> None:
+        """Send every series and frame pose of ``chunk``: one ``send_columns`` each."""
+        rec = self._require_stream()
+        if len(chunk) == 0:
+            return
+        times = [_sim_time(chunk.t)]
+        # A diverging run may overflow to inf: that is the honest value of V.
+        with np.errstate(over="ignore", invalid="ignore"):
+            v = 0.5 * (chunk.s * chunk.s).sum(axis=1)
+        sources = {**chunk.arrays(), "V": v}
+        for series in SERIES:
+            values = sources[series.source]
+            if series.column is not None:
+                values = values[:, series.column]
+            rec.send_columns(series.path, indexes=times, columns=rr.Scalars.columns(scalars=values))
+        pos, quat = self._poses(chunk.q)
+        for i, path in enumerate(self._poses.paths):
+            rec.send_columns(
+                path,
+                indexes=times,
+                columns=rr.Transform3D.columns(translation=pos[:, i], quaternion=quat[:, i]),
+            )
+        self._written += len(chunk)
+
+    def finish(self, result: RunResult) -> None:
+        """Send samples of ``result`` not yet written, the status, metrics and (for a run
+        that did not end ``ok``) an event; flush, rename the ``.part`` to `rrd_path` and
+        close the stream, unless serving."""
+        rec = self._require_stream()
+        if len(result) > self._written:
+            self.write(result.window(self._written, len(result)))
+        self._log_outcome(rec, result)
+        try:
+            rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            # Raised for a viewer that cannot be reached: the file sink has every row.
+            warnings.warn(f"Rerun: {exc}", RuntimeWarning, stacklevel=2)
+        if self.serve:
+            # Writes the footer and closes the file only: the server stays up for viewers.
+            rerun_bindings.finalize_deferred_sinks(recording=rec.to_native())
+        else:
+            self.close()
+        if self.part_path is not None:
+            with open(self.part_path, "rb") as part:
+                _commit(part, self.rrd_path)  # fsync, close, rename, fsync the directory
+
+    def _log_outcome(self, rec: rr.RecordingStream, result: RunResult) -> None:
+        rows = {
+            "status_time": "" if result.status_time is None else repr(result.status_time),
+            "status_reason": result.status_reason,
+            "sample_count": str(len(result)),
+            "duration_s": repr(float(result.t[-1] - result.t[0])) if len(result) else "0.0",
+        }
+        rec.log("run/status", _status_markdown(result.status, rows, self._metadata), static=True)
+        metrics = _markdown_table(_flatten(result.metrics), ("metric", "value"))
+        rec.log(
+            "run/metrics", rr.TextDocument(metrics, media_type=rr.MediaType.MARKDOWN), static=True
+        )
+        if result.status != "ok" and result.status_time is not None:
+            rec.send_columns(
+                "run/events",
+                indexes=[_sim_time(np.array([result.status_time]))],
+                columns=rr.TextLog.columns(
+                    text=[f"{result.status}: {result.status_reason}"], level=["WARN"]
+                ),
+            )
+
+    def abort(self) -> None:
+        """Close the stream and delete the ``.part``: a partial ``.rrd`` is of no use, the
+        MCAP log is the crash-safe record."""
+        if self._rec is None:
+            return
+        try:
+            self.close()
+        finally:
+            if self.part_path is not None:
+                self.part_path.unlink(missing_ok=True)
+
+    def close(self) -> None:
+        """Close every sink (and stop the gRPC server). Idempotent."""
+        if self._rec is not None:
+            rec, self._rec = self._rec, None
+            rec.disconnect()
+
+    def serve_until_interrupted(self) -> None:
+        """Keep the gRPC server up for viewers until Ctrl-C, then `close`."""
+        if self._rec is None or not self.serve:
+            raise RuntimeError("RerunRecorder is not serving")
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.close()
+
+    def _require_stream(self) -> rr.RecordingStream:
+        if self._rec is None:
+            raise RuntimeError("RerunRecorder is not started (or already finished)")
+        return self._rec
+
+
+def _attachments(log_path: Path) -> dict[str, str]:
+    with open(log_path, "rb") as f:
+        return {a.name: a.data.decode() for a in make_reader(f).iter_attachments()}
+
+
+def replay(
+    log_path: Path,
+    *,
+    rrd_path: Path | None = None,
+    connect: str | None = None,
+    serve: bool = False,
+) -> None:
+    """Send an MCAP log written by `McapRecorder` to Rerun, as the live run did.
+
+    The run comes from `load_log`, scenario and MJCF from the log's attachments (the
+    MJCF is compiled for the geometry), name and seed from its run record, so the
+    recording has the live run's entities, blueprint and recording id. Samples are
+    written in blocks of `fsmc_mj.sim.CHUNK`.
+
+    Parameters
+    ----------
+    log_path : Path
+        A finished ``.mcap`` log (`recover` a ``.part`` first).
+    rrd_path, connect, serve
+        As for `RerunRecorder`. With ``serve`` the call blocks, serving on port
+        `DEFAULT_GRPC_PORT`, until Ctrl-C.
+
+    Raises
+    ------
+    ValueError
+        If ``log_path`` is not a finished log or has no MJCF attachment.
+    """
+    log_path = Path(log_path)
+    run = log_summary(log_path)["run"]
+    texts = _attachments(log_path)
+    if MJCF_ATTACHMENT not in texts:
+        raise ValueError(f"{log_path}: no {MJCF_ATTACHMENT} attachment to draw the arm from")
+    result = load_log(log_path)
+    info = RunInfo(
+        scenario_name=run.get("scenario_name", result.scenario_name),
+        scenario_text=texts.get(SCENARIO_ATTACHMENT),
+        resolved_yaml=texts.get(RESOLVED_ATTACHMENT, ""),
+        mjcf_xml=texts[MJCF_ATTACHMENT],
+        model=mujoco.MjModel.from_xml_string(texts[MJCF_ATTACHMENT]),
+        seed=int(run["seed"]),
+        # The status keys describe the end of the run, which finish logs from the result.
+        metadata={k: v for k, v in run.items() if not k.startswith("status")},
+    )
+    recorder = RerunRecorder(rrd_path=rrd_path, connect=connect, serve=serve)
+    recorder.start(info)
+    try:
+        for start in range(0, len(result), CHUNK):
+            recorder.write(result.window(start, start + CHUNK))
+    except BaseException:
+        recorder.abort()
+        raise
+    recorder.finish(result)
+    if serve:
+        print(
+            f"Serving {log_path.name} at {recorder.serve_uri} (open it with "
+            f"`rerun {recorder.serve_uri}`); Ctrl-C to stop.",
+            file=sys.stderr,
+        )
+        recorder.serve_until_interrupted()

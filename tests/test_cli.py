@@ -1,0 +1,105 @@
+"""The command line end to end, in-process: exit codes, outputs, one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from fsmc_mj.cli import main
+from fsmc_mj.recorders.mcap_log import load_log
+from tests.conftest import SCENARIOS
+
+CDF = str(SCENARIOS / "paper" / "cdf_50.yaml")
+SHORT = ["--set", "duration=0.5", "--set", "metrics.steady_state_from=0.2"]
+
+
+def _cli(capsys, *argv: str) -> tuple[int, str, str]:
+    with pytest.raises(SystemExit) as info:
+        main(list(argv))
+    out, err = capsys.readouterr()
+    return info.value.code, out, err
+
+
+def test_run_writes_a_log_and_prints_json(tmp_path, capsys):
+    code, out, err = _cli(capsys, "run", CDF, "--out", str(tmp_path), "--json", *SHORT)
+    assert code == 0, err
+    rows = json.loads(out)
+    assert rows[0]["scenario"] == "cdf_50" and rows[0]["status"] == "ok"
+    log = load_log(rows[0]["log"])
+    assert len(log) == 500 and log.status == "ok"
+    assert [p.suffix for p in tmp_path.iterdir()] == [".mcap"]
+
+    code, out, _ = _cli(capsys, "info", rows[0]["log"], "--json")
+    summary = json.loads(out)
+    assert code == 0 and summary["scenario"] == "cdf_50" and summary["sample_count"] == 500
+
+
+def test_diverged_run_exits_1_with_a_closed_log(tmp_path, capsys):
+    code, out, _ = _cli(capsys, "run", CDF, "--out", str(tmp_path), "--json", *SHORT,
+                        "--set", "controller.kind=pd",
+                        "--set", "faults=[{joint: joint1, kind: gain, value: 100.0}]")
+    assert code == 1
+    row = json.loads(out)[0]
+    assert row["status"] == "diverged" and load_log(row["log"]).status == "diverged"
+
+
+def test_rerun_save_beside_the_log_and_replay(tmp_path, capsys):
+    code, out, err = _cli(capsys, "run", CDF, "--out", str(tmp_path), "--json", *SHORT,
+                          "--rerun", "save")
+    assert code == 0, err
+    log = json.loads(out)[0]["log"]
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".mcap", ".rrd"]
+    assert (tmp_path / (log.rsplit("/", 1)[1].removesuffix(".mcap") + ".rrd")).is_file()
+    code, _, err = _cli(capsys, "replay", log, "--save", str(tmp_path / "again.rrd"))
+    assert code == 0, err
+    assert (tmp_path / "again.rrd").stat().st_size > 1000
+
+
+def test_spawn_without_display_says_so_and_runs_headless(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    code, _, err = _cli(capsys, "run", CDF, "--out", str(tmp_path), *SHORT, "--rerun", "spawn")
+    assert code == 0
+    assert err.strip().splitlines() == [
+        "fsmc-mj: no display: not spawning a Rerun viewer, running headless"]
+
+
+def test_recover_a_truncated_part(tmp_path, capsys):
+    code, out, _ = _cli(capsys, "run", CDF, "--out", str(tmp_path), "--json", *SHORT)
+    log = tmp_path / json.loads(out)[0]["log"].rsplit("/", 1)[1]
+    part = tmp_path / "cut.mcap.part"
+    data = log.read_bytes()
+    part.write_bytes(data[: int(len(data) * 0.8)])
+    code, _, err = _cli(capsys, "recover", str(part))
+    assert code == 0, err
+    recovered = load_log(tmp_path / "cut.mcap")
+    assert recovered.status == "interrupted" and 0 < len(recovered) <= 500
+
+
+def test_model_check_passes(capsys):
+    code, out, _ = _cli(capsys, "model-check", "--states", "200")
+    assert code == 0 and "PASS" in out
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["bench", "nonsense"], "unknown benchmark 'nonsense'"),
+    (["paper", "--profile", "nonsense"], "unknown profile 'nonsense'"),
+    (["paper", "--study", "nonsense"], "unknown study 'nonsense'"),
+    (["info", "missing.mcap"], "missing.mcap: no such log file"),
+    (["run", CDF, "--out", "/nonexistent/dir"], "/nonexistent/dir: output directory does not"),
+    (["run", CDF, "--rerun", "sideways"], "Invalid value for '--rerun'"),
+    (["run", CDF, "--set", "nokey"], "expected KEY=VALUE"),
+])
+def test_bad_input_is_one_line_and_exit_2(capsys, argv, message):
+    code, _, err = _cli(capsys, *argv)
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and message in err, err
+
+
+def test_recover_refuses_a_non_mcap(tmp_path, capsys):
+    junk = tmp_path / "junk.mcap.part"
+    junk.write_bytes(b"not an mcap file at all")
+    code, _, err = _cli(capsys, "recover", str(junk))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "junk.mcap").exists()

@@ -1,0 +1,159 @@
+"""The reproduction's bookkeeping: cells, overrides, report shape, claims and the check."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fsmc_mj import calibrate, paper
+from fsmc_mj.plant import JOINT_NAMES as JOINTS
+from fsmc_mj.result import JOINT_ARRAYS, RunResult
+
+
+def _fake_run(cell: paper.Cell, value: float, value2: float | None = None,
+              status: str = "ok") -> paper.CellRun:
+    """A run whose every metric is ``value`` (joint 1) and ``value2`` (joint 2)."""
+    arrays = {name: np.zeros((3, 2)) for name in JOINT_ARRAYS}
+    result = RunResult(t=np.arange(3.0), status=status, **arrays)
+    result.metrics = {
+        joint: {"max_steady_error": v, "band_entry_time": v, "tv_per_s": v,
+                "hf_power_share": 0.0, "peak_torque": 1.0}
+        for joint, v in (("joint1", value), ("joint2", value if value2 is None else value2))
+    }
+    return paper.CellRun(cell, result, None)
+
+
+def _runs_matching_paper(expected: paper.Expected, scale: float = 1.0) -> list[paper.CellRun]:
+    runs = []
+    for cell in paper.all_cells():
+        values = [expected.paper(cell.table, cell.column, cell.label, j) for j in JOINTS]
+        if cell.table == "hardware":
+            values = [1.0 if cell.controller == "fsmc" else 2.0] * 2
+        elif values[0] is None:
+            values = [0.05, 0.05]
+        runs.append(_fake_run(cell, scale * values[0], scale * values[1]))
+    return runs
+
+
+@pytest.fixture(scope="module")
+def expected() -> paper.Expected:
+    return paper.load_expected()
+
+
+def test_expected_holds_the_papers_tables(expected):
+    assert expected.paper("table1", "CGF60", "SMC", "joint1") == 0.073
+    assert expected.paper("table1", "CGF20", "FSMC", "joint2") == 0.001
+    assert expected.paper("table2", "CDF200", "FSMC", "joint1") == 0.03
+    assert expected.paper("table2", "CDF50", "PD", "joint1") is None
+    assert len(paper.all_cells()) == 27
+
+
+def test_cell_overrides_apply_profile_groups():
+    profile = paper.Profile(name="x", overrides={
+        "all": {"timestep": 0.0005}, "step": {"reference.final": [0.5, 0.5]},
+        "smc": {"controller.k": 30.0}})
+    smc_step = paper.cell_overrides(paper.Cell("table2", "CDF50", "smc"), profile)
+    assert smc_step == ["controller.kind=smc", "timestep=0.0005", "reference.final=[0.5, 0.5]",
+                        "controller.k=30.0"]
+    fsmc_sin = paper.cell_overrides(paper.Cell("table1", "CGF60", "fsmc"), profile)
+    assert fsmc_sin == ["controller.kind=fsmc", "timestep=0.0005"]
+
+
+def test_report_shape_ratios_and_claims(expected):
+    report = paper.build_report(paper.Profile(name="t"), _runs_matching_paper(expected), expected)
+    cell = report["table1"]["CGF60"]["SMC"]["joint1"]
+    assert cell == {"paper": 0.073, "ours": 0.073, "ratio": 1.0}
+    assert report["table1"]["CGF60"]["PD"]["joint2"]["ratio"] is None
+    assert set(report["table2"]) == {"CDF50", "CDF100", "CDF200", "CDF300"}
+    assert set(report["hardware"]["GAIN80"]["FSMC"]["joint1"]) == set(paper.HARDWARE_METRICS)
+    json.dumps(report, allow_nan=False)  # strict JSON
+    claims = report["claims"]
+    # The paper's own numbers hold its claims, except "error falls with CGF" ties nothing
+    # and the Table 2 times are flat: all of these hold on the paper's values.
+    assert claims["table1_fsmc_error_below_smc"]["held"]
+    assert claims["table1_joint1_about_10x"]["held"]
+    assert claims["table2_fsmc_faster"]["held"]
+    assert claims["table2_about_3x_faster"]["held"]
+    assert claims["table2_time_independent_of_cdf"]["held"]
+    assert claims["fsmc_smoother_control"]["held"]
+    assert paper.check(report, expected) == []
+
+
+def test_check_fails_outside_tolerance_and_on_broken_claims(expected):
+    runs = _runs_matching_paper(expected, scale=1.6)
+    report = paper.build_report(paper.Profile(name="t"), runs, expected)
+    failures = paper.check(report, expected)
+    assert len(failures) == 2 * 7 * 2  # every SMC/FSMC cell of Tables 1 and 2, both joints
+    # An FSMC slower than the SMC breaks a required claim.
+    swapped = [
+        _fake_run(r.cell, 1.0 if r.cell.controller == "fsmc" else 0.5)
+        if r.cell.table == "table2" else r for r in _runs_matching_paper(expected)
+    ]
+    report = paper.build_report(paper.Profile(name="t"), swapped, expected)
+    assert any("claim not held" in f for f in paper.check(report, expected))
+
+
+def test_check_uses_declared_exceptions(expected):
+    looser = expected.model_copy(update={"exceptions": [paper.LooserCell(
+        cell="table1.CGF60.SMC.joint1", tolerance=3.0, reason="declared for the test")]})
+    runs = _runs_matching_paper(expected)
+    runs = [_fake_run(r.cell, 0.073 * 2, 0.074) if r.cell.key == "table1.CGF60.SMC" else r
+            for r in runs]
+    report = paper.build_report(paper.Profile(name="t"), runs, expected)
+    assert len(paper.check(report, expected)) == 1
+    assert paper.check(report, looser) == []
+
+
+def test_diverged_run_has_no_value_and_fails_check(expected):
+    runs = [_fake_run(r.cell, 0.073, 0.074, status="diverged")
+            if r.cell.key == "table1.CGF60.SMC"
+            else r for r in _runs_matching_paper(expected)]
+    report = paper.build_report(paper.Profile(name="t"), runs, expected)
+    assert report["table1"]["CGF60"]["SMC"]["joint1"]["ours"] is None
+    assert any("run diverged" in f for f in paper.check(report, expected))
+
+
+def test_runs_do_not_depend_on_worker_count(tmp_path):
+    short = paper.Profile(name="short", overrides={"all": {
+        "duration": 0.3, "metrics.steady_state_from": 0.1}})
+    cells = [paper.Cell("table1", "CGF60", "fsmc"), paper.Cell("table2", "CDF50", "smc"),
+             paper.Cell("hardware", "GAIN80", "pd")]
+    one = paper.run_cells(cells, short, workers=1)
+    two = paper.run_cells(cells, short, workers=2)
+    assert [r.cell for r in one] == cells == [r.cell for r in two]
+    for a, b in zip(one, two, strict=True):
+        assert a.result.equal_arrays(b.result)
+        # NaN metrics (no step) compare equal only as text.
+        assert json.dumps(a.result.metrics, sort_keys=True) == json.dumps(
+            b.result.metrics, sort_keys=True)
+
+
+def test_calibration_objective_and_profile_round_trip(tmp_path, expected):
+    runs = [_fake_run(c, *(expected.paper(c.table, c.column, c.label, j) for j in JOINTS))
+            for c in calibrate.cells({"table1": ("CGF60",), "table2": ("CDF50",)})]
+    assert calibrate.objective(runs, expected) == 0.0
+    off = [_fake_run(paper.Cell("table2", "CDF50", "fsmc"), 0.04 * math.e)]
+    assert calibrate.objective(off, expected) == pytest.approx(1.0)
+    never = [_fake_run(paper.Cell("table2", "CDF50", "fsmc"), math.inf)]
+    assert calibrate.objective(never, expected) == calibrate.PENALTY
+
+    values = {p.key: p.low for p in calibrate.SEARCH_SPACE}
+    profile = calibrate.profile_from(values, {"fit_objective": 0.5})
+    assert profile.overrides["step"]["reference.final"] == [0.1, 0.1]
+    calibrate.write_profile(profile, tmp_path / "calibrated.yaml")
+    assert paper.load_profile("calibrated", tmp_path) == profile
+
+
+def test_bad_profile_names_and_files(tmp_path):
+    from fsmc_mj import UserError
+
+    with pytest.raises(UserError, match="unknown profile"):
+        paper.load_profile("nonsense")
+    with pytest.raises(UserError, match="run `fsmc-mj calibrate` first"):
+        paper.load_profile("calibrated", tmp_path)
+    (tmp_path / "calibrated.yaml").write_text("name: calibrated\nbogus: 1\n")
+    with pytest.raises(UserError, match="bogus"):
+        paper.load_profile("calibrated", tmp_path)

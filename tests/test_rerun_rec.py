@@ -1,0 +1,348 @@
+"""Rerun recorder: the .rrd appears atomically, the entity-path contract and blueprint,
+replay of an MCAP log, live streaming to and serving for a gRPC viewer."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import time
+import warnings
+from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import rerun.chunk as rc
+import rerun_cli
+
+from fsmc_mj.recorders import RunInfo
+from fsmc_mj.recorders.mcap_log import McapRecorder
+from fsmc_mj.recorders.rerun_rec import SERIES, RerunRecorder, recording_id, replay
+from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from tests.conftest import make_run_info
+
+# The binary itself: the `rerun` wrapper script runs it as a child that outlives a kill.
+RERUN_BIN = Path(rerun_cli.__file__).with_name("rerun")
+QUIET_ENV = {**os.environ, "RUST_LOG": "error"}
+N = 3000
+BLOCK = 700
+
+#: Entities the contract promises for the two-link model.
+STATIC_PATHS = {
+    "/world",
+    "/world/base/base",
+    "/world/arm/link1/link1_geom",
+    "/world/arm/link2/link2_geom",
+    "/world/arm/tip",
+    "/run/scenario",
+    "/run/scenario_file",
+    "/run/status",
+    "/run/metrics",
+} | {f"/{s.path}" for s in SERIES}
+FRAME_PATHS = {"/world/arm/link1", "/world/arm/link2", "/world/arm/tip"}
+TEMPORAL_PATHS = FRAME_PATHS | {f"/{s.path}" for s in SERIES}
+#: Origins of the time-series views of the default blueprint.
+PLOT_ORIGINS = {
+    *(f"plots/{group}/{j}" for group in ("angle", "error", "torque") for j in ("joint1", "joint2")),
+    "plots/sliding_surface",
+    "plots/lyapunov",
+    "plots/fault/gain",
+    "plots/fault/offset",
+    "plots/disturbance",
+}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _quiet_rerun() -> None:
+    subprocess.run(
+        [RERUN_BIN, "analytics", "disable"], env=QUIET_ENV, capture_output=True, timeout=20
+    )
+
+
+@pytest.fixture(scope="module")
+def info() -> RunInfo:
+    return make_run_info()
+
+
+@pytest.fixture(scope="module")
+def result() -> RunResult:
+    rng = np.random.default_rng(7)
+    # t = k·1 ms: k·1e-3·1e9 is not an integer in floating point, so this checks rounding.
+    t = np.arange(N) * 1e-3
+    return RunResult(
+        t=t,
+        **{name: rng.standard_normal((N, 2)) for name in JOINT_ARRAYS},
+        status="diverged",
+        status_time=float(t[-1]),
+        status_reason="joint speed above 100 rad/s",
+        metrics={"joint1": {"rmse": 0.125, "settling_time": math.inf}, "run": {"share": 0.5}},
+        scenario_name="unit test",
+    )
+
+
+def feed(rec: RerunRecorder | McapRecorder, info: RunInfo, result: RunResult) -> None:
+    """Start, write in blocks of `BLOCK` and finish, as `simulate` does."""
+    rec.start(info)
+    for start in range(0, len(result), BLOCK):
+        rec.write(result.window(start, start + BLOCK))
+    rec.finish(result)
+
+
+class Rrd:
+    """What a recording holds: temporal rows and static components per entity."""
+
+    def __init__(self, path: Path) -> None:
+        with warnings.catch_warnings():
+            # A file still being written by `rerun --save` has no footer yet.
+            warnings.simplefilter("ignore")
+            reader = rc.RrdReader(path)
+            self.recordings = reader.recordings()
+            self.chunks = list(reader.stream()) if self.recordings else []
+            blueprints = reader.blueprints()
+            self.blueprint = list(reader.stream(store=blueprints[0])) if blueprints else []
+        self.rows: Counter[str] = Counter()
+        self.static: dict[str, set[str]] = {}
+        for chunk in self.chunks:
+            if chunk.is_static:
+                names = chunk.to_record_batch().schema.names
+                self.static.setdefault(chunk.entity_path, set()).update(names)
+            else:
+                self.rows[chunk.entity_path] += chunk.num_rows
+
+    def column(self, path: str, component: str) -> tuple[np.ndarray, np.ndarray]:
+        """Nanosecond ``sim_time`` and the (single-instance) values of one component, in
+        time order."""
+        times, values = [], []
+        for chunk in self.chunks:
+            if chunk.entity_path == path and not chunk.is_static:
+                batch = chunk.to_record_batch()
+                times.append(batch.column("sim_time").cast("int64").to_numpy())
+                values.extend(batch.column(component).to_pylist())
+        t = np.concatenate(times)
+        order = np.argsort(t, kind="stable")
+        return t[order], np.array(values, dtype=float)[order, 0]
+
+    def text(self, path: str) -> str:
+        for chunk in self.chunks:
+            if chunk.entity_path == path:
+                return chunk.to_record_batch().column("TextDocument:text").to_pylist()[-1][0]
+        raise KeyError(path)
+
+    def views(self) -> set[tuple[str, str]]:
+        """(view class, origin) of every view of the blueprint."""
+        out = set()
+        for chunk in self.blueprint:
+            batch = chunk.to_record_batch()
+            if "ViewBlueprint:class_identifier" in batch.schema.names:
+                (kind,) = batch.column("ViewBlueprint:class_identifier").to_pylist()[-1]
+                (origin,) = batch.column("ViewBlueprint:space_origin").to_pylist()[-1]
+                out.add((kind, origin.lstrip("/")))
+        return out
+
+
+@pytest.fixture(scope="module")
+def recorded(
+    tmp_path_factory: pytest.TempPathFactory, info: RunInfo, result: RunResult
+) -> tuple[Path, list[tuple[bool, bool]]]:
+    """The synthetic run saved to an .rrd, and (final exists, part exists) after start,
+    after the writes and after finish."""
+    path = tmp_path_factory.mktemp("rrd") / "run.rrd"
+    rec = RerunRecorder(rrd_path=path)
+    part = path.with_name("run.rrd.part")
+    seen = []
+    rec.start(info)
+    seen.append((path.exists(), part.exists()))
+    for start in range(0, N, BLOCK):
+        rec.write(result.window(start, start + BLOCK))
+    seen.append((path.exists(), part.exists()))
+    rec.finish(result)
+    seen.append((path.exists(), part.exists()))
+    return path, seen
+
+
+def assert_verifies(path: Path) -> None:
+    """`rerun rrd verify`: a complete file, footer included."""
+    verify = subprocess.run(
+        [RERUN_BIN, "rrd", "verify", str(path)], env=QUIET_ENV, capture_output=True, timeout=30
+    )
+    assert verify.returncode == 0, verify.stderr.decode()
+
+
+def test_rrd_appears_only_on_finish_and_verifies(recorded: tuple[Path, list]) -> None:
+    path, seen = recorded
+    assert seen == [(False, True), (False, True), (True, False)]
+    assert_verifies(path)
+
+
+def test_rrd_holds_the_entity_contract(
+    recorded: tuple[Path, list], info: RunInfo, result: RunResult
+) -> None:
+    rrd = Rrd(recorded[0])
+    (store,) = rrd.recordings
+    assert store.application_id == "fsmc_mj"
+    assert store.recording_id == recording_id("unit test", 42)
+    assert STATIC_PATHS.issubset(rrd.static)
+    assert "Capsules3D:lengths" in rrd.static["/world/arm/link1/link1_geom"]
+    assert "Points3D:positions" in rrd.static["/world/arm/tip"]
+    assert {p: rrd.rows[p] for p in TEMPORAL_PATHS} == dict.fromkeys(TEMPORAL_PATHS, N)
+    assert rrd.rows["/run/events"] == 1
+
+    t_ns, e1 = rrd.column("/plots/error/joint1", "Scalars:scalars")
+    np.testing.assert_array_equal(t_ns, np.arange(N) * 1_000_000)
+    np.testing.assert_array_equal(e1, result.e[:, 0])
+    _, v = rrd.column("/plots/lyapunov/V", "Scalars:scalars")
+    np.testing.assert_allclose(v, 0.5 * (result.s**2).sum(axis=1), rtol=1e-15)
+    _, tau = rrd.column("/plots/torque/joint2/applied", "Scalars:scalars")
+    np.testing.assert_array_equal(tau, result.tau_applied[:, 1])
+
+    # Frame poses: world poses from MuJoCo, quaternions reordered to x, y, z, w.
+    _, tip = rrd.column("/world/arm/tip", "Transform3D:translation")
+    _, quat = rrd.column("/world/arm/link2", "Transform3D:quaternion")
+    data = mujoco.MjData(info.model)
+    for k in (0, 1234, N - 1):
+        data.qpos[:] = result.q[k]
+        mujoco.mj_kinematics(info.model, data)
+        np.testing.assert_allclose(tip[k], data.site_xpos[0], atol=1e-6)
+        np.testing.assert_allclose(quat[k], data.xquat[2][[1, 2, 3, 0]], atol=1e-6)
+
+    assert rrd.text("/run/scenario") == info.resolved_yaml
+    assert "diverged" in rrd.text("/run/status")
+    assert "joint1.rmse" in rrd.text("/run/metrics")
+
+
+def test_blueprint_has_the_arm_and_every_plot(recorded: tuple[Path, list]) -> None:
+    views = Rrd(recorded[0]).views()
+    assert ("3D", "world") in views
+    assert {("TimeSeries", origin) for origin in PLOT_ORIGINS}.issubset(views)
+    assert ("TextDocument", "run/status") in views
+
+
+def test_abort_leaves_no_file(tmp_path: Path, info: RunInfo, result: RunResult) -> None:
+    path = tmp_path / "aborted.rrd"
+    rec = RerunRecorder(rrd_path=path)
+    rec.start(info)
+    rec.write(result.window(0, BLOCK))
+    rec.abort()
+    rec.abort()  # idempotent
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(RuntimeError):
+        rec.write(result.window(0, BLOCK))
+
+
+def test_needs_a_sink() -> None:
+    with pytest.raises(ValueError, match="rrd_path, connect or serve"):
+        RerunRecorder()
+
+
+def test_replay_of_mcap_log_matches_live_recording(
+    tmp_path: Path, recorded: tuple[Path, list], info: RunInfo, result: RunResult
+) -> None:
+    mcap = McapRecorder(tmp_path)
+    feed(mcap, info, result)
+    assert mcap.path is not None
+    out = tmp_path / "replay.rrd"
+    replay(mcap.path, rrd_path=out)
+    live, replayed = Rrd(recorded[0]), Rrd(out)
+    assert replayed.recordings[0].recording_id == live.recordings[0].recording_id
+    assert set(replayed.static) == set(live.static)
+    assert replayed.rows == live.rows
+    assert replayed.views() == live.views()
+    for path in ("/plots/angle/joint1/q", "/world/arm/link1"):
+        component = "Transform3D:quaternion" if path.startswith("/world") else "Scalars:scalars"
+        for a, b in zip(
+            replayed.column(path, component), live.column(path, component), strict=True
+        ):
+            np.testing.assert_array_equal(a, b)
+    assert replayed.text("/run/scenario_file") == info.scenario_text
+    assert "diverged" in replayed.text("/run/status")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(predicate, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def port_open(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+@contextmanager
+def rerun_process(*args: str) -> Iterator[subprocess.Popen]:
+    """The rerun binary in its own process group, killed with the group on exit."""
+    proc = subprocess.Popen(
+        [RERUN_BIN, *args],
+        env=QUIET_ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        yield proc
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+
+
+def rows_arrived(path: Path, n: int) -> bool:
+    try:
+        return Rrd(path).rows["/plots/error/joint1"] >= n
+    except Exception:  # not written yet, or cut mid-record
+        return False
+
+
+def test_live_stream_reaches_a_grpc_server(
+    tmp_path: Path, info: RunInfo, result: RunResult
+) -> None:
+    port, got = free_port(), tmp_path / "received.rrd"
+    short = result.window(0, 500)
+    # `rerun --save` hosts a headless gRPC server and writes what it receives.
+    with rerun_process("--port", str(port), "--save", str(got)):
+        assert wait_for(lambda: port_open(port)), "rerun gRPC server did not start"
+        feed(RerunRecorder(connect=f"rerun+http://127.0.0.1:{port}/proxy"), info, short)
+        assert wait_for(lambda: rows_arrived(got, 500)), "streamed rows did not arrive"
+    assert Rrd(got).recordings[0].recording_id == recording_id("unit test", 42)
+
+
+def test_serve_keeps_the_run_for_a_late_viewer(
+    tmp_path: Path, info: RunInfo, result: RunResult
+) -> None:
+    port, got = free_port(), tmp_path / "pulled.rrd"
+    rec = RerunRecorder(serve=True, serve_port=port)
+    try:
+        feed(rec, info, result.window(0, 500))
+        assert rec.serve_uri is not None and str(port) in rec.serve_uri
+        # A viewer that connects after the run still gets all of it.
+        with rerun_process(rec.serve_uri, "--save", str(got), "--port", str(free_port())):
+            assert wait_for(lambda: rows_arrived(got, 500)), "served rows did not arrive"
+    finally:
+        rec.close()
+    assert wait_for(lambda: not port_open(port)), "gRPC server still up after close"
+
+
+def test_unreachable_viewer_costs_a_warning_not_the_file(
+    tmp_path: Path, info: RunInfo, result: RunResult
+) -> None:
+    path = tmp_path / "run.rrd"
+    rec = RerunRecorder(rrd_path=path, connect=f"rerun+http://127.0.0.1:{free_port()}/proxy")
+    # Rerun waits ~5 s for the connection at start and ~6 s at finish.
+    with pytest.warns(RuntimeWarning, match="Rerun"):
+        feed(rec, info, result.window(0, 500))
+    assert_verifies(path)
+    assert Rrd(path).rows["/plots/error/joint1"] == 500
