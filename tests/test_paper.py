@@ -139,6 +139,12 @@ def test_calibration_objective_and_profile_round_trip(tmp_path, expected):
     assert calibrate.objective(off, expected) == pytest.approx(1.0)
     never = [_fake_run(paper.Cell("table2", "CDF50", "fsmc"), math.inf)]
     assert calibrate.objective(never, expected) == calibrate.PENALTY
+    # An FSMC slower than the SMC is penalised once per joint, on top of the misfit.
+    slow = [_fake_run(paper.Cell("table2", "CDF50", "smc"), 0.11, 0.12),
+            _fake_run(paper.Cell("table2", "CDF50", "fsmc"), 0.2, 0.2)]
+    misfit = 2 * math.log(0.2 / 0.04) ** 2
+    assert calibrate.objective(slow, expected) == pytest.approx(
+        (misfit + 2 * calibrate.PENALTY) / 6)
 
     values = {p.key: p.low for p in calibrate.SEARCH_SPACE}
     profile = calibrate.profile_from(values, {"fit_objective": 0.5})

@@ -7,9 +7,10 @@ seed, trials run one after another (each trial's cells in parallel), so a rerun
 with the same arguments finds the same values.
 
 Objective: the mean over cells and joints of ln(ours / paper)², where a run that
-never enters the band, diverges or has no value counts as ln(100)². Only the
-`FIT_COLUMNS` enter the fit; the other columns are held out and reported, to
-show whether the fit generalises across fault sizes.
+never enters the band, diverges or has no value counts as ln(100)², plus the same
+penalty wherever the FSMC is not better than the SMC (the two claims ``paper
+--check`` requires). Only the `FIT_COLUMNS` enter the fit; the other columns are
+held out and reported, to show whether the fit generalises across fault sizes.
 """
 
 from __future__ import annotations
@@ -85,16 +86,28 @@ def profile_from(values: dict[str, float], fit: dict[str, Any] | None = None) ->
     )
 
 
+def _ours(run: paper.CellRun, metric: str, joint: str) -> float:
+    return run.result.metrics[joint][metric] if run.result.status == "ok" else math.nan
+
+
 def objective(runs: Sequence[paper.CellRun], expected: paper.Expected) -> float:
-    """Mean of ln(ours/paper)² over the runs' cells and joints."""
+    """Mean of ln(ours/paper)² over the runs' cells and joints, plus `PENALTY` for each
+    cell and joint where the FSMC is not better than the SMC (the claims `paper
+    --check` requires: smaller steady-state error, earlier band entry)."""
     terms = []
+    by_cell = {(r.cell.table, r.cell.column, r.cell.controller): r for r in runs}
     for run in runs:
         metric = expected.metric[run.cell.table]
         for joint in JOINT_NAMES:
             target = expected.paper(run.cell.table, run.cell.column, run.cell.label, joint)
-            ours = run.result.metrics[joint][metric] if run.result.status == "ok" else math.nan
+            ours = _ours(run, metric, joint)
             ok = target and math.isfinite(ours) and ours > 0
             terms.append(math.log(ours / target) ** 2 if ok else PENALTY)
+            smc = by_cell.get((run.cell.table, run.cell.column, "smc"))
+            if run.cell.controller == "fsmc" and smc is not None:
+                # NaN compares False: a missing value counts as a broken claim.
+                if not ours < _ours(smc, metric, joint):
+                    terms.append(PENALTY)
     return sum(terms) / len(terms)
 
 
@@ -125,7 +138,8 @@ def calibrate(trials: int = 60, seed: int = 0, workers: int | None = None,
         "command": f"fsmc-mj calibrate --trials {trials} --seed {seed}",
         "optimiser": f"optuna {optuna.__version__} TPESampler(seed={seed})",
         "objective": "mean over cells and joints of ln(ours/paper)^2; a missing or "
-                     "non-finite value counts as ln(100)^2",
+                     "non-finite value counts as ln(100)^2, and so does each cell and "
+                     "joint where FSMC is not better than SMC",
         "metric": dict(expected.metric),
         "fitted_cells": [c.key for c in fit_cells],
         "held_out_cells": [c.key for c in held_cells],
