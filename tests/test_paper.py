@@ -40,7 +40,18 @@ def _runs_matching_paper(expected: paper.Expected, scale: float = 1.0) -> list[p
 
 @pytest.fixture(scope="module")
 def expected() -> paper.Expected:
-    return paper.load_expected()
+    """The paper's values with the uniform tolerance only (no declared exceptions)."""
+    return paper.load_expected().model_copy(update={"exceptions": []})
+
+
+def test_declared_exceptions_have_reasons_and_stay_above_the_default():
+    loaded = paper.load_expected()
+    cells = [x.cell for x in loaded.exceptions]
+    assert len(cells) == len(set(cells))
+    for x in loaded.exceptions:
+        table, column, label, joint = x.cell.split(".")
+        assert loaded.paper(table, column, label, joint) is not None
+        assert x.tolerance > loaded.tolerance and len(x.reason) > 40
 
 
 def test_expected_holds_the_papers_tables(expected):

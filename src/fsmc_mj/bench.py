@@ -72,7 +72,8 @@ def paper_suite(quick: bool = False) -> dict[str, Any]:
     per_law = {}
     for law in paper.CONTROLLERS:
         scenario = load_scenario(paper.paper_dir() / "cgf_60.yaml",
-                                 [f"controller.kind={law}", "duration=2.0"])
+                                 [f"controller.kind={law}", "duration=2.0",
+                                  "metrics.steady_state_from=1.0"])
         per_law[law] = 1e6 * _best_of(lambda s=scenario: simulate(s)) / scenario.n_samples
     out: dict[str, Any] = {"us_per_control_period": per_law, "workers": os.cpu_count()}
     if not quick:

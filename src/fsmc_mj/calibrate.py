@@ -104,10 +104,11 @@ def objective(runs: Sequence[paper.CellRun], expected: paper.Expected) -> float:
             ok = target and math.isfinite(ours) and ours > 0
             terms.append(math.log(ours / target) ** 2 if ok else PENALTY)
             smc = by_cell.get((run.cell.table, run.cell.column, "smc"))
-            if run.cell.controller == "fsmc" and smc is not None:
-                # NaN compares False: a missing value counts as a broken claim.
-                if not ours < _ours(smc, metric, joint):
-                    terms.append(PENALTY)
+            # NaN compares False: a missing value counts as a broken claim.
+            if run.cell.controller == "fsmc" and smc is not None and not (
+                ours < _ours(smc, metric, joint)
+            ):
+                terms.append(PENALTY)
     return sum(terms) / len(terms)
 
 

@@ -151,7 +151,18 @@ def run(
     for scenario in loaded:
         recorder = McapRecorder(out_dir)
         sinks = [recorder, *_rerun_recorders(rerun, rerun_url, lambda r=recorder: r.path)]
-        result = simulate(scenario, recorders=sinks)
+        try:
+            result = simulate(scenario, recorders=sinks)
+        except OSError as exc:
+            # A full disk or a vanished directory mid-run: one line, exit 2. Logs of the
+            # runs before are finished; this run's flushed chunks stay in its .part.
+            part = recorder.path.with_name(recorder.path.name + ".part") if recorder.path else None
+            kept = part is not None and part.exists()
+            raise UserError(
+                f"cannot write the log of {scenario.name!r}: {exc.strerror or exc}"
+                + (" (the .part is kept for `fsmc-mj recover`)" if kept else ""),
+                file=str(exc.filename or (part if kept else out_dir)),
+            ) from None
         rows.append({
             "scenario": scenario.name,
             "status": result.status,

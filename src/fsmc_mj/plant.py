@@ -1,12 +1,15 @@
 """The simulated plant: the MuJoCo model a scenario runs on.
 
-`build_model` compiles the scenario's MJCF (default models/two_link.xml) and sets
-the physics step and integrator. `model_check` compares MuJoCo's dynamics with the
-paper's eq. (8) (`fsmc_mj.model`): the plant must *be* the paper's arm.
+`build_model` compiles the scenario's MJCF (default models/two_link.xml), builds the
+plant variant its ``plant:`` keys ask for (payload, mass and length scales, joint
+damping and friction, torque saturation; docs/model.md) and sets the physics step
+and integrator. `model_check` compares MuJoCo's dynamics with the paper's eq. (8)
+(`fsmc_mj.model`): the default plant must *be* the paper's arm.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -16,9 +19,10 @@ import numpy as np
 
 from fsmc_mj import model as paper_model
 from fsmc_mj.errors import UserError
+from fsmc_mj.scenario import Plant, Scenario
 
 if TYPE_CHECKING:
-    from fsmc_mj.scenario import Scenario
+    from dm_control import mjcf
 
 INTEGRATORS = {
     "rk4": mujoco.mjtIntegrator.mjINT_RK4,
@@ -26,6 +30,8 @@ INTEGRATORS = {
     "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
 }
 JOINT_NAMES = ("joint1", "joint2")
+#: Name of the body `build_model` adds for ``plant.payload_mass``.
+PAYLOAD_BODY = "payload"
 
 
 def default_model_path() -> Path:
@@ -39,22 +45,171 @@ def default_model_path() -> Path:
 
 
 def build_model(scenario: Scenario) -> mujoco.MjModel:
-    """The MjModel the scenario runs on.
+    """The MjModel the scenario runs on (see `build_plant`)."""
+    return build_plant(scenario)[0]
+
+
+def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
+    """The MjModel the scenario runs on and the MJCF text it was compiled from.
+
+    With every ``plant:`` key but ``model`` at its default this is the MJCF file
+    compiled as it is. Otherwise the file is edited with PyMJCF (`variant_mjcf`) and
+    compiled again; joint and actuator names stay, and the result passes the same
+    `check_arm`.
+
+    Returns
+    -------
+    model : mujoco.MjModel
+    xml : str
+        The MJCF of the variant (the file itself when there is none): what logs attach.
 
     Raises
     ------
     UserError
-        If the MJCF does not compile or lacks the joints and motors of the arm.
+        If the MJCF does not compile, lacks the joints and motors of the arm, or
+        cannot carry the requested variant.
     """
     path = scenario.plant_path
-    try:
-        model = mujoco.MjModel.from_xml_path(str(path))
-    except ValueError as exc:
-        raise UserError(f"MJCF does not compile: {exc}", file=str(path)) from None
-    check_arm(model, str(path))
+    where = str(path)
+    model = _compile(lambda: mujoco.MjModel.from_xml_path(where), where)
+    check_arm(model, where)
+    xml = path.read_text()
+    if scenario.plant.model_copy(update={"model": None}) != Plant():
+        root = variant_mjcf(path, scenario.plant, model)
+        xml = root.to_xml_string()
+        model = _compile(lambda: mujoco.MjModel.from_xml_string(xml, root.get_assets()), where)
+        check_arm(model, where)
     model.opt.timestep = scenario.timestep
     model.opt.integrator = INTEGRATORS[scenario.integrator]
-    return model
+    return model, xml
+
+
+def _compile(compile_, where: str) -> mujoco.MjModel:
+    try:
+        return compile_()
+    except ValueError as exc:
+        raise UserError(f"MJCF does not compile: {exc}", file=where) from None
+
+
+def variant_mjcf(path: Path, plant: Plant, base: mujoco.MjModel) -> mjcf.RootElement:
+    """The MJCF of ``path`` edited to the plant variant ``plant`` (docs/model.md).
+
+    Values the file may leave to defaults or to its geoms (inertia, damping,
+    friction) are read from ``base``, the file compiled as it is, so each edit
+    states its result explicitly. Per link i (the body of joint i), with mass
+    scale :math:`s_m` and length scale :math:`s_l`:
+
+    .. math::
+
+        m_i \\to s_m m_i, \\quad c_i \\to s_l c_i, \\quad
+        I_i \\to s_m s_l^2 I_i, \\quad p \\to s_l p
+
+    where :math:`c_i` is the centre of mass, :math:`I_i` the inertia tensor about
+    it and :math:`p` every position in the link's frame (child body, sites, geom
+    positions and ``fromto`` ends, joints, cameras, lights): the link is scaled
+    uniformly about its frame origin, its mass fixed, then its mass and inertia
+    are scaled together. Geom radii are kept (the geoms carry no mass here).
+    ``payload_mass`` m adds a body at the (scaled) ``tip`` site with mass m and
+    zero inertia: a point mass welded to link 2. ``joint_damping`` and
+    ``joint_friction`` are added to the joints' own ``damping`` and
+    ``frictionloss``; ``torque_limit`` L sets each motor's
+    ``forcerange = [-L, L]``, which MuJoCo applies to gain·ctrl + bias, i.e. to
+    the applied torque after the fault layer.
+
+    Parameters
+    ----------
+    path : Path
+        The MJCF file.
+    plant : Plant
+        The scenario's ``plant:`` section.
+    base : mujoco.MjModel
+        ``path`` compiled as it is (not a variant: its values are scaled again).
+
+    Returns
+    -------
+    mjcf.RootElement
+        The edited model; ``to_xml_string()`` gives its MJCF.
+
+    Raises
+    ------
+    UserError
+        If PyMJCF cannot read the file, or the file cannot carry the variant.
+    """
+    where = str(path)
+    with warnings.catch_warnings():
+        # dm_control probes for a display when imported; building a model needs none.
+        warnings.filterwarnings("ignore", module="glfw")
+        from dm_control import mjcf
+    try:
+        root = mjcf.from_path(where)
+    except (KeyError, AttributeError, ValueError) as exc:
+        raise UserError(f"plant variants need an MJCF that dm_control.mjcf reads: {exc}",
+                        file=where, key="plant") from None
+    needs_inertial = (plant.payload_mass > 0 or plant.mass_scale != (1.0, 1.0)
+                      or plant.length_scale != (1.0, 1.0))
+    if needs_inertial and root.compiler.inertiafromgeom == "true":
+        raise UserError("payload and scales need explicit inertia: the MJCF sets "
+                        "compiler inertiafromgeom='true'", file=where, key="plant")
+    for i, name in enumerate(JOINT_NAMES):
+        joint = root.find("joint", name)
+        link = joint.parent
+        mass_scale, length_scale = plant.mass_scale[i], plant.length_scale[i]
+        if (mass_scale, length_scale) != (1.0, 1.0):
+            _scale_link(link, base, int(base.jnt_bodyid[i]), mass_scale, length_scale)
+        dof = base.jnt_dofadr[i]
+        if plant.joint_damping[i] > 0:
+            joint.damping = base.dof_damping[dof] + plant.joint_damping[i]
+        if plant.joint_friction[i] > 0:
+            joint.frictionloss = base.dof_frictionloss[dof] + plant.joint_friction[i]
+    if plant.payload_mass > 0:
+        _add_payload(root, plant.payload_mass, where)
+    if plant.torque_limit is not None:
+        # check_arm has made actuator i the motor of joint i, in document order.
+        for actuator, limit in zip(root.find_all("actuator"), plant.torque_limit, strict=True):
+            actuator.forcelimited = "true"
+            actuator.forcerange = [-limit, limit]
+    return root
+
+
+def _scale_link(link: mjcf.Element, base: mujoco.MjModel, body: int, mass_scale: float,
+                length_scale: float) -> None:
+    """Scale one link's frame contents by ``length_scale``, its mass by ``mass_scale``."""
+    for child in (*link.body, *link.site, *link.geom, *link.joint, *link.camera, *link.light):
+        if child.pos is not None:
+            child.pos = length_scale * child.pos
+    for child in (*link.site, *link.geom):
+        if child.fromto is not None:
+            child.fromto = length_scale * child.fromto
+    # The compiled inertia is principal (diagonal in body_iquat): scaling it by a
+    # scalar keeps those axes.
+    inertial = {
+        "pos": length_scale * base.body_ipos[body],
+        "quat": base.body_iquat[body].copy(),
+        "mass": mass_scale * base.body_mass[body],
+        "diaginertia": mass_scale * length_scale**2 * base.body_inertia[body],
+    }
+    if link.inertial is None:
+        link.add("inertial", **inertial)
+    else:
+        link.inertial.fullinertia = None
+        link.inertial.set_attributes(**inertial)
+
+
+def _add_payload(root: mjcf.RootElement, mass: float, where: str) -> None:
+    """Weld a point mass to the ``tip`` site's body, at the site."""
+    tip = root.find("site", "tip")
+    if tip is None:
+        raise UserError("payload_mass needs a site named 'tip' on link 2", file=where,
+                        key="plant.payload_mass")
+    if root.find("body", PAYLOAD_BODY) is not None:
+        raise UserError(f"payload_mass adds a body {PAYLOAD_BODY!r}, but the MJCF has one",
+                        file=where, key="plant.payload_mass")
+    pos = np.zeros(3) if tip.pos is None else tip.pos.copy()
+    body = tip.parent.add("body", name=PAYLOAD_BODY, pos=pos)
+    body.add("inertial", pos=[0, 0, 0], mass=mass, diaginertia=[0, 0, 0])
+    # Visual only: no mass (the inertial above wins anyway) and no contacts.
+    body.add("geom", name=f"{PAYLOAD_BODY}_geom", type="sphere", size=[0.06], mass=0,
+             contype=0, conaffinity=0, rgba=[0.8, 0.2, 0.2, 1])
 
 
 def check_arm(model: mujoco.MjModel, where: str) -> None:

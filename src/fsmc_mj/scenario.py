@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -36,10 +37,17 @@ JOINTS: tuple[str, str] = ("joint1", "joint2")
 # --------------------------------------------------------------------------- types
 
 
+def _too_big(x: Any) -> bool:
+    # A YAML integer can exceed any float; math.isfinite would raise OverflowError on it.
+    return isinstance(x, int) and abs(x) > sys.float_info.max
+
+
 def _finite(x: Any) -> Any:
     # bool is an int in Python; a YAML `true` in a number field is a mistake.
     if isinstance(x, bool):
         raise ValueError(f"must be a number, got {x!r}")
+    if _too_big(x):  # not repr'd: it may have more digits than str() converts
+        raise ValueError("must be finite, got an integer beyond the float range")
     if isinstance(x, int | float) and not math.isfinite(x):
         raise ValueError(f"must be finite, got {x!r}")
     return x
@@ -184,7 +192,7 @@ class FractionalConfig(Strict):
             for item in items:
                 if isinstance(item, bool) or not isinstance(item, int | float):
                     raise ValueError(f"option {key!r} must be a number or a list of numbers")
-                if not math.isfinite(item):
+                if _too_big(item) or not math.isfinite(item):
                     raise ValueError(f"option {key!r} must be finite, got {item!r}")
         return v
 
@@ -307,10 +315,32 @@ Disturbance = Annotated[
 
 
 class Plant(Strict):
-    """The simulated arm. ``model`` is an MJCF path relative to the scenario file
-    (default: the packaged models/two_link.xml)."""
+    """The simulated arm: an MJCF file and the variants built from it (docs/model.md).
+
+    ``model`` is an MJCF path relative to the scenario file (default: the packaged
+    models/two_link.xml). ``payload_mass``: a point mass at the ``tip`` site, kg.
+    ``mass_scale``, ``length_scale``: per-link factors on mass and inertia, and on
+    the link's geometry (I ∝ s²). ``joint_damping`` (N·m·s/rad) and
+    ``joint_friction`` (N·m, dry friction): added to the MJCF's own.
+    ``torque_limit``: saturation of each applied torque, N·m (null: none). At the
+    defaults the plant is the MJCF file unchanged.
+    """
 
     model: str | None = None
+    payload_mass: Real = Field(default=0.0, ge=0.0)
+    mass_scale: Pair = (1.0, 1.0)
+    length_scale: Pair = (1.0, 1.0)
+    joint_damping: Pair = (0.0, 0.0)
+    joint_friction: Pair = (0.0, 0.0)
+    torque_limit: Pair | None = None
+
+    _positive = field_validator("mass_scale", "length_scale")(_positive_pair)
+    _nonneg = field_validator("joint_damping", "joint_friction")(_nonneg_pair)
+
+    @field_validator("torque_limit")
+    @classmethod
+    def _limit_positive(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
+        return None if v is None else _positive_pair(v)
 
 
 class Metrics(Strict):
@@ -338,7 +368,8 @@ class Divergence(Strict):
 class ScenarioSpec(Strict):
     """The validated content of a scenario file, every default filled in."""
 
-    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")
+    # At most 200: the log file adds 46 characters and a file name holds 255.
+    name: str = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\-]+$")
     description: str = ""
     duration: Real = Field(gt=0.0)
     timestep: Real = Field(default=0.001, gt=0.0)
@@ -368,7 +399,8 @@ class ScenarioSpec(Strict):
         if v is None or step is None:
             return v
         ratio = v / step
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        # An infinite ratio (1e300 / 1e-308) would make round() raise OverflowError.
+        if not math.isfinite(ratio) or ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise ValueError(f"must be a whole multiple of timestep ({step}), got {v}")
         return v
 
@@ -456,6 +488,8 @@ class Scenario(ScenarioSpec):
 # --------------------------------------------------------------------- loading
 
 _MAX_NODES = 100_000
+# Far deeper than any scenario key; bounds the key paths of a self-referencing alias.
+_MAX_DEPTH = 64
 
 
 def _line_index(text: str, file: str) -> dict[tuple[Any, ...], int]:
@@ -474,9 +508,14 @@ def _line_index(text: str, file: str) -> dict[tuple[Any, ...], int]:
         visited += 1
         if visited > _MAX_NODES:
             raise UserError(f"document has more than {_MAX_NODES} nodes", file=file)
+        if len(path) > _MAX_DEPTH:
+            raise UserError("YAML nesting is too deep", file=file)
         if isinstance(node, yaml.MappingNode):
             seen: set[Any] = set()
             for key_node, value_node in node.value:
+                if not isinstance(key_node, yaml.ScalarNode):
+                    raise UserError("a key must be a plain name, not a list or mapping",
+                                    file=file, line=key_node.start_mark.line + 1)
                 key = key_node.value
                 if key in seen:
                     raise UserError(
@@ -514,6 +553,10 @@ def _parse_text(text: str, file: str) -> tuple[Any, dict[tuple[Any, ...], int]]:
         raise UserError("YAML nesting is too deep", file=file) from None
     except yaml.YAMLError as exc:
         raise _yaml_error(exc, file) from None
+    except (ValueError, LookupError, AttributeError, TypeError) as exc:
+        # PyYAML's scalar constructors raise these for e.g. `!!int 1.5`, an int of more
+        # than 4300 digits, `!!bool maybe` or an impossible date `2001-02-30 00:00:00`.
+        raise UserError(f"invalid YAML value: {exc}", file=file) from None
     return data, index
 
 
@@ -539,8 +582,9 @@ def parse_override(text: str) -> tuple[list[Any], Any]:
         raise UserError(f"--set {text!r}: expected KEY=VALUE, e.g. controller.alpha=0.7")
     try:
         value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError:
-        raise UserError(f"--set {key}: value {raw!r} is not valid YAML") from None
+    except (yaml.YAMLError, ValueError, LookupError, AttributeError, TypeError, RecursionError):
+        # Not only YAMLError: see _parse_text (`!!int x`, huge ints, deep nesting).
+        raise UserError(f"--set {key}: value {raw[:80]!r} is not valid YAML") from None
     path: list[Any] = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
     return path, value
 
@@ -693,7 +737,12 @@ def load_scenario(
         raise UserError("scenario nesting is too deep", file=file) from None
     scenario._source_path = path.resolve() if path is not None else None
     scenario._source_text = text
-    if scenario.plant.model is not None and not scenario.plant_path.is_file():
+    try:
+        plant_missing = scenario.plant.model is not None and not scenario.plant_path.is_file()
+    except (OSError, ValueError) as exc:  # a NUL byte, a name too long for the OS
+        raise UserError(f"invalid MJCF path: {exc}", file=file, key="plant.model",
+                        line=index.get(("plant", "model"))) from None
+    if plant_missing:
         raise UserError(
             f"no such MJCF file {str(scenario.plant_path)!r}",
             file=file,

@@ -3,8 +3,9 @@
 ``fsmc-mj paper --study sensitivity`` reruns the SMC and FSMC cells of Tables 1
 and 2 once per `VARIANTS` entry (one interpretation flipped against the chosen
 profile) and reports ours / baseline per cell. ``--study timestep`` does the same
-for the physics and control step (1e-3, 5e-4, 2.5e-4 s): the reported numbers must
-not be artefacts of the step.
+for the physics step alone (the 1 kHz controller kept: integration error) and for
+the physics step and control period together (1e-3, 5e-4, 2.5e-4 s): the reported
+numbers must not be artefacts of the step.
 """
 
 from __future__ import annotations
@@ -97,9 +98,13 @@ def study(kind: str, profile: paper.Profile, expected: paper.Expected,
         for v in VARIANTS:
             results[v.name] = _run(profile, v.overrides, workers, {**metric, **(v.metric or {})})
     elif kind == "timestep":
+        # Physics step alone (the 1 kHz controller kept): integration error. Both
+        # together: the sampled-data controller itself changes.
         for dt in TIMESTEPS[1:]:
-            step = [f"timestep={dt}", f"control_period={dt}"]
-            results[f"dt={dt:g}"] = _run(profile, lambda cell, s=step: s, workers, metric)
+            for name, step in ((f"physics {dt:g}", [f"timestep={dt}",
+                                                    f"control_period={TIMESTEPS[0]}"]),
+                               (f"both {dt:g}", [f"timestep={dt}", f"control_period={dt}"])):
+                results[name] = _run(profile, lambda cell, s=step: s, workers, metric)
     else:
         raise ValueError(f"unknown study {kind!r}")
     return results
@@ -120,5 +125,7 @@ def markdown(kind: str, results: dict[str, dict[str, float]]) -> str:
         lines.append("| " + " | ".join(cols) + " |")
     legend = [f"- `{n}`: {what.get(n, n)}" for n in names]
     title = ("Sensitivity: value under each reading divided by the baseline"
-             if kind == "sensitivity" else "Time-step convergence: value at dt / value at 1e-3")
+             if kind == "sensitivity" else
+             "Time-step convergence: value / value at 1 ms (physics step alone, or physics "
+             "step and control period together)")
     return "\n".join([f"## {title}", "", *legend, "", *lines, ""])

@@ -17,8 +17,11 @@ speed above the limit, or MuJoCo's bad-acceleration warning) or ``interrupted``
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+import signal
+import threading
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -30,7 +33,7 @@ from fsmc_mj.controllers import Controller, make_controller
 from fsmc_mj.disturbances import make_disturbance
 from fsmc_mj.errors import UserError
 from fsmc_mj.faults import ActuatorFaults
-from fsmc_mj.plant import build_model
+from fsmc_mj.plant import build_plant
 from fsmc_mj.recorders import Recorder, RunInfo
 from fsmc_mj.references import make_reference
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
@@ -47,11 +50,20 @@ class Setup:
     scenario: Scenario
     model: mujoco.MjModel
     controller: Controller
+    #: The MJCF the model was compiled from (a plant variant's own text).
+    mjcf_xml: str
 
 
 def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
     """Build the plant and controller of a scenario (the checks that need them)."""
-    model = build_model(scenario)
+    try:
+        model, mjcf_xml = build_plant(scenario)
+    except UnicodeDecodeError as exc:  # MuJoCo compiles it, but logs attach it as text
+        raise UserError(f"MJCF is not UTF-8 text (byte {exc.start})",
+                        file=str(scenario.plant_path)) from None
+    except ArithmeticError as exc:  # e.g. plant.length_scale: 1e300, squared for the inertia
+        raise UserError(f"the plant variant cannot be built: {exc}",
+                        file=str(scenario.source_path or "<scenario>"), key="plant") from None
     if controller is None:
         try:
             controller = make_controller(scenario.controller, scenario.period)
@@ -61,7 +73,14 @@ def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
                 file=str(scenario.source_path or "<scenario>"),
                 key="controller.fractional.options",
             ) from None
-    return Setup(scenario, model, controller)
+        except ArithmeticError as exc:  # e.g. dt**-alpha overflows for a period of 1e-300 s
+            raise UserError(
+                f"the controller cannot be built for a control period of {scenario.period:g} s "
+                f"({exc})",
+                file=str(scenario.source_path or "<scenario>"),
+                key="control_period" if scenario.control_period is not None else "timestep",
+            ) from None
+    return Setup(scenario, model, controller, mjcf_xml)
 
 
 def run_info(setup: Setup) -> RunInfo:
@@ -71,7 +90,7 @@ def run_info(setup: Setup) -> RunInfo:
         scenario_name=sc.name,
         scenario_text=sc.source_text,
         resolved_yaml=sc.resolved_yaml(),
-        mjcf_xml=sc.plant_path.read_text(),
+        mjcf_xml=setup.mjcf_xml,
         model=setup.model,
         seed=sc.seed,
         metadata=provenance.metadata(),
@@ -101,17 +120,33 @@ def simulate(
     """
     setup = prepare(scenario, controller)
     info = run_info(setup) if recorders else None
-    for rec in recorders:
-        rec.start(info)
+    open_ = []  # recorders started and not yet finished, to abort if anything fails
     try:
-        result = _loop(setup, recorders)
-    except BaseException:
         for rec in recorders:
-            rec.abort()
+            rec.start(info)
+            open_.append(rec)
+        result = _loop(setup, recorders)
+        with _interrupts_held():
+            while open_:
+                open_[0].finish(result)
+                open_.pop(0)
+    except BaseException:
+        for rec in open_:
+            # An abort that fails too (the disk is still full) must neither hide the
+            # first error nor keep the other recorders from closing their files.
+            with contextlib.suppress(Exception):
+                rec.abort()
         raise
-    for rec in recorders:
-        rec.finish(result)
     return result
+
+
+def initial_state(scenario: Scenario, reference) -> tuple[np.ndarray, np.ndarray]:
+    """(q, q̇) at t = 0: the scenario's ``initial:``, or the reference's with
+    ``from_reference``."""
+    if scenario.initial.from_reference:
+        start = reference(0.0)
+        return start.q, start.qdot
+    return np.asarray(scenario.initial.q), np.asarray(scenario.initial.qdot)
 
 
 def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
@@ -122,11 +157,7 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
     faults = ActuatorFaults(sc.faults, model)
     controller.reset()
 
-    if sc.initial.from_reference:
-        start = reference(0.0)
-        data.qpos[:], data.qvel[:] = start.q, start.qdot
-    else:
-        data.qpos[:], data.qvel[:] = sc.initial.q, sc.initial.qdot
+    data.qpos[:], data.qvel[:] = initial_state(sc, reference)
     mujoco.mj_forward(model, data)
 
     n, period, substeps = sc.n_samples, sc.period, sc.substeps
@@ -175,14 +206,18 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
                 k += 1  # the sample that led there is kept
                 break
             if recorders and k + 1 - flushed >= CHUNK:
-                _write(recorders, _window(buf, sc.name, flushed, k + 1))
-                flushed = k + 1
+                with _interrupts_held():  # `flushed` must match what the recorders hold
+                    _write(recorders, _window(buf, sc.name, flushed, k + 1))
+                    flushed = k + 1
         else:
             k = n
     except KeyboardInterrupt:
+        # A Ctrl-C held during a write is raised once sample k is written: keep it.
+        k = max(k, flushed)
         status, status_time, reason = "interrupted", k * period, "interrupted by the user"
     if recorders and k > flushed:
-        _write(recorders, _window(buf, sc.name, flushed, k))
+        with _interrupts_held():
+            _write(recorders, _window(buf, sc.name, flushed, k))
     result = _window(buf, sc.name, 0, k)
     result.status, result.status_time, result.status_reason = status, status_time, reason
     result.metrics = metrics_mod.compute(result, sc)
@@ -201,6 +236,23 @@ def _window(buf: dict[str, np.ndarray], name: str, start: int, stop: int) -> Run
         edot=rows["qdot_ref"] - rows["qdot"],
         scenario_name=name,
     )
+
+
+@contextlib.contextmanager
+def _interrupts_held() -> Iterator[None]:
+    """Hold Ctrl-C while recorders write: a write cut in half leaves half a block (or half
+    a record) in the log. A SIGINT received meanwhile is raised again when the block ends."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # Python runs signal handlers in the main thread only
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
+    if caught:
+        signal.raise_signal(signal.SIGINT)
 
 
 def _write(recorders: Sequence[Recorder], chunk: RunResult) -> None:

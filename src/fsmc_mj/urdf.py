@@ -248,3 +248,35 @@ def _rpy(quat: np.ndarray) -> np.ndarray:
 def _fmt(values: np.ndarray) -> str:
     # repr keeps every digit, so the URDF reproduces the model exactly.
     return " ".join(repr(float(v)) for v in values)
+
+
+class FramePoses:
+    """World poses of every body (but the world) and every site, for a batch of q.
+
+    Both recorders draw the arm from these: `frames` lists body links first, then
+    sites, named as in the URDF. A private MjData is used: the simulation's own must
+    not be touched by a recorder.
+    """
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self._model = model
+        self._data = mujoco.MjData(model)
+        self._qpos = [int(model.joint(name).qposadr[0]) for name in ("joint1", "joint2")]
+        self.bodies = [link_name(model, b) for b in range(1, model.nbody)]
+        self.sites = [site_name(model, s) for s in range(model.nsite)]
+        self.frames = self.bodies + self.sites
+
+    def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions, shape (N, frames, 3), and w, x, y, z quaternions, (N, frames, 4)."""
+        model, data = self._model, self._data
+        nb = model.nbody - 1
+        pos = np.empty((len(q), len(self.frames), 3))
+        quat = np.empty((len(q), len(self.frames), 4))
+        for k, qk in enumerate(q):
+            data.qpos[self._qpos] = qk
+            mujoco.mj_kinematics(model, data)
+            pos[k, :nb], pos[k, nb:] = data.xpos[1:], data.site_xpos
+            quat[k, :nb] = data.xquat[1:]
+            for s in range(model.nsite):
+                mujoco.mju_mat2Quat(quat[k, nb + s], data.site_xmat[s])
+        return pos, quat

@@ -21,6 +21,7 @@ its complete chunks into a valid file.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -69,10 +70,10 @@ from fsmc_mj.recorders import RunInfo
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import (
     WORLD_FRAME,
+    FramePoses,
     Primitive,
     body_primitives,
     link_name,
-    site_name,
     urdf_from_model,
 )
 
@@ -197,12 +198,12 @@ def _stamps(t: np.ndarray) -> list[int]:
     return np.rint(np.asarray(t) * 1e9).astype(np.int64).tolist()
 
 
-def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
+def flatten_metrics(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
     """Nested metrics as ``{"a.b": json}`` (json keeps every float digit)."""
     flat: dict[str, str] = {}
     for key, value in tree.items():
         if isinstance(value, Mapping):
-            flat.update(_flatten(value, f"{prefix}{key}."))
+            flat.update(flatten_metrics(value, f"{prefix}{key}."))
         else:
             # tolist() turns NumPy scalars and arrays into plain JSON types.
             flat[f"{prefix}{key}"] = json.dumps(value, default=lambda v: v.tolist())
@@ -254,7 +255,7 @@ def _create_unique(directory: Path, stem: str, part_suffix: str) -> tuple[Path, 
     raise FileExistsError(f"no free log name for {stem!r} in {directory}")
 
 
-def _commit(file: IO[bytes], final: Path) -> None:
+def commit_part(file: IO[bytes], final: Path) -> None:
     """fsync and close ``file`` and atomically rename it to ``final``."""
     file.flush()
     os.fsync(file.fileno())
@@ -315,29 +316,17 @@ class _Poses:
     ``foxglove.FrameTransforms``."""
 
     def __init__(self, model: mujoco.MjModel) -> None:
-        self._model = model
-        # A private MjData: the simulation's own must not be touched by a recorder.
-        self._data = mujoco.MjData(model)
-        self._qpos = [int(model.joint(name).qposadr[0]) for name in JOINT_NAMES]
-        self._site_quat = np.empty((model.nsite, 4))
+        self._poses = FramePoses(model)
         self._msg = FrameTransforms()
-        frames = [link_name(model, b) for b in range(1, model.nbody)]
-        frames += [site_name(model, s) for s in range(model.nsite)]
-        for name in frames:
+        for name in self._poses.frames:
             self._msg.transforms.add(parent_frame_id=WORLD_FRAME, child_frame_id=name)
 
     def payloads(self, q: np.ndarray, stamps: list[int]) -> list[bytes]:
-        model, data, site_quat = self._model, self._data, self._site_quat
         transforms, out = self._msg.transforms, []
-        for qk, stamp in zip(q, stamps, strict=True):
-            data.qpos[self._qpos] = qk
-            mujoco.mj_kinematics(model, data)
-            for s in range(model.nsite):
-                mujoco.mju_mat2Quat(site_quat[s], data.site_xmat[s])
-            positions = np.concatenate((data.xpos[1:], data.site_xpos)).tolist()
-            quats = np.concatenate((data.xquat[1:], site_quat)).tolist()
+        positions, quats = self._poses(q)
+        for pos_k, quat_k, stamp in zip(positions.tolist(), quats.tolist(), stamps, strict=True):
             seconds, nanos = divmod(stamp, 1_000_000_000)
-            for tr, (x, y, z), (qw, qx, qy, qz) in zip(transforms, positions, quats, strict=True):
+            for tr, (x, y, z), (qw, qx, qy, qz) in zip(transforms, pos_k, quat_k, strict=True):
                 tr.timestamp.seconds, tr.timestamp.nanos = seconds, nanos
                 tr.translation.x, tr.translation.y, tr.translation.z = x, y, z
                 tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = qx, qy, qz, qw
@@ -403,6 +392,20 @@ class McapRecorder:
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%f")
         safe_name = re.sub(r"[^A-Za-z0-9._-]+", "_", info.scenario_name) or "run"
         self.path, self._file = _create_unique(self.out_dir, f"{safe_name}-{stamp}", ".part")
+        try:
+            self._start_file(info, urdf, scene)
+        except BaseException:
+            # No sample is in the file yet (a full disk, say): leave no useless .part behind.
+            with contextlib.suppress(OSError):
+                self._file.close()
+            with contextlib.suppress(OSError):
+                os.unlink(self._file.name)
+            self._file = self._writer = None
+            raise
+
+    def _start_file(self, info: RunInfo, urdf: bytes, scene: bytes) -> None:
+        """The part of `start` that writes: everything before the first sample."""
+        assert self._file is not None
         writer = self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         writer.start(profile="", library=f"fsmc_mj/{package_version()} {LIBRARY_IDENTIFIER}")
 
@@ -507,10 +510,10 @@ class McapRecorder:
             self._last_t,
         )
         writer.add_metadata(RUN_METADATA, run)
-        writer.add_metadata(METRICS_METADATA, _flatten(result.metrics))
+        writer.add_metadata(METRICS_METADATA, flatten_metrics(result.metrics))
         writer.finish()
         assert self._file is not None and self.path is not None
-        _commit(self._file, self.path)
+        commit_part(self._file, self.path)
         self._file = self._writer = None
 
     def abort(self) -> None:
@@ -635,8 +638,8 @@ def _complete_records(stream: IO[bytes]) -> Iterator[McapRecord]:
 def recover(part_path: Path) -> Path:
     """Rewrite the complete part of a truncated log into a valid ``NAME.mcap``.
 
-    Every message of every complete chunk, every attachment and metadata record are
-    copied unchanged; a `RUN_METADATA` record (taken from `RUN_START_METADATA`
+    Every message of every complete chunk up to the last sample that every per-sample
+    channel holds, every attachment and metadata record are copied unchanged; a `RUN_METADATA` record (taken from `RUN_START_METADATA`
     unless the cut came after `McapRecorder.finish` wrote one) is added with status
     ``recovered`` and the sample count, duration and time of the last complete sample. The
     output is written to ``NAME.mcap.recover.part`` and renamed; ``part_path`` is
@@ -668,15 +671,26 @@ def recover(part_path: Path) -> Path:
         out.close()
         os.unlink(out.name)
         raise
-    _commit(out, final)
+    commit_part(out, final)
     return final
 
 
 def _copy_records(records: Iterator[McapRecord], writer: Writer, source: Path) -> None:
-    """Copy ``records`` into ``writer`` and finish it with a ``recovered`` run record."""
+    """Copy ``records`` into ``writer`` and finish it with a ``recovered`` run record.
+
+    A chunk may end between the channels of one sample; messages past the last sample
+    that every per-sample channel holds are dropped, so the recovered log is consistent.
+    """
     header = next(records, None)
     if not isinstance(header, Header):
         raise ValueError(f"{source}: not an MCAP file, or cut before its header")
+    records = list(records)
+    topic_of = {r.id: r.topic for r in records if isinstance(r, Channel)}
+    held = dict.fromkeys(SAMPLE_TOPICS, 0)
+    for r in records:
+        if isinstance(r, Message) and topic_of.get(r.channel_id) in held:
+            held[topic_of[r.channel_id]] += 1
+    complete = min(held.values())
     writer.start(profile=header.profile, library=header.library)
     schema_ids: dict[int, int] = {}
     channels: dict[int, tuple[int, str]] = {}  # old id -> (new id, topic)
@@ -702,6 +716,8 @@ def _copy_records(records: Iterator[McapRecord], writer: Writer, source: Path) -
             channels[record.id] = (new_id, record.topic)
         elif isinstance(record, Message):
             new_id, topic = channels[record.channel_id]
+            if topic in counts and counts[topic] >= complete:
+                continue  # part of a sample that the cut left incomplete
             writer.add_message(
                 new_id, record.log_time, record.data, record.publish_time, record.sequence
             )

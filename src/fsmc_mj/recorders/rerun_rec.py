@@ -63,10 +63,10 @@ from mcap.reader import make_reader
 
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.recorders import RunInfo
-from fsmc_mj.recorders.mcap_log import _commit, _flatten, load_log, log_summary
+from fsmc_mj.recorders.mcap_log import commit_part, flatten_metrics, load_log, log_summary
 from fsmc_mj.result import RunResult
 from fsmc_mj.sim import CHUNK
-from fsmc_mj.urdf import link_name, site_name
+from fsmc_mj.urdf import FramePoses, link_name, site_name
 
 __all__ = [
     "DEFAULT_GRPC_PORT",
@@ -283,30 +283,16 @@ def _geometry(model: mujoco.MjModel) -> dict[str, Any]:
     return out
 
 
-class _FramePoses:
-    """World poses of every body but the world, then of every site, from joint angles."""
+class _FramePoses(FramePoses):
+    """`FramePoses` with Rerun entity paths and x, y, z, w quaternions."""
 
     def __init__(self, model: mujoco.MjModel) -> None:
-        self._model = model
-        # A private MjData: the simulation's own must not be touched by a recorder.
-        self._data = mujoco.MjData(model)
-        self._qpos = [int(model.joint(name).qposadr[0]) for name in JOINT_NAMES]
+        super().__init__(model)
         self.paths = [_frame_path(model, b) for b in range(1, model.nbody)]
         self.paths += [f"world/arm/{_part(site_name(model, s))}" for s in range(model.nsite)]
 
     def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Positions, shape (N, frames, 3), and x, y, z, w quaternions, (N, frames, 4)."""
-        model, data = self._model, self._data
-        nb = model.nbody - 1
-        pos = np.empty((len(q), len(self.paths), 3))
-        quat = np.empty((len(q), len(self.paths), 4))
-        for k, qk in enumerate(q):
-            data.qpos[self._qpos] = qk
-            mujoco.mj_kinematics(model, data)
-            pos[k, :nb], pos[k, nb:] = data.xpos[1:], data.site_xpos
-            quat[k, :nb] = data.xquat[1:]
-            for s in range(model.nsite):
-                mujoco.mju_mat2Quat(quat[k, nb + s], data.site_xmat[s])
+        pos, quat = super().__call__(q)
         return pos, _xyzw(quat)
 
 
@@ -486,7 +472,7 @@ class RerunRecorder:
             self.close()
         if self.part_path is not None:
             with open(self.part_path, "rb") as part:
-                _commit(part, self.rrd_path)  # fsync, close, rename, fsync the directory
+                commit_part(part, self.rrd_path)  # fsync, close, rename, fsync the directory
 
     def _log_outcome(self, rec: rr.RecordingStream, result: RunResult) -> None:
         rows = {
@@ -496,7 +482,7 @@ class RerunRecorder:
             "duration_s": repr(float(result.t[-1] - result.t[0])) if len(result) else "0.0",
         }
         rec.log("run/status", _status_markdown(result.status, rows, self._metadata), static=True)
-        metrics = _markdown_table(_flatten(result.metrics), ("metric", "value"))
+        metrics = _markdown_table(flatten_metrics(result.metrics), ("metric", "value"))
         rec.log(
             "run/metrics", rr.TextDocument(metrics, media_type=rr.MediaType.MARKDOWN), static=True
         )

@@ -1,0 +1,210 @@
+"""A scenario as a `dm_env.Environment`, for RL agents, the dm_control viewer and own loops.
+
+Layered as dm_control's suite (``suite/reacher.py``): `Physics` adds the arm's
+read-outs to ``dm_control.mujoco.Physics``, `TrackingTask` (a ``suite.base.Task``)
+turns a scenario into observations, reward and termination, and `make_env` joins
+them in a ``dm_control.rl.control.Environment``. One agent step is one control
+period and applies the action exactly as `fsmc_mj.simulate` applies a controller's
+torque: the scenario's fault layer (`fsmc_mj.faults.ActuatorFaults`, written into
+the physics' actuators) and disturbance (``qfrc_applied``) act on it, then MuJoCo
+takes ``scenario.substeps`` physics steps. `policy_from` makes any
+`fsmc_mj.controllers.Controller` a policy. See docs/env.md.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import warnings
+from collections.abc import Callable
+
+import dm_env
+import numpy as np
+from dm_env import specs
+
+from fsmc_mj.controllers import Controller
+from fsmc_mj.disturbances import make_disturbance
+from fsmc_mj.faults import ActuatorFaults
+from fsmc_mj.plant import build_model
+from fsmc_mj.references import ReferenceSample, make_reference
+from fsmc_mj.scenario import Scenario
+from fsmc_mj.sim import initial_state
+
+with warnings.catch_warnings():
+    # dm_control probes for a display when imported; a headless run needs none.
+    warnings.filterwarnings("ignore", module="glfw")
+    from dm_control import mujoco as dm_mujoco
+    from dm_control.rl import control
+    from dm_control.suite import base
+
+#: Observation keys, in order; each value is a float64 array of shape (2,), t of (1,).
+OBSERVATION_KEYS = ("q", "qdot", "q_d", "qdot_d", "qddot_d", "t")
+
+
+class Physics(dm_mujoco.Physics):
+    """The arm's MuJoCo physics with its read-outs."""
+
+    def joint_angles(self) -> np.ndarray:
+        """q, rad (from the horizontal, up positive)."""
+        return self.data.qpos.copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        """q̇, rad/s."""
+        return self.data.qvel.copy()
+
+    def applied_torque(self) -> np.ndarray:
+        """Torque the actuators applied in the last physics step (after faults), N·m."""
+        return self.data.actuator_force.copy()
+
+
+class TrackingTask(base.Task):
+    """Track the scenario's reference under its faults and disturbance.
+
+    Sample times are the control instants :math:`t_k = k T` with
+    :math:`k = \\mathrm{round}(t_{physics} / T)`: physics time accumulates the
+    rounding of one addition per physics step, :math:`kT` is what `simulate` uses.
+    Reward, at the end of each control period:
+
+    .. math::
+
+        r_k = -\\lVert q_d(t_k) - q(t_k) \\rVert^2
+
+    The episode ends (discount 1) after the scenario's ``n_samples`` control
+    periods, as `simulate`, or (discount 0) when the state turns non-finite or a
+    joint is faster than ``divergence.max_velocity``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From `fsmc_mj.load_scenario`.
+    random : int or numpy.random.RandomState, optional
+        As for every dm_control task; the initial state comes from the scenario,
+        so nothing here is random.
+    """
+
+    def __init__(self, scenario: Scenario, random: int | np.random.RandomState | None = None
+                 ) -> None:
+        super().__init__(random=random)
+        self.scenario = scenario
+        self._reference = make_reference(scenario.reference)
+        self._disturbance = make_disturbance(scenario.disturbance)
+        self._healthy: tuple[np.ndarray, np.ndarray] | None = None
+        self._faults: ActuatorFaults | None = None
+        self._t = 0.0
+        self._ref = self._reference(0.0)
+
+    def sample_time(self, physics: Physics) -> float:
+        """The control instant t_k nearest to the physics time, s."""
+        period = self.scenario.period
+        return round(physics.time() / period) * period
+
+    def initialize_episode(self, physics: Physics) -> None:
+        """Put the arm in the scenario's initial state and heal the actuators."""
+        model = physics.model.ptr
+        # ActuatorFaults remembers the gains it finds as the healthy ones: give each
+        # episode's layer the actuators as built, not as the last episode left them.
+        if self._healthy is None:
+            self._healthy = (model.actuator_gainprm.copy(), model.actuator_biasprm.copy())
+        else:
+            model.actuator_gainprm[:], model.actuator_biasprm[:] = self._healthy
+        self._faults = ActuatorFaults(self.scenario.faults, model)
+        physics.data.qpos[:], physics.data.qvel[:] = initial_state(self.scenario,
+                                                                    self._reference)
+        super().initialize_episode(physics)  # calls after_step: samples t_0
+
+    def before_step(self, action: np.ndarray, physics: Physics) -> None:
+        """Faults and disturbance of the period starting now, then the commanded torques."""
+        action = np.asarray(action, dtype=float)
+        if action.shape != (2,):
+            raise ValueError(f"action must be 2 joint torques, shape (2,), got {action.shape}")
+        self._faults.update(self._t)
+        physics.data.qfrc_applied[:] = self._disturbance(self._t)
+        super().before_step(action, physics)
+
+    def after_step(self, physics: Physics) -> None:
+        """Sample the reference at the new control instant."""
+        self._t = self.sample_time(physics)
+        self._ref = self._reference(self._t)
+        super().after_step(physics)
+
+    def get_observation(self, physics: Physics) -> collections.OrderedDict[str, np.ndarray]:
+        """q, q̇ and the reference q_d, q̇_d, q̈_d at t_k, and t_k itself."""
+        ref = self._ref
+        return collections.OrderedDict(
+            q=physics.joint_angles(),
+            qdot=physics.joint_velocities(),
+            q_d=ref.q.copy(),
+            qdot_d=ref.qdot.copy(),
+            qddot_d=ref.qddot.copy(),
+            t=np.array([self._t]),
+        )
+
+    def get_reward(self, physics: Physics) -> float:
+        """−‖q_d − q‖² at t_k."""
+        e = self._ref.q - physics.data.qpos
+        return -float(e @ e)
+
+    def get_termination(self, physics: Physics) -> float | None:
+        """1 after the scenario's last control period, 0 on divergence, else None."""
+        q0, q1 = physics.data.qpos
+        v0, v1 = physics.data.qvel
+        vmax = self.scenario.divergence.max_velocity
+        if not math.isfinite(q0 + q1 + v0 + v1) or abs(v0) > vmax or abs(v1) > vmax:
+            return 0.0
+        if round(physics.time() / self.scenario.period) >= self.scenario.n_samples:
+            return 1.0
+        return None
+
+    def action_spec(self, physics: Physics) -> specs.Array:
+        """Commanded joint torques, N·m: bounded by ``plant.torque_limit`` when set."""
+        limit = self.scenario.plant.torque_limit
+        if limit is None:
+            return specs.Array((2,), np.float64, name="tau")
+        bound = np.asarray(limit, dtype=float)
+        return specs.BoundedArray((2,), np.float64, -bound, bound, name="tau")
+
+    def observation_spec(self, physics: Physics) -> collections.OrderedDict[str, specs.Array]:
+        """Float64 arrays: (2,) per joint quantity, (1,) for t."""
+        return collections.OrderedDict(
+            (key, specs.Array((1,) if key == "t" else (2,), np.float64, name=key))
+            for key in OBSERVATION_KEYS
+        )
+
+
+def make_env(scenario: Scenario) -> control.Environment:
+    """The scenario as a dm_env environment.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From `fsmc_mj.load_scenario`; its plant (`fsmc_mj.build_model`), faults,
+        disturbance, reference, initial state, control period and duration are used.
+
+    Returns
+    -------
+    dm_control.rl.control.Environment
+        Observations: an OrderedDict with `OBSERVATION_KEYS`; action: the commanded
+        torques (2,); one step per control period; episodes of ``duration`` seconds.
+    """
+    physics = Physics.from_model(dm_mujoco.wrapper.MjModel(build_model(scenario)))
+    # TrackingTask ends the episode after exactly n_samples steps; time_limit alone
+    # would round duration / period up, and its float division can land just above.
+    return control.Environment(physics, TrackingTask(scenario), time_limit=scenario.duration,
+                               n_sub_steps=scenario.substeps)
+
+
+def policy_from(controller: Controller) -> Callable[[dm_env.TimeStep], np.ndarray]:
+    """A dm_env policy (time step → action) calling ``controller`` once per step.
+
+    The controller is reset on the first step of each episode and sees the
+    observation's t, q, q̇ and reference, as in `fsmc_mj.simulate`.
+    """
+
+    def policy(time_step: dm_env.TimeStep) -> np.ndarray:
+        if time_step.first():
+            controller.reset()
+        obs = time_step.observation
+        ref = ReferenceSample(obs["q_d"], obs["qdot_d"], obs["qddot_d"])
+        return controller.compute(float(obs["t"][0]), obs["q"], obs["qdot"], ref).tau
+
+    return policy
