@@ -82,14 +82,15 @@ def test_report_shape_ratios_and_claims(expected):
     assert set(report["hardware"]["GAIN80"]["FSMC"]["joint1"]) == set(paper.HARDWARE_METRICS)
     json.dumps(report, allow_nan=False)  # strict JSON
     claims = report["claims"]
+    assert set(claims) == set(paper.CLAIMS) and all(isinstance(v, bool) for v in claims.values())
     # The paper's own numbers hold its claims, except "error falls with CGF" ties nothing
     # and the Table 2 times are flat: all of these hold on the paper's values.
-    assert claims["table1_fsmc_error_below_smc"]["held"]
-    assert claims["table1_joint1_about_10x"]["held"]
-    assert claims["table2_fsmc_faster"]["held"]
-    assert claims["table2_about_3x_faster"]["held"]
-    assert claims["table2_time_independent_of_cdf"]["held"]
-    assert claims["fsmc_smoother_control"]["held"]
+    assert claims["table1_fsmc_error_below_smc"]
+    assert claims["table1_joint1_about_10x"]
+    assert claims["table2_fsmc_faster"]
+    assert claims["table2_about_3x_faster"]
+    assert claims["table2_time_independent_of_cdf"]
+    assert claims["fsmc_smoother_control"]
     assert paper.check(report, expected) == []
 
 

@@ -59,3 +59,13 @@ def test_start_on_reference():
     sc = load_scenario(base_scenario(duration=0.1, initial={"from_reference": True}))
     r = simulate(sc)
     assert np.allclose(r.q[0], [1.0, 0.0]) and np.allclose(r.qdot[0], [0.0, np.pi])
+
+
+def test_metrics_mark_an_incomplete_run():
+    sc = load_scenario(base_scenario(
+        duration=3.0, faults=[{"joint": "joint1", "kind": "gain", "value": 100.0}]))
+    diverged = simulate(sc)
+    assert diverged.metrics["run"]["complete"] is False
+    assert diverged.metrics["run"]["samples"] == len(diverged) < 3000
+    ok = simulate(load_scenario(base_scenario(duration=0.2)))
+    assert ok.metrics["run"] == {**ok.metrics["run"], "complete": True, "samples": 200}

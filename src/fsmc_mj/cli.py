@@ -267,8 +267,8 @@ def _print_report(report: dict[str, Any]) -> None:
     t = Table(title="The paper's claims")
     t.add_column("claim")
     t.add_column("held")
-    for c in report["claims"].values():
-        t.add_row(c["text"], "held" if c["held"] else "NOT HELD")
+    for name, held in report["claims"].items():
+        t.add_row(report["claim_texts"][name], "held" if held else "NOT HELD")
     console.print(t)
 
 

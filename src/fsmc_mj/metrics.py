@@ -24,6 +24,8 @@ For the run (``metrics["run"]``):
 - ``lyapunov_violation_share``: share of the samples with max |s_j| above
   ``boundary_layer`` at which V = ½ sᵀs grows (V̇ > 0 by a forward difference):
   0 when the reaching condition holds everywhere outside the layer.
+- ``complete``: False when the run diverged or was interrupted (the metrics then
+  cover only its first ``samples`` samples).
 """
 
 from __future__ import annotations
@@ -128,6 +130,10 @@ def compute(result: RunResult, scenario: sc.Scenario) -> dict[str, Any]:
         row["band_entry_time"] = entry
         row["settling_time"] = settle
         out[name] = row
-    out["run"] = {"lyapunov_violation_share": lyapunov_violation_share(result.s,
-                                                                      cfg.boundary_layer)}
+    out["run"] = {
+        "lyapunov_violation_share": lyapunov_violation_share(result.s, cfg.boundary_layer),
+        # A diverged or interrupted run is measured over a prefix: say so beside the numbers.
+        "complete": result.status == "ok",
+        "samples": len(result),
+    }
     return out

@@ -281,8 +281,26 @@ def _factor(a: float | None, b: float | None, at_least: float) -> bool | None:
     return None if a is None or not b else a / b >= at_least
 
 
-def claims(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """The paper's claims, each held (True) or not (False) in this report.
+#: The paper's claims, by name (the keys of a report's ``claims``).
+CLAIMS: dict[str, str] = {
+    "table1_fsmc_error_below_smc":
+        "CGF: FSMC steady-state error below SMC's in every cell (Table 1)",
+    "table1_joint1_about_10x":
+        "CGF: joint 1 error about 10x smaller under FSMC (held: >= 5x in every cell)",
+    "table1_joint2_about_5x":
+        "CGF: joint 2 error about 5x smaller under FSMC (held: >= 2.5x in every cell)",
+    "table1_error_falls_with_cgf": "CGF: error falls from CGF 60 % to 20 % under both laws",
+    "table2_fsmc_faster": "CDF: FSMC reaches the 5 % band before SMC in every cell (Table 2)",
+    "table2_about_3x_faster": "CDF: FSMC about 3x faster (held: >= 1.5x in every cell)",
+    "table2_time_independent_of_cdf":
+        "CDF: the response time hardly depends on the fault size (max/min <= 1.5)",
+    "fsmc_smoother_control":
+        "FSMC torque smoother than SMC's (lower total variation) in both hardware cases",
+}
+
+
+def claims(report: dict[str, Any]) -> dict[str, bool]:
+    """The paper's claims (`CLAIMS`), each held (True) or not (False) in this report.
 
     Stated factors ("about ten times") are held when at least half of them is
     reached in every cell.
@@ -309,36 +327,26 @@ def claims(report: dict[str, Any]) -> dict[str, dict[str, Any]]:
             ok.append(None not in vals and max(vals) <= 1.5 * min(vals))
         return _all(ok)
 
-    defs = {
-        "table1_fsmc_error_below_smc": (
-            "CGF: FSMC steady-state error below SMC's in every cell (Table 1)",
-            every(t1, lambda c, j: _less(ours(t1, c, "FSMC", j), ours(t1, c, "SMC", j)))),
-        "table1_joint1_about_10x": (
-            "CGF: joint 1 error about 10x smaller under FSMC (held: >= 5x in every cell)",
-            _all(_factor(ours(t1, c, "SMC", "joint1"), ours(t1, c, "FSMC", "joint1"), 5.0)
-                 for c in t1)),
-        "table1_joint2_about_5x": (
-            "CGF: joint 2 error about 5x smaller under FSMC (held: >= 2.5x in every cell)",
-            _all(_factor(ours(t1, c, "SMC", "joint2"), ours(t1, c, "FSMC", "joint2"), 2.5)
-                 for c in t1)),
-        "table1_error_falls_with_cgf": (
-            "CGF: error falls from CGF 60 % to 20 % under both laws",
-            monotone("SMC") and monotone("FSMC")),
-        "table2_fsmc_faster": (
-            "CDF: FSMC reaches the 5 % band before SMC in every cell (Table 2)",
-            every(t2, lambda c, j: _less(ours(t2, c, "FSMC", j), ours(t2, c, "SMC", j)))),
-        "table2_about_3x_faster": (
-            "CDF: FSMC about 3x faster (held: >= 1.5x in every cell)",
-            every(t2, lambda c, j: _factor(ours(t2, c, "SMC", j), ours(t2, c, "FSMC", j), 1.5))),
-        "table2_time_independent_of_cdf": (
-            "CDF: the response time hardly depends on the fault size (max/min <= 1.5)",
-            flat("SMC") and flat("FSMC")),
-        "fsmc_smoother_control": (
-            "FSMC torque smoother than SMC's (lower total variation) in both hardware cases",
-            _all(_less(hw[c]["FSMC"][j]["tv_per_s"], hw[c]["SMC"][j]["tv_per_s"])
-                 for c in hw for j in JOINT_NAMES)),
+    def below(table: dict, a: str, b: str) -> Callable[[str, str], bool | None]:
+        return lambda c, j: _less(ours(table, c, a, j), ours(table, c, b, j))
+
+    def factor(table: dict, at_least: float) -> Callable[[str, str], bool | None]:
+        return lambda c, j: _factor(ours(table, c, "SMC", j), ours(table, c, "FSMC", j),
+                                    at_least)
+
+    held = {
+        "table1_fsmc_error_below_smc": every(t1, below(t1, "FSMC", "SMC")),
+        "table1_joint1_about_10x": _all(factor(t1, 5.0)(c, "joint1") for c in t1),
+        "table1_joint2_about_5x": _all(factor(t1, 2.5)(c, "joint2") for c in t1),
+        "table1_error_falls_with_cgf": monotone("SMC") and monotone("FSMC"),
+        "table2_fsmc_faster": every(t2, below(t2, "FSMC", "SMC")),
+        "table2_about_3x_faster": every(t2, factor(t2, 1.5)),
+        "table2_time_independent_of_cdf": flat("SMC") and flat("FSMC"),
+        "fsmc_smoother_control": _all(
+            _less(hw[c]["FSMC"][j]["tv_per_s"], hw[c]["SMC"][j]["tv_per_s"])
+            for c in hw for j in JOINT_NAMES),
     }
-    return {name: {"text": text, "held": bool(held)} for name, (text, held) in defs.items()}
+    return {name: bool(value) for name, value in held.items()}
 
 
 def build_report(profile: Profile, runs: Sequence[CellRun], expected: Expected) -> dict[str, Any]:
@@ -366,6 +374,7 @@ def build_report(profile: Profile, runs: Sequence[CellRun], expected: Expected) 
         for column in EXPERIMENTS["hardware"]
     }
     report["claims"] = claims(report)
+    report["claim_texts"] = dict(CLAIMS)
     report["runs"] = [
         {"scenario": r.cell.scenario, "controller": r.cell.controller, "cell": r.cell.key,
          "status": r.result.status, "status_time": r.result.status_time, "log": r.log}
@@ -381,9 +390,9 @@ REQUIRED_CLAIMS = ("table1_fsmc_error_below_smc", "table2_fsmc_faster")
 def check(report: dict[str, Any], expected: Expected) -> list[str]:
     """Why the report fails the CI comparison (empty when it passes)."""
     failures = [
-        f"claim not held: {report['claims'][name]['text']}"
+        f"claim not held: {CLAIMS[name]}"
         for name in REQUIRED_CLAIMS
-        if not report["claims"][name]["held"]
+        if not report["claims"][name]
     ]
     for table in ("table1", "table2"):
         for column, row in report[table].items():
@@ -449,8 +458,8 @@ def markdown(report: dict[str, Any], failures: Sequence[str] | None = None) -> s
         "## Hardware extremes (Figs. 6, 7 analog) — torque ripple",
         _md_table(("case", "law", "joint", *HARDWARE_METRICS), hardware_rows(report)),
         "## The paper's claims",
-        _md_table(("claim", "held"), [[c["text"], "held" if c["held"] else "**not held**"]
-                                      for c in report["claims"].values()]),
+        _md_table(("claim", "held"), [[CLAIMS[name], "held" if held else "**not held**"]
+                                      for name, held in report["claims"].items()]),
         "## Runs",
         _md_table(("cell", "status", "log"),
                   [[r["cell"], r["status"], r["log"] or "—"] for r in report["runs"]]),

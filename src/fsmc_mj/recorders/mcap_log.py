@@ -639,8 +639,9 @@ def recover(part_path: Path) -> Path:
     """Rewrite the complete part of a truncated log into a valid ``NAME.mcap``.
 
     Every message of every complete chunk up to the last sample that every per-sample
-    channel holds, every attachment and metadata record are copied unchanged; a `RUN_METADATA` record (taken from `RUN_START_METADATA`
-    unless the cut came after `McapRecorder.finish` wrote one) is added with status
+    channel holds, every attachment and metadata record are copied unchanged; a
+    `RUN_METADATA` record (taken from `RUN_START_METADATA` unless the cut came after
+    `McapRecorder.finish` wrote one) is added with status
     ``recovered`` and the sample count, duration and time of the last complete sample. The
     output is written to ``NAME.mcap.recover.part`` and renamed; ``part_path`` is
     left untouched. An existing ``NAME.mcap`` is never overwritten (a counter
