@@ -175,3 +175,17 @@ def test_bad_profile_names_and_files(tmp_path):
     (tmp_path / "calibrated.yaml").write_text("name: calibrated\nbogus: 1\n")
     with pytest.raises(UserError, match="bogus"):
         paper.load_profile("calibrated", tmp_path)
+
+
+def test_figures_from_a_short_suite(tmp_path):
+    from fsmc_mj.figures import write_figures
+
+    short = paper.Profile(name="short", overrides={"all": {
+        "duration": 0.3, "metrics.steady_state_from": 0.1}})
+    runs = paper.run_cells(paper.all_cells(), short, workers=2)
+    paths = write_figures(runs, tmp_path, steady_from=0.1, band=0.05)
+    assert [p.name for p in paths] == ["fig3_cgf_errors.png", "fig4_cdf_errors.png",
+                                       "fig6_gain80_torque.png", "fig7_offset300_torque.png"]
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
+    assert not list(tmp_path.glob("*.part*"))

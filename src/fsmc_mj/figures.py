@@ -96,20 +96,31 @@ def fig4(runs: Sequence[CellRun], path: Path, band: float, horizon: float = 2.0)
     return _error_grid(runs, "table2", path, 2.6, draw, "upper right")
 
 
-def torque_figure(runs: Sequence[CellRun], column: str, path: Path, title: str) -> Path:
-    """Commanded torque of each joint under SMC and FSMC (Figs. 6, 7 show the voltage)."""
+def torque_figure(runs: Sequence[CellRun], column: str, path: Path, title: str,
+                  zoom: tuple[float, float] = (5.0, 5.2)) -> Path:
+    """Commanded torque of each joint under SMC and FSMC (Figs. 6, 7 show the voltage):
+    the whole run on the left, a short steady-state window on the right so the ripple
+    of both laws is visible."""
     cells = _by_cell(runs)[("hardware", column)]
-    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex="col",
+                             gridspec_kw={"width_ratios": (2, 1)})
     for j, joint in enumerate(JOINT_NAMES):
-        ax = axes[j]
-        for ctrl in ("smc", "fsmc"):
-            r = cells[ctrl].result
-            ax.plot(r.t, r.tau_cmd[:, j], color=COLORS[ctrl], lw=0.7, label=LABELS[ctrl])
-        ax.set_ylabel(f"τ {joint} (N·m)")
-        ax.grid(alpha=0.3)
-    axes[0].set_title(title, fontsize=10)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[1].set_xlabel("t (s)")
+        for col, window in enumerate((None, zoom)):
+            ax = axes[j, col]
+            for ctrl, z in (("smc", 1), ("fsmc", 2)):  # FSMC drawn over the SMC's chatter
+                r = cells[ctrl].result
+                shown = slice(None) if window is None else (r.t >= window[0]) & (
+                    r.t <= window[1])
+                ax.plot(r.t[shown], r.tau_cmd[shown, j], color=COLORS[ctrl], lw=0.7,
+                        label=LABELS[ctrl], zorder=z)
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel(f"τ {joint} (N·m)")
+    axes[0, 0].set_title(title, fontsize=10)
+    axes[0, 1].set_title(f"zoom: {zoom[0]:g}–{zoom[1]:g} s", fontsize=10)
+    axes[0, 0].legend(loc="upper right", fontsize=8)
+    for ax in axes[1]:
+        ax.set_xlabel("t (s)")
     fig.tight_layout()
     return _save(fig, path)
 
