@@ -103,3 +103,19 @@ def test_recover_refuses_a_non_mcap(tmp_path, capsys):
     code, _, err = _cli(capsys, "recover", str(junk))
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "junk.mcap").exists()
+
+
+def test_sweep_command_writes_a_table_and_plot(tmp_path, capsys):
+    sweep = tmp_path / "s.yaml"
+    base = SCENARIOS / "paper" / "cgf_60.yaml"
+    sweep.write_text(
+        f"base: {base}\n"
+        "overrides: {duration: 0.3, metrics.steady_state_from: 0.1}\n"
+        "axes:\n  - {key: controller.alpha, values: [0.3, 0.7]}\n")
+    code, out, err = _cli(capsys, "sweep", str(sweep), "--out", str(tmp_path), "--plot",
+                          "--workers", "1")
+    assert code == 0, err
+    assert (tmp_path / "sweep.csv").read_text().count("\n") == 3
+    assert (tmp_path / "sweep.png").stat().st_size > 1000
+    code, _, err = _cli(capsys, "sweep", str(tmp_path / "missing.yaml"))
+    assert code == 2 and "no such file" in err

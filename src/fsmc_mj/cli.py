@@ -344,6 +344,40 @@ def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> 
 
 
 @app.command()
+def sweep(
+    sweep_file: Annotated[Path, typer.Argument(help="A sweep YAML file (docs/sweeps.md).")],
+    workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs "
+                                                "(default: all cores).")] = None,
+    out: Annotated[Path | None, typer.Option(help="Table directory "
+                                             "(default logs/sweep-STEM).")] = None,
+    logs: Annotated[bool, typer.Option("--logs", help="Keep each run's MCAP log.")] = False,
+    plot: Annotated[bool, typer.Option("--plot", help="Draw a metric over the axes.")] = False,
+    metric: Annotated[str, typer.Option(help="Metric to plot.")] = "joint1.max_steady_error",
+) -> None:
+    """Run a grid or Monte-Carlo sweep into one resumable table (CSV, Parquet)."""
+    from fsmc_mj import sweep as sweep_mod
+
+    sweep_mod.load_sweep(sweep_file)  # validate before creating anything
+    if out is None:
+        out = DEFAULT_OUT / f"sweep-{sweep_file.stem}"
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create output directory: {exc.strerror}",
+                            file=str(out)) from None
+    out = _output_dir(out)
+    table = sweep_mod.run_sweep(sweep_file, workers=workers, out_dir=out, logs=logs,
+                                progress=_progress("sweep"))
+    console.print(f"table: {table}")
+    if plot:
+        console.print(f"plot: {sweep_mod.plot_sweep(table, out / 'sweep.png', metric=metric)}")
+    statuses = {row["status"] for row in sweep_mod.read_table(table)[1]}
+    if statuses - {"ok"}:
+        console.print(f"runs not ok: {', '.join(sorted(statuses - {'ok'}))}")
+        raise typer.Exit(1)
+
+
+@app.command()
 def calibrate(
     trials: Annotated[int, typer.Option(min=1, help="Optuna trials.")] = 60,
     seed: Annotated[int, typer.Option(help="Sampler seed.")] = 0,

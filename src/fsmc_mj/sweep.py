@@ -1,0 +1,651 @@
+"""Parameter sweeps: one YAML file expands a base scenario into many runs and one table.
+
+A sweep file names a ``base`` scenario, fixed ``overrides`` and a list of ``axes`` over
+any scenario key (docs/sweeps.md). Grid axes combine as a product; random axes are
+sampled ``samples`` times from a seeded generator; a mixed sweep is grid × samples.
+Every point is validated by `load_scenario` before any run starts.
+
+`run_sweep` runs the points over a process pool and writes ``sweep.csv`` (and
+``sweep.parquet`` when pyarrow is importable): one row per run, sorted by run id, so
+the table does not depend on the worker count or on the order in which runs finished.
+A rerun skips the run ids already in the table. `plot_sweep` draws a metric over one
+axis (lines) or two (heatmap).
+
+Not here yet: a batched (vectorised) engine and a Ray backend.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field, ValidationError, field_validator, model_validator
+
+from fsmc_mj.errors import UserError
+from fsmc_mj.scenario import (
+    Real,
+    Strict,
+    _clean_loc,
+    _describe,
+    _dotted,
+    _parse_text,
+    _read,
+    load_scenario,
+)
+
+#: Columns before the axis values, and between them and the metrics.
+ID_COLUMN = "run_id"
+STATUS_COLUMNS = ("status", "status_time", "status_reason")
+#: Last column: a hash of the run's resolved scenario, to refuse resuming a changed sweep.
+SCENARIO_COLUMN = "scenario_sha"
+#: Columns always read back as text (a run id may look like a number).
+TEXT_COLUMNS = frozenset({ID_COLUMN, "status", "status_reason", SCENARIO_COLUMN})
+TABLE_NAME = "sweep.csv"
+#: At most this many points per sweep: a typo in ``num`` should not queue a billion runs.
+MAX_POINTS = 100_000
+#: Seconds between two rewrites of the table while a sweep runs (what a kill can lose).
+FLUSH_SECONDS = 5.0
+
+Distribution = Literal["uniform", "loguniform", "normal", "choice"]
+#: The parameters each distribution takes (and requires).
+DISTRIBUTION_PARAMS: dict[str, tuple[str, ...]] = {
+    "uniform": ("low", "high"),
+    "loguniform": ("low", "high"),
+    "normal": ("mean", "std"),
+    "choice": ("choices",),
+}
+_GRID_KINDS = ("values", "range", "logrange")
+_RANDOM_PARAMS = ("low", "high", "mean", "std", "choices")
+
+# ------------------------------------------------------------------- the file
+
+
+class Span(Strict):
+    """``num`` evenly spaced values from ``start`` to ``stop``, both included."""
+
+    start: Real
+    stop: Real
+    num: int = Field(ge=1, le=MAX_POINTS)
+
+
+class Axis(Strict):
+    """One axis over the scenario key ``key``: a grid (exactly one of ``values``,
+    ``range``, ``logrange``) or a random distribution with its parameters."""
+
+    key: str = Field(pattern=r"^[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)*$")
+    values: list[Any] | None = Field(default=None, min_length=1)
+    range: Span | None = None
+    logrange: Span | None = None
+    distribution: Distribution | None = None
+    low: Real | None = None
+    high: Real | None = None
+    mean: Real | None = None
+    std: Real | None = None
+    choices: list[Any] | None = Field(default=None, min_length=1)
+
+    @field_validator("values", "choices")
+    @classmethod
+    def _plain(cls, v: list[Any] | None) -> list[Any] | None:
+        try:  # each value becomes a --set text, as JSON
+            json.dumps(v, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                f"values must be finite numbers, strings, null or lists of them ({exc})"
+            ) from None
+        return v
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Axis:
+        given = [k for k in (*_GRID_KINDS, "distribution") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(
+                "an axis takes exactly one of values, range, logrange or distribution, got "
+                + (", ".join(given) or "none")
+            )
+        params = {k for k in _RANDOM_PARAMS if getattr(self, k) is not None}
+        wanted = set(DISTRIBUTION_PARAMS.get(self.distribution or "", ()))
+        if params != wanted:
+            what = f"distribution {self.distribution}" if self.distribution else "a grid axis"
+            raise ValueError(
+                f"{what} takes {', '.join(sorted(wanted)) or 'no low/high/mean/std/choices'}, "
+                f"got {', '.join(sorted(params)) or 'none'}"
+            )
+        if self.distribution in ("uniform", "loguniform") and not self.low < self.high:
+            raise ValueError(f"low ({self.low}) must be below high ({self.high})")
+        if self.distribution == "loguniform" and self.low <= 0:
+            raise ValueError(f"loguniform needs low > 0, got {self.low}")
+        if self.distribution == "normal" and self.std <= 0:
+            raise ValueError(f"std must be > 0, got {self.std}")
+        if self.logrange is not None and min(self.logrange.start, self.logrange.stop) <= 0:
+            raise ValueError("logrange needs start > 0 and stop > 0")
+        return self
+
+    @property
+    def is_random(self) -> bool:
+        return self.distribution is not None
+
+    def grid(self) -> list[Any]:
+        """The values of a grid axis, as plain Python values."""
+        if self.values is not None:
+            return list(self.values)
+        if self.range is not None:
+            r = self.range
+            return [float(x) for x in np.linspace(r.start, r.stop, r.num)]
+        r = self.logrange
+        return [float(x) for x in np.geomspace(r.start, r.stop, r.num)]
+
+    def sample(self, n: int, seed: int) -> list[Any]:
+        """``n`` draws of a random axis.
+
+        The generator is seeded by ``seed`` and the axis key (not its position), so
+        reordering axes keeps every value, and the first ``n`` draws stay the same
+        when ``samples`` grows.
+        """
+        key_int = int.from_bytes(hashlib.sha256(self.key.encode()).digest()[:8], "little")
+        rng = np.random.default_rng([seed, key_int])
+        if self.distribution == "uniform":
+            draws = rng.uniform(self.low, self.high, n)
+        elif self.distribution == "loguniform":
+            draws = np.exp(rng.uniform(math.log(self.low), math.log(self.high), n))
+        elif self.distribution == "normal":
+            draws = rng.normal(self.mean, self.std, n)
+        else:
+            return [self.choices[i] for i in rng.integers(len(self.choices), size=n)]
+        return [float(x) for x in draws]
+
+
+class SweepSpec(Strict):
+    """The validated content of a sweep file."""
+
+    description: str = ""
+    base: str = Field(min_length=1)
+    overrides: dict[str, Any] = Field(default_factory=dict)
+    axes: list[Axis] = Field(min_length=1)
+    samples: int | None = Field(default=None, ge=1, le=MAX_POINTS)
+    seed: int = Field(default=0, ge=0)
+
+
+_KNOWN_KEYS = sorted({*SweepSpec.model_fields, *Axis.model_fields, *Span.model_fields})
+
+
+@dataclass(frozen=True)
+class Point:
+    """One run of a sweep.
+
+    Attributes
+    ----------
+    run_id : str
+        12 hex digits of a hash of the axis values: stable across runs and edits.
+    values : dict
+        Axis key -> value, in axis order.
+    overrides : list of str
+        ``KEY=VALUE`` strings for `load_scenario`: fixed ones, then the axis values.
+    scenario_sha : str
+        Hash of the resolved scenario (name excluded).
+    """
+
+    run_id: str
+    values: dict[str, Any]
+    overrides: list[str]
+    scenario_sha: str
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A loaded sweep: its file, the base scenario's path and every point, in
+    expansion order (grid product, first axis slowest, then the sample index)."""
+
+    path: Path
+    spec: SweepSpec
+    base: Path
+    points: list[Point]
+
+    @property
+    def axis_keys(self) -> list[str]:
+        return [axis.key for axis in self.spec.axes]
+
+
+def _override(key: str, value: Any) -> str:
+    # JSON is a YAML flow value, and json.dumps writes floats with every digit.
+    return f"{key}={json.dumps(value)}"
+
+
+def _digest(value: Any) -> str:
+    return hashlib.sha256(json.dumps(value, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def _spec_error(exc: ValidationError, data: Any, index: dict, file: str) -> UserError:
+    err = exc.errors(include_url=False)[0]
+    loc = _clean_loc(tuple(err["loc"]), data)
+    message = _describe(err)
+    if err["type"] == "extra_forbidden" and loc:
+        close = difflib.get_close_matches(str(loc[-1]), _KNOWN_KEYS, n=1)
+        if close:
+            message += f" (did you mean {close[0]!r}?)"
+    return _located(message, file, index, loc)
+
+
+def _located(message: str, file: str, index: dict, loc: tuple[Any, ...]) -> UserError:
+    """A `UserError` at ``loc``, on the line of its deepest part the file has."""
+    line = next((index[loc[:n]] for n in range(len(loc), -1, -1) if loc[:n] in index), None)
+    return UserError(message, file=file, key=_dotted(loc) or None, line=line)
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file and every run it expands to.
+
+    Parameters
+    ----------
+    path : str or Path
+        The sweep YAML file; ``base`` resolves relative to it.
+
+    Returns
+    -------
+    Sweep
+
+    Raises
+    ------
+    UserError
+        Naming the file, key path and line of the first mistake: in the sweep file,
+        in a fixed override or axis value (the sweep's line), or in the base scenario.
+    """
+    path = Path(path)
+    file = str(path)
+    data, index = _parse_text(_read(path), file)
+    if not isinstance(data, dict):
+        raise UserError("a sweep must be a mapping of keys", file=file)
+    try:
+        spec = SweepSpec.model_validate(data)
+    except ValidationError as exc:
+        raise _spec_error(exc, data, index, file) from None
+    keys = [axis.key for axis in spec.axes]
+    for i, key in enumerate(keys):
+        if key in keys[:i]:
+            raise _located(f"{key!r} is already an axis", file, index, ("axes", i, "key"))
+    random_at = [i for i, axis in enumerate(spec.axes) if axis.is_random]
+    if random_at and spec.samples is None:
+        raise _located("a random axis needs `samples: N`", file, index, ("axes", random_at[0]))
+    if spec.samples is not None and not random_at:
+        raise _located("samples is only for random axes", file, index, ("samples",))
+    base = (path.parent / spec.base).resolve()
+    if not base.is_file():
+        raise _located(f"no such scenario file {str(base)!r}", file, index, ("base",))
+
+    fixed = [_override(k, v) for k, v in spec.overrides.items()]
+    _check(base, fixed, file, index, ("overrides",))
+    name = load_scenario(base, fixed).name[:180]  # the run id is appended to it
+
+    columns: list[list[Any]] = []
+    for i, axis in enumerate(spec.axes):
+        values = axis.sample(spec.samples, spec.seed) if axis.is_random else axis.grid()
+        for j, value in enumerate(values):
+            where = ("axes", i, "values", j) if axis.values is not None else ("axes", i)
+            _check(base, [*fixed, _override(axis.key, value)], file, index, where)
+        columns.append(values)
+    grid = [c for a, c in zip(spec.axes, columns, strict=True) if not a.is_random]
+    random = [c for a, c in zip(spec.axes, columns, strict=True) if a.is_random]
+    count = math.prod(len(c) for c in grid) * (spec.samples or 1)
+    if count > MAX_POINTS:
+        raise _located(f"{count} points, more than {MAX_POINTS}", file, index, ("axes",))
+    draws = list(zip(*random, strict=True)) if random else [()]
+    points: dict[str, Point] = {}
+    for grid_values, drawn in itertools.product(itertools.product(*grid), draws):
+        # Back into axis order: each axis takes the next value of its kind.
+        by_kind = {False: iter(grid_values), True: iter(drawn)}
+        values = {axis.key: next(by_kind[axis.is_random]) for axis in spec.axes}
+        point = _point(base, fixed, values, name, file)
+        points.setdefault(point.run_id, point)  # equal values are one (deterministic) run
+    return Sweep(path, spec, base, list(points.values()))
+
+
+def _check(base: Path, overrides: list[str], file: str, index: dict,
+           loc: tuple[Any, ...]) -> None:
+    """Validate ``overrides`` on ``base``; blame the sweep file's ``loc`` for a mistake
+    (for the fixed overrides, the one whose key the error names, when there is one)."""
+    try:
+        load_scenario(base, overrides)
+    except UserError as exc:
+        key = f"{exc.key}: " if exc.key else ""
+        culprit = overrides[-1] if overrides else ""
+        if loc == ("overrides",):
+            culprit = next((o for o in overrides if _same_key(o, exc.key)), "")
+            loc = ("overrides", culprit.partition("=")[0]) if culprit else loc
+        where = f"{culprit}: " if culprit else ""
+        raise _located(f"{where}{key}{exc.message}", file, index, loc) from None
+
+
+def _same_key(override: str, key: str | None) -> bool:
+    """Whether an override sets ``key``, a part of it, or a key inside it."""
+    name = override.partition("=")[0]
+    return key is not None and (key == name or key.startswith(name + ".")
+                                or name.startswith(key + "."))
+
+
+def _point(base: Path, fixed: list[str], values: dict[str, Any], name: str, file: str) -> Point:
+    run_id = _digest(values)
+    overrides = [*fixed, *(_override(k, v) for k, v in values.items())]
+    try:
+        scenario = load_scenario(base, [*overrides, f"name={name}-{run_id}"])
+    except UserError as exc:  # each value is valid alone, this combination is not
+        raise UserError(f"run {run_id} ({', '.join(overrides)}): {exc}", file=file) from None
+    resolved = scenario.resolved()
+    resolved.pop("name")
+    return Point(run_id, values, [*overrides, f"name={scenario.name}"], _digest(resolved))
+
+
+# ------------------------------------------------------------------- the table
+
+
+def _cell(value: Any) -> str:
+    """The CSV text of a value: floats with every digit, so the table round-trips."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    return value if isinstance(value, str) else json.dumps(value)
+
+
+def _parse_cell(column: str, text: str) -> Any:
+    """Inverse of `_cell` (outside `TEXT_COLUMNS`, a string that reads as a number comes
+    back as one)."""
+    if column in TEXT_COLUMNS:
+        return text
+    if text == "":
+        return None
+    if text in ("true", "false"):
+        return text == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _normal(row: dict[str, Any]) -> dict[str, Any]:
+    # What a row holds is what reading the table back gives: resumed and fresh rows match.
+    return {c: _parse_cell(c, _cell(v)) for c, v in row.items()}
+
+
+def read_table(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
+    """The columns and rows of a sweep table (``sweep.csv``), values typed back."""
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        columns = next(reader, [])
+        rows = [{c: _parse_cell(c, t) for c, t in zip(columns, r, strict=True)} for r in reader]
+    return columns, rows
+
+
+def axis_columns(columns: list[str]) -> list[str]:
+    """The axis keys of a table: the columns between ``run_id`` and ``status``."""
+    return columns[1 : columns.index(STATUS_COLUMNS[0])]
+
+
+def _write_table(out_dir: Path, columns: list[str], rows: list[dict[str, Any]],
+                 parquet: bool) -> None:
+    """Write the table (and its parquet copy) via ``.part`` + rename: never half a file."""
+    rows = sorted(rows, key=lambda r: r[ID_COLUMN])
+    part = out_dir / (TABLE_NAME + ".part")
+    with open(part, "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(columns)
+        writer.writerows([_cell(r.get(c)) for c in columns] for r in rows)
+    os.replace(part, out_dir / TABLE_NAME)
+    if parquet:
+        _write_parquet(out_dir / "sweep.parquet", columns, rows)
+
+
+def _write_parquet(path: Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    arrays = []
+    for c in columns:
+        values = [r.get(c) for r in rows]
+        try:
+            arrays.append(pa.array(values))
+        except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep the CSV text
+            arrays.append(pa.array([None if v is None else _cell(v) for v in values]))
+    part = path.with_name(path.name + ".part")
+    pq.write_table(pa.Table.from_arrays(arrays, names=columns), part)
+    os.replace(part, path)
+
+
+def _has_pyarrow() -> bool:
+    try:
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+# -------------------------------------------------------------------- running
+
+
+def _run_point(args: tuple[str, Point, str | None]) -> dict[str, Any]:
+    from fsmc_mj.recorders.mcap_log import McapRecorder, flatten_metrics
+    from fsmc_mj.sim import simulate
+
+    base, point, log_dir = args
+    scenario = load_scenario(base, point.overrides)
+    result = simulate(scenario, recorders=[McapRecorder(Path(log_dir))] if log_dir else [])
+    row = {ID_COLUMN: point.run_id, **point.values, "status": result.status,
+           "status_time": result.status_time, "status_reason": result.status_reason,
+           # flatten_metrics gives JSON text, which keeps every digit (and nan, inf).
+           **{k: json.loads(v) for k, v in flatten_metrics(result.metrics).items()},
+           SCENARIO_COLUMN: point.scenario_sha}
+    return _normal(row)
+
+
+def _columns(axis_keys: list[str], rows: Iterable[dict[str, Any]]) -> list[str]:
+    fixed = {ID_COLUMN, *axis_keys, *STATUS_COLUMNS, SCENARIO_COLUMN}
+    metrics = dict.fromkeys(k for r in rows for k in r if k not in fixed)
+    return [ID_COLUMN, *axis_keys, *STATUS_COLUMNS, *metrics, SCENARIO_COLUMN]
+
+
+def _done_rows(sweep: Sweep, table: Path) -> list[dict[str, Any]]:
+    """The rows of an existing table, checked to belong to this sweep."""
+    if not table.is_file():
+        return []
+    columns, rows = read_table(table)
+    if columns[:1] != [ID_COLUMN] or "status" not in columns or (
+        axis_columns(columns) != sweep.axis_keys
+    ):
+        raise UserError(f"not the table of this sweep (axes {sweep.axis_keys}); "
+                        "choose another output directory", file=str(table))
+    sha = {p.run_id: p.scenario_sha for p in sweep.points}
+    for row in rows:
+        if row[ID_COLUMN] in sha and sha[row[ID_COLUMN]] != row[SCENARIO_COLUMN]:
+            raise UserError(f"run {row[ID_COLUMN]} was made from a different scenario "
+                            "(base or overrides changed); choose another output directory",
+                            file=str(table))
+    return rows
+
+
+def run_sweep(
+    path: str | Path,
+    *,
+    workers: int | None = None,
+    out_dir: str | Path,
+    logs: bool = False,
+    progress: Callable[[Iterable[dict[str, Any]], int], Iterable[dict[str, Any]]] | None = None,
+) -> Path:
+    """Run every point of a sweep not yet in its table, in parallel.
+
+    Parameters
+    ----------
+    path : str or Path
+        The sweep file.
+    workers : int, optional
+        Processes (default: all cores). The table does not depend on it.
+    out_dir : str or Path
+        Where ``sweep.csv``, ``sweep.parquet`` and ``mcap/`` go; created if missing.
+    logs : bool
+        Also write each run's MCAP log into ``out_dir/mcap``.
+    progress : callable, optional
+        ``progress(rows, total)`` wraps the iterator of finished rows (e.g. tqdm).
+
+    Returns
+    -------
+    Path
+        The table, ``out_dir/sweep.csv``.
+
+    Raises
+    ------
+    UserError
+        A bad sweep file or run (nothing is written), or an ``out_dir`` table of
+        another sweep.
+    KeyboardInterrupt
+        After saving every finished run, if a run was interrupted (it is not recorded).
+    """
+    sweep = load_sweep(path)
+    out_dir = Path(out_dir)
+    table = out_dir / TABLE_NAME
+    rows = _done_rows(sweep, table)
+    done = {r[ID_COLUMN] for r in rows}
+    pending = [p for p in sweep.points if p.run_id not in done]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    parquet = _has_pyarrow()
+    log_dir = str(out_dir / "mcap") if logs else None
+    jobs = [(str(sweep.base), p, log_dir) for p in pending]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
+    interrupted = False
+
+    def save() -> None:
+        _write_table(out_dir, _columns(sweep.axis_keys, rows), rows, parquet)
+
+    with contextlib.ExitStack() as stack:
+        if workers > 1:
+            context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+            pool = stack.enter_context(ProcessPoolExecutor(workers, mp_context=context))
+            finished: Iterable[dict[str, Any]] = pool.map(_run_point, jobs)
+        else:
+            finished = map(_run_point, jobs)
+        last = time.monotonic()
+        try:
+            for row in progress(finished, len(jobs)) if progress else finished:
+                if row["status"] == "interrupted":  # not a result: rerun it next time
+                    interrupted = True
+                    continue
+                rows.append(row)
+                if time.monotonic() - last > FLUSH_SECONDS:
+                    save()
+                    last = time.monotonic()
+        finally:
+            save()
+    if interrupted:
+        raise KeyboardInterrupt
+    return table
+
+
+# ------------------------------------------------------------------- plotting
+
+
+def _numbers(values: Iterable[Any]) -> bool:
+    return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+
+
+def _ordered(values: Iterable[Any]) -> list[Any]:
+    """Distinct axis values, numbers in numeric order, anything else by its text."""
+    distinct = list(dict.fromkeys(values))
+    return sorted(distinct) if _numbers(distinct) else sorted(distinct, key=_cell)
+
+
+def _label(value: Any) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else _cell(value)
+
+
+def _positions(axis: Any, ordered: list[Any], values: list[Any]) -> list[float]:
+    """Numbers where they are; anything else at its index, labelled on ``axis``."""
+    if _numbers(ordered):
+        return [float(v) for v in values]
+    axis.set_ticks(range(len(ordered)), [_label(v) for v in ordered])
+    return [float(ordered.index(v)) for v in values]
+
+
+def plot_sweep(table_path: str | Path, out_png: str | Path,
+               metric: str = "joint1.max_steady_error") -> Path:
+    """Plot ``metric`` of a sweep table: lines over one axis, a heatmap over two.
+
+    Runs that did not end ``ok`` are left blank (their metric covers only a prefix).
+    Two axes that are not a full grid (random axes) are drawn as a coloured scatter.
+
+    Parameters
+    ----------
+    table_path : str or Path
+        A ``sweep.csv`` written by `run_sweep`.
+    out_png : str or Path
+        The image to write.
+    metric : str
+        A metric column, e.g. ``joint1.max_steady_error`` or ``run.lyapunov_violation_share``.
+
+    Returns
+    -------
+    Path
+        ``out_png``.
+
+    Raises
+    ------
+    UserError
+        An unknown metric, or a table with more than two axes.
+    """
+    from matplotlib.figure import Figure  # no pyplot: no global state, no GUI backend
+
+    columns, rows = read_table(table_path)
+    axes = axis_columns(columns)
+    metrics = columns[columns.index(STATUS_COLUMNS[-1]) + 1 : -1]
+    if metric not in metrics:
+        close = difflib.get_close_matches(metric, metrics, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise UserError(f"no metric {metric!r} in the table{hint}", file=str(table_path))
+    if len(axes) not in (1, 2):
+        raise UserError(f"can plot one or two axes, the table has {len(axes)}",
+                        file=str(table_path))
+
+    def value(row: dict[str, Any]) -> float:
+        v = row[metric]
+        return float(v) if row["status"] == "ok" and isinstance(v, int | float) else math.nan
+
+    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
+    ax = fig.add_subplot()
+    xs = _ordered(r[axes[0]] for r in rows)
+    ys = _ordered(r[axes[-1]] for r in rows)
+    if len(axes) == 2 and len(xs) * len(ys) == len(rows):  # a full grid: a heatmap
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for r in rows:
+            grid[ys.index(r[axes[1]]), xs.index(r[axes[0]])] = value(r)
+        image = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto")
+        ax.set_xticks(range(len(xs)), [_label(x) for x in xs], rotation=45)
+        ax.set_yticks(range(len(ys)), [_label(y) for y in ys])
+    else:
+        x = _positions(ax.xaxis, xs, [r[axes[0]] for r in rows])
+        if len(axes) == 1:
+            order = np.argsort(x, kind="stable")
+            ax.plot(np.asarray(x)[order], np.asarray([value(r) for r in rows])[order], "o-")
+        else:
+            y = _positions(ax.yaxis, ys, [r[axes[1]] for r in rows])
+            image = ax.scatter(x, y, c=[value(r) for r in rows])
+    if len(axes) == 2:
+        fig.colorbar(image, ax=ax, label=metric)
+    ax.set_xlabel(axes[0])
+    ax.set_ylabel(axes[1] if len(axes) == 2 else metric)
+    ax.set_title(f"{metric} ({sum(r['status'] == 'ok' for r in rows)}/{len(rows)} runs ok)")
+    out_png = Path(out_png)
+    fig.savefig(out_png, dpi=120)
+    return out_png

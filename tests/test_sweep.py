@@ -1,0 +1,264 @@
+"""Sweeps: expansion, validation, resume, worker-count independence, plots."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from fsmc_mj.errors import UserError
+from fsmc_mj.sweep import load_sweep, plot_sweep, read_table, run_sweep
+from tests.conftest import ROOT, SCENARIOS
+
+BASE = SCENARIOS / "paper" / "cgf_40.yaml"
+#: Short runs: 0.3 s, steady-state window the second half.
+SHORT = f"base: {BASE}\noverrides: {{duration: 0.3, metrics.steady_state_from: null}}\n"
+
+
+def write(tmp_path: Path, body: str, name: str = "sweep.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(SHORT + body)
+    return path
+
+
+def counting(totals: list[int]):
+    """A progress callback that records how many runs each call had to do."""
+
+    def progress(rows, total):
+        totals.append(total)
+        return rows
+
+    return progress
+
+
+# ------------------------------------------------------------------ expansion
+
+
+def test_grid_axes_combine_as_a_product_first_axis_slowest(tmp_path):
+    sweep = load_sweep(write(tmp_path, """\
+axes:
+  - {key: faults.0.value, values: [0.2, 0.4]}
+  - {key: controller.alpha, range: {start: 0.1, stop: 0.9, num: 3}}
+  - {key: controller.C, logrange: {start: 1, stop: 100, num: 3}}
+"""))
+    values = [tuple(p.values.values()) for p in sweep.points]
+    assert len(values) == 2 * 3 * 3
+    assert values[0] == (0.2, 0.1, 1.0) and values[1] == (0.2, 0.1, 10.0)
+    assert values[-1] == (0.4, 0.9, 100.0)
+    assert {v[1] for v in values} == {0.1, 0.5, 0.9}
+    assert len({p.run_id for p in sweep.points}) == len(values)
+    assert sweep.points[0].overrides[-3:-1] == ["controller.alpha=0.1", "controller.C=1.0"]
+
+
+def test_run_ids_depend_only_on_the_axis_values(tmp_path):
+    one = load_sweep(write(tmp_path, "axes: [{key: controller.alpha, values: [0.3, 0.5]}]\n"))
+    two = load_sweep(write(tmp_path, "axes: [{key: controller.alpha, values: [0.5, 0.7]}]\n",
+                           "other.yaml"))
+    assert one.points[1].run_id == two.points[0].run_id
+    assert re.fullmatch(r"[0-9a-f]{12}", one.points[0].run_id)
+
+
+RANDOM = """\
+axes:
+  - {key: plant.payload_mass, distribution: uniform, low: 0.0, high: 2.0}
+  - {key: controller.alpha, distribution: normal, mean: 0.5, std: 0.01}
+  - {key: plant.joint_friction, distribution: loguniform, low: 0.01, high: 1.0}
+  - {key: controller.fractional.method, distribution: choice, choices: [soe, l1]}
+"""
+
+
+def test_random_axes_are_seeded_sampled_and_in_range(tmp_path):
+    points = load_sweep(write(tmp_path, RANDOM + "samples: 12\nseed: 3\n")).points
+    again = load_sweep(write(tmp_path, RANDOM + "samples: 12\nseed: 3\n", "again.yaml")).points
+    other = load_sweep(write(tmp_path, RANDOM + "samples: 12\nseed: 4\n", "other.yaml")).points
+    more = load_sweep(write(tmp_path, RANDOM + "samples: 20\nseed: 3\n", "more.yaml")).points
+    assert len(points) == 12 and len(more) == 20
+    assert [p.values for p in points] == [p.values for p in again]
+    assert [p.values for p in points] != [p.values for p in other]
+    # Per-axis generators: more samples keep the first ones (a grown sweep resumes).
+    assert [p.values for p in more[:12]] == [p.values for p in points]
+    for p in points:
+        v = p.values
+        assert 0.0 <= v["plant.payload_mass"] < 2.0
+        assert 0.01 <= v["plant.joint_friction"] < 1.0
+        assert abs(v["controller.alpha"] - 0.5) < 0.1
+        assert v["controller.fractional.method"] in ("soe", "l1")
+    assert len({p.values["controller.fractional.method"] for p in points}) == 2
+
+
+def test_mixed_sweep_is_grid_times_samples_with_shared_draws(tmp_path):
+    points = load_sweep(write(tmp_path, """\
+axes:
+  - {key: controller.kind, values: [smc, fsmc]}
+  - {key: plant.payload_mass, distribution: uniform, low: 0.0, high: 2.0}
+samples: 4
+""")).points
+    assert [p.values["controller.kind"] for p in points] == ["smc"] * 4 + ["fsmc"] * 4
+    masses = [p.values["plant.payload_mass"] for p in points]
+    assert masses[:4] == masses[4:] and len(set(masses)) == 4
+
+
+# ----------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize(
+    ("body", "expected"),
+    [
+        ("axes: [{key: controller.alpha, valuse: [0.5]}]\n",
+         r":3: axes\.0\.valuse: unknown key \(did you mean 'values'\?\)"),
+        ("axes:\n  - {key: controller.alpha, values: [0.5], range: {start: 0, stop: 1, num: 2}}\n",
+         r":4: axes\.0: an axis takes exactly one of .* got values, range"),
+        ("axes:\n  - key: controller.alpha\n    values:\n      - 0.5\n      - 1.5\n",
+         r":7: axes\.0\.values\.1: controller\.alpha=1\.5: controller\.alpha: must be in \(0, 1\)"),
+        ("axes: [{key: controller.alhpa, values: [0.5]}]\n",
+         r":3: axes\.0\.values\.0: controller\.alhpa=0\.5: .*unknown key"),
+        ("axes: [{key: controller.alpha, distribution: uniform, low: 0.1, high: 0.9}]\n",
+         r":3: axes\.0: a random axis needs `samples: N`"),
+        ("axes: [{key: controller.alpha, values: [0.5]}]\nsamples: 3\n",
+         r":4: samples: samples is only for random axes"),
+        ("axes: [{key: controller.alpha, distribution: normal, low: 0.1, high: 0.9}]\nsamples: 2\n",
+         r":3: axes\.0: distribution normal takes mean, std, got high, low"),
+        ("axes:\n  - {key: controller.alpha, values: [0.5]}\n"
+         "  - {key: controller.alpha, values: [0.6]}\n",
+         r":5: axes\.1\.key: 'controller\.alpha' is already an axis"),
+        ("axes: []\n", r":3: axes: .*at least 1 item"),
+        ("axes: [{key: seed, values: [2001-01-01]}]\n",
+         r":3: axes\.0\.values: values must be finite numbers"),
+        ("axes: [{key: seed, values: [.nan]}]\n", r":3: axes\.0\.values: values must be finite"),
+    ],
+)
+def test_mistakes_are_one_line_errors_with_file_and_line(tmp_path, body, expected):
+    path = write(tmp_path, body)
+    with pytest.raises(UserError) as info:
+        run_sweep(path, out_dir=tmp_path / "out")
+    message = str(info.value)
+    assert "\n" not in message and message.startswith(str(path))
+    assert re.search(expected, message), message
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_bad_fixed_override_and_missing_base_point_at_the_sweep_file(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(f"base: {BASE}\noverrides:\n  duration: -1\n"
+                    "axes: [{key: controller.alpha, values: [0.5]}]\n")
+    with pytest.raises(UserError, match=r"s\.yaml:3: overrides\.duration: duration=-1: "):
+        load_sweep(path)
+    path.write_text("base: nowhere.yaml\naxes: [{key: controller.alpha, values: [0.5]}]\n")
+    with pytest.raises(UserError, match=r"s\.yaml:1: base: no such scenario file"):
+        load_sweep(path)
+
+
+# -------------------------------------------------------------------- running
+
+#: A grid with a diverging point: no joint may exceed 0.5 rad/s.
+DIVERGING = "axes:\n  - {key: divergence.max_velocity, values: [1000.0, 0.5]}\n" \
+            "  - {key: faults.0.value, values: [0.4, 0.8]}\n"
+
+
+def test_table_is_the_same_for_any_worker_count_and_diverged_runs_are_rows(tmp_path):
+    path = write(tmp_path, DIVERGING)
+    one = run_sweep(path, workers=1, out_dir=tmp_path / "w1")
+    two = run_sweep(path, workers=2, out_dir=tmp_path / "w2")
+    assert one.read_bytes() == two.read_bytes()
+    columns, rows = read_table(one)
+    assert columns[:4] == ["run_id", "divergence.max_velocity", "faults.0.value", "status"]
+    assert {"joint1.max_steady_error", "run.lyapunov_violation_share"} <= set(columns)
+    assert [r["run_id"] for r in rows] == sorted(r["run_id"] for r in rows)
+    status = {(r["divergence.max_velocity"], r["status"]) for r in rows}
+    assert status == {(1000.0, "ok"), (0.5, "diverged")}
+    for r in rows:
+        assert (r["status_time"] is None) == (r["status"] == "ok")
+    assert (tmp_path / "w1" / "sweep.parquet").read_bytes() == (
+        tmp_path / "w2" / "sweep.parquet").read_bytes()
+
+
+def test_rerun_runs_only_the_missing_points(tmp_path):
+    half = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.6]}]\n", "half.yaml")
+    full = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.4, 0.6, 0.8]}]\n")
+    totals: list[int] = []
+    run_sweep(half, out_dir=tmp_path / "out", progress=counting(totals))
+    table = run_sweep(full, workers=2, out_dir=tmp_path / "out", progress=counting(totals))
+    run_sweep(full, out_dir=tmp_path / "out", progress=counting(totals))
+    fresh = run_sweep(full, out_dir=tmp_path / "fresh")
+    assert totals == [2, 2, 0]
+    assert table.read_bytes() == fresh.read_bytes()
+    _, rows = read_table(table)
+    assert len(rows) == len({r["run_id"] for r in rows}) == 4
+
+
+def test_values_of_any_yaml_type_round_trip_through_the_table(tmp_path):
+    path = write(tmp_path, """\
+axes:
+  - {key: controller.kind, values: [smc, pd]}
+  - {key: plant.torque_limit, values: [null, [500, 400]]}
+""")
+    totals: list[int] = []
+    table = run_sweep(path, out_dir=tmp_path / "out", progress=counting(totals))
+    first = table.read_bytes()
+    run_sweep(path, out_dir=tmp_path / "out", progress=counting(totals))
+    assert totals == [4, 0] and table.read_bytes() == first
+    _, rows = read_table(table)
+    assert {(r["controller.kind"], r["plant.torque_limit"]) for r in rows} == {
+        (kind, limit) for kind in ("smc", "pd") for limit in (None, "[500, 400]")}
+
+
+def test_an_interrupted_run_is_not_recorded_and_runs_again(tmp_path, monkeypatch):
+    import fsmc_mj.sweep as sweep_mod
+
+    path = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.4, 0.6]}]\n")
+    real = sweep_mod._run_point
+
+    def ctrl_c_on_second(args):
+        row = real(args)
+        return {**row, "status": "interrupted"} if args[1].values["faults.0.value"] == 0.4 else row
+
+    monkeypatch.setattr(sweep_mod, "_run_point", ctrl_c_on_second)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(path, workers=1, out_dir=tmp_path / "out")
+    _, rows = read_table(tmp_path / "out" / "sweep.csv")
+    assert sorted(r["faults.0.value"] for r in rows) == [0.2, 0.6]
+    monkeypatch.setattr(sweep_mod, "_run_point", real)
+    totals: list[int] = []
+    run_sweep(path, out_dir=tmp_path / "out", progress=counting(totals))
+    assert totals == [1]
+
+
+def test_resume_refuses_a_table_made_from_another_scenario(tmp_path):
+    path = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2]}]\n")
+    run_sweep(path, out_dir=tmp_path / "out")
+    path.write_text(path.read_text().replace("duration: 0.3", "duration: 0.4"))
+    with pytest.raises(UserError, match="different scenario"):
+        run_sweep(path, out_dir=tmp_path / "out")
+    other = write(tmp_path, "axes: [{key: controller.alpha, values: [0.5]}]\n", "other.yaml")
+    with pytest.raises(UserError, match="not the table of this sweep"):
+        run_sweep(other, out_dir=tmp_path / "out")
+
+
+def test_logs_writes_one_mcap_per_run(tmp_path):
+    path = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.6]}]\n")
+    run_sweep(path, out_dir=tmp_path / "out", logs=True)
+    logs = sorted((tmp_path / "out" / "mcap").glob("*.mcap"))
+    assert len(logs) == 2 and all(p.name.startswith("cgf_40-") for p in logs)
+
+
+# ------------------------------------------------------------------- plotting
+
+
+def test_plots_one_and_two_axes(tmp_path):
+    two = run_sweep(write(tmp_path, DIVERGING), out_dir=tmp_path / "two")
+    one = run_sweep(write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.6]}]\n",
+                          "one.yaml"), out_dir=tmp_path / "one")
+    for table in (one, two):
+        png = plot_sweep(table, table.with_suffix(".png"), metric="run.lyapunov_violation_share")
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(UserError, match=r"did you mean 'joint1\.rmse'"):
+        plot_sweep(one, tmp_path / "x.png", metric="joint1.rmse_")
+
+
+def test_shipped_sweeps_load():
+    for path in sorted((ROOT / "scenarios" / "sweeps").glob("*.yaml")):
+        sweep = load_sweep(path)
+        assert len(sweep.points) >= 10
+        assert all(not math.isnan(v) for p in sweep.points for v in p.values.values())
