@@ -112,7 +112,7 @@ def test_sweep_command_writes_a_table_and_plot(tmp_path, capsys):
         f"base: {base}\n"
         "overrides: {duration: 0.3, metrics.steady_state_from: 0.1}\n"
         "axes:\n  - {key: controller.alpha, values: [0.3, 0.7]}\n")
-    code, out, err = _cli(capsys, "sweep", str(sweep), "--out", str(tmp_path), "--plot",
+    code, _, err = _cli(capsys, "sweep", str(sweep), "--out", str(tmp_path), "--plot",
                           "--workers", "1")
     assert code == 0, err
     assert (tmp_path / "sweep.csv").read_text().count("\n") == 3
