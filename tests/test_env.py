@@ -89,15 +89,26 @@ def test_episodes_end_at_the_duration(duration, period, steps):
         assert last.step_type == dm_env.StepType.LAST and last.discount == 1.0
 
 
-def test_episodes_repeat_exactly():
-    # A fault still active at the end must not leak into the next episode.
-    sc = scenario(faults=[{"joint": "joint1", "kind": "mixed", "gain": 0.5, "offset": 10.0,
-                           "start": 0.5}])
+# Faults still active at the end: they must not leak into the next episode.
+LATE_FAULTS = {
+    "mixed": [{"joint": "joint1", "kind": "mixed", "gain": 0.5, "offset": 10.0, "start": 0.5}],
+    "saturation, noise, stuck": [
+        {"joint": "joint1", "kind": "saturation", "limit": 5.0, "start": 0.5},
+        {"joint": "joint1", "kind": "noise", "std": 2.0, "start": 0.2},
+        {"joint": "joint2", "kind": "stuck", "start": 0.7},
+    ],
+}
+
+
+@pytest.mark.parametrize("faults", LATE_FAULTS.values(), ids=LATE_FAULTS.keys())
+def test_episodes_repeat_exactly_and_are_the_simulate_run(faults):
+    sc = scenario(faults=faults)
     env = make_env(sc)
     policy = policy_from(make_controller(sc.controller, sc.period))
     first, second = episode(env, policy), episode(env, policy)
     np.testing.assert_array_equal(first[1], second[1])
     np.testing.assert_array_equal([o["q"] for o in first[0]], [o["q"] for o in second[0]])
+    np.testing.assert_array_equal(first[1], simulate(sc).tau_applied)
 
 
 def test_divergence_ends_the_episode_with_discount_zero():

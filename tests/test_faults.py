@@ -69,3 +69,141 @@ def test_disturbance_reaches_the_joints(kind):
     assert np.abs(r.disturbance).max() > 9.0
     clean = _run([])
     assert not np.allclose(r.q, clean.q)
+
+
+# ----------------------------------------------------------------- the other kinds (issue 9)
+
+START, END, PERIOD = 0.5, 1.2, 0.002
+EPS = 1e-9
+
+
+def _window(t):
+    return (t >= START - EPS) & (t < END - EPS)
+
+
+def _phase(t, period=0.1, duty=0.3):
+    return _window(t) & ((t - START + EPS) % period < duty * period)
+
+
+def _clip(x, limit):
+    return np.clip(x, -limit, limit)
+
+
+def _held_before_onset(r, on):
+    return r.tau_applied[int(np.argmax(on)) - 1, 0]
+
+
+# (fault parameters on joint1 in [START, END), when it is on, T_a from the run while on)
+KINDS = {
+    "float": ({"kind": "float"}, _window, lambda r, on: 0.0),
+    "stuck at onset": ({"kind": "stuck"}, _window, _held_before_onset),
+    "stuck at value": ({"kind": "stuck", "value": -7.5}, _window, lambda r, on: -7.5),
+    "saturation": ({"kind": "saturation", "limit": 20.0}, _window,
+                   lambda r, on: _clip(r.tau_cmd[on, 0], 20.0)),
+    "drift": ({"kind": "drift", "rate": -30.0}, _window,
+              lambda r, on: r.tau_cmd[on, 0] - 30.0 * (r.t[on] - START)),
+    "drift capped": ({"kind": "drift", "rate": 30.0, "cap": 6.0}, _window,
+                     lambda r, on: r.tau_cmd[on, 0] + np.minimum(30.0 * (r.t[on] - START), 6.0)),
+    "noise": ({"kind": "noise", "std": 3.0}, _window,
+              lambda r, on: r.tau_cmd[on, 0] + r.fault_offset[on, 0]),
+    "delay": ({"kind": "delay", "value": 0.01}, _window,
+              lambda r, on: r.tau_cmd[np.flatnonzero(on) - 5, 0]),
+    "delay between periods": ({"kind": "delay", "value": 0.005}, _window,
+                              lambda r, on: r.tau_cmd[np.flatnonzero(on) - 3, 0]),
+    "intermittent gain": (
+        {"kind": "intermittent", "period": 0.1, "duty": 0.3,
+         "fault": {"kind": "gain", "value": 0.25}},
+        _phase, lambda r, on: 0.25 * r.tau_cmd[on, 0]),
+    "intermittent windows": (
+        {"kind": "intermittent", "windows": [[0.6, 0.7], [0.9, 1.5]],
+         "fault": {"kind": "offset", "value": 9.0}},
+        lambda t: _window(t) & (((t >= 0.6 - EPS) & (t < 0.7 - EPS)) | (t >= 0.9 - EPS)),
+        lambda r, on: r.tau_cmd[on, 0] + 9.0),
+}
+
+
+@pytest.mark.parametrize(("params", "when", "equation"), KINDS.values(), ids=KINDS.keys())
+def test_kind_follows_its_equation_inside_the_window_and_the_command_outside(params, when,
+                                                                             equation):
+    r = _run([{"joint": "joint1", "start": START, "end": END, **params}], control_period=PERIOD)
+    on = when(r.t)
+    assert on.any() and (~on).any()
+    assert np.allclose(r.tau_applied[on, 0], equation(r, on), rtol=0, atol=1e-9)
+    assert np.array_equal(r.tau_applied[~on, 0], r.tau_cmd[~on, 0])
+    assert np.array_equal(r.tau_applied[:, 1], r.tau_cmd[:, 1])
+    # The first sample at or after the onset is faulty, and lies within one period of it.
+    onset = max(START, params.get("windows", [[START]])[0][0])
+    k_on = int(np.argmax(on))
+    assert 0 <= r.t[k_on] - onset < PERIOD and not on[k_on - 1]
+
+
+def test_stuck_and_float_record_the_bias_written():
+    faults = [{"joint": "joint1", "kind": "stuck", "value": 4.0, "start": START},
+              {"joint": "joint2", "kind": "float", "start": START}]
+    r = _run(faults)
+    on = r.t >= START - EPS
+    assert np.all(r.fault_gain[on] == 0.0) and np.all(r.fault_gain[~on] == 1.0)
+    assert np.all(r.fault_offset[on, 0] == 4.0) and np.all(r.fault_offset[on, 1] == 0.0)
+
+
+def test_intermittent_stuck_freezes_again_at_each_onset():
+    fault = {"joint": "joint1", "kind": "intermittent", "period": 0.2, "duty": 0.5,
+             "start": START, "fault": {"kind": "stuck"}}
+    r = _run([fault], control_period=PERIOD)
+    on = _phase(r.t, 0.2, 0.5) | (r.t >= END)  # the wrapper has no end here
+    on &= r.t >= START - EPS
+    onsets = np.flatnonzero(on & ~np.roll(on, 1))
+    assert len(onsets) >= 3
+    frozen = [r.tau_applied[k - 1, 0] for k in onsets]
+    assert len(set(frozen)) == len(frozen)  # each phase holds its own torque
+    for k, held in zip(onsets, frozen, strict=True):
+        phase = np.arange(k, k + int(0.1 / PERIOD))
+        assert np.all(r.tau_applied[phase, 0] == held)
+
+
+def _noise_run(seed, std=(2.0, 2.0)):
+    faults = [{"joint": joint, "kind": "noise", "std": s}
+              for joint, s in zip(("joint1", "joint2"), std, strict=True)]
+    return _run(faults, seed=seed, duration=1.0)
+
+
+def test_noise_is_deterministic_per_seed_and_independent():
+    a, b, other = _noise_run(3), _noise_run(3), _noise_run(4)
+    assert np.array_equal(a.tau_applied, b.tau_applied)
+    assert np.array_equal(a.fault_offset, b.fault_offset)
+    n = a.fault_offset / 2.0
+    assert not np.allclose(n, other.fault_offset / 2.0)
+    # Two noise entries draw from independent streams; each is N(0, 1) once scaled.
+    assert abs(np.corrcoef(n[:, 0], n[:, 1])[0, 1]) < 0.1
+    assert abs(np.corrcoef(n[:, 0], other.fault_offset[:, 0] / 2.0)[0, 1]) < 0.1
+    assert np.all(np.abs(n.mean(axis=0)) < 0.1) and np.allclose(n.std(axis=0), 1.0, atol=0.1)
+
+
+COMBINED = {
+    "drift and gain": (
+        [{"kind": "drift", "rate": 40.0, "start": 0.5}, {"kind": "gain", "value": 0.5}],
+        lambda r: 0.5 * r.tau_cmd[:, 0] + 40.0 * np.maximum(r.t - 0.5, 0.0)),
+    "offset then saturation": (
+        [{"kind": "offset", "value": 60.0}, {"kind": "saturation", "limit": 300.0}],
+        lambda r: _clip(r.tau_cmd[:, 0] + 60.0, 300.0)),
+    "two saturations and a gain": (
+        [{"kind": "saturation", "limit": 350.0}, {"kind": "saturation", "limit": 450.0},
+         {"kind": "gain", "value": 1.5}],
+        lambda r: _clip(1.5 * r.tau_cmd[:, 0], 350.0)),
+    "delay from the start, gain and offset": (
+        [{"kind": "delay", "value": 0.003}, {"kind": "gain", "value": 0.5},
+         {"kind": "offset", "value": 7.0}],
+        lambda r: 0.5 * np.concatenate([np.zeros(3), r.tau_cmd[:-3, 0]]) + 7.0),
+    "stuck over offset": (
+        [{"kind": "offset", "value": 50.0}, {"kind": "stuck", "value": 100.0, "start": 0.5}],
+        lambda r: np.where(r.t >= 0.5 - EPS, 100.0, r.tau_cmd[:, 0] + 50.0)),
+}
+
+
+@pytest.mark.parametrize(("faults", "equation"), COMBINED.values(), ids=COMBINED.keys())
+def test_kinds_combine_on_one_joint(faults, equation):
+    r = _run([{"joint": "joint1", **f} for f in faults], initial={"from_reference": True},
+             plant={"torque_limit": [400.0, 150.0]})
+    # The plant's own torque_limit (forcerange) still clips after the faults.
+    assert np.allclose(r.tau_applied[:, 0], _clip(equation(r), 400.0), rtol=0, atol=1e-9)
+    assert np.array_equal(r.tau_applied[:, 1], _clip(r.tau_cmd[:, 1], 150.0))

@@ -125,6 +125,35 @@ BAD = [
         GOOD + "metrics: {steady_state_from: 5.0}\n",
         "bad.yaml:9: metrics: steady_state_from (5.0) must be before the end of the run (1.0)",
     ),
+    *(
+        (what, GOOD.replace("kind: gain, value: 0.4", fault), expected)
+        for what, fault, expected in [
+            ("negative noise std", "kind: noise, std: -1",
+             "bad.yaml:8: faults.0.std: must be greater than or equal to 0"),
+            ("duty above 1", "kind: intermittent, period: 1, duty: 1.5, fault: {kind: float}",
+             "bad.yaml:8: faults.0.duty: must be in (0, 1], got 1.5"),
+            ("duty 0", "kind: intermittent, period: 1, duty: 0, fault: {kind: float}",
+             "bad.yaml:8: faults.0.duty: must be in (0, 1], got 0"),
+            ("stuck value not a number", "kind: stuck, value: high",
+             "bad.yaml:8: faults.0.value: must be a valid number"),
+            ("saturation limit not positive", "kind: saturation, limit: 0",
+             "bad.yaml:8: faults.0.limit: must be greater than 0"),
+            ("negative delay", "kind: delay, value: -0.01",
+             "bad.yaml:8: faults.0.value: must be greater than 0"),
+            ("drift without rate", "kind: drift",
+             "bad.yaml:8: faults.0.rate: missing required key"),
+            ("intermittent without schedule", "kind: intermittent, fault: {kind: float}",
+             "bad.yaml:8: faults.0: needs period and duty, or windows"),
+            ("intermittent window backwards",
+             "kind: intermittent, windows: [[2, 1]], fault: {kind: float}",
+             "bad.yaml:8: faults.0.windows: each window must be [t0, t1] with 0 <= t0 < t1"),
+            ("unknown wrapped kind", "kind: intermittent, windows: [[0, 1]], fault: {kind: jam}",
+             "bad.yaml:8: faults.0.fault.kind: unknown kind 'jam'"),
+            ("wrapped fault on the other joint",
+             "kind: intermittent, windows: [[0, 1]], fault: {kind: float, joint: joint2}",
+             "bad.yaml:8: faults.0: fault.joint must be the wrapper's joint (joint1)"),
+        ]
+    ),
 ]
 
 

@@ -88,7 +88,7 @@ class TrackingTask(base.Task):
         self.scenario = scenario
         self._reference = make_reference(scenario.reference)
         self._disturbance = make_disturbance(scenario.disturbance)
-        self._healthy: tuple[np.ndarray, np.ndarray] | None = None
+        self._healthy: tuple[np.ndarray, ...] | None = None
         self._faults: ActuatorFaults | None = None
         self._t = 0.0
         self._ref = self._reference(0.0)
@@ -101,13 +101,17 @@ class TrackingTask(base.Task):
     def initialize_episode(self, physics: Physics) -> None:
         """Put the arm in the scenario's initial state and heal the actuators."""
         model = physics.model.ptr
-        # ActuatorFaults remembers the gains it finds as the healthy ones: give each
-        # episode's layer the actuators as built, not as the last episode left them.
+        # ActuatorFaults remembers the gains (and force ranges) it finds as the healthy
+        # ones: give each episode's layer the actuators as built, not as the last
+        # episode left them.
+        params = ("actuator_gainprm", "actuator_biasprm", "actuator_forcelimited",
+                  "actuator_forcerange")
         if self._healthy is None:
-            self._healthy = (model.actuator_gainprm.copy(), model.actuator_biasprm.copy())
+            self._healthy = tuple(getattr(model, name).copy() for name in params)
         else:
-            model.actuator_gainprm[:], model.actuator_biasprm[:] = self._healthy
-        self._faults = ActuatorFaults(self.scenario.faults, model)
+            for name, healthy in zip(params, self._healthy, strict=True):
+                getattr(model, name)[:] = healthy
+        self._faults = ActuatorFaults(self.scenario.faults, model, self.scenario.seed)
         physics.data.qpos[:], physics.data.qvel[:] = initial_state(self.scenario,
                                                                     self._reference)
         super().initialize_episode(physics)  # calls after_step: samples t_0
@@ -117,7 +121,7 @@ class TrackingTask(base.Task):
         action = np.asarray(action, dtype=float)
         if action.shape != (2,):
             raise ValueError(f"action must be 2 joint torques, shape (2,), got {action.shape}")
-        self._faults.update(self._t)
+        self._faults.update(self._t, action, physics.data.actuator_force)
         physics.data.qfrc_applied[:] = self._disturbance(self._t)
         super().before_step(action, physics)
 

@@ -13,14 +13,29 @@ and :math:`T_{off}` to ``actuator_biasprm[i, 0]`` (bias type affine). This is th
 paper's fault model (section 3.2: "the torque has multiplied by a coefficient ρ
 and then added with the offset value T_off"). Several faults active on one
 joint combine: gains multiply, offsets add.
+
+The other kinds (docs/faults.md) stay inside the same actuator model:
+
+.. math::
+
+    T_a = \\mathrm{clip}(g\\,u + b,\\ -L,\\ L)
+
+drift and noise add to the bias :math:`b`; float and stuck hold the output
+(:math:`g = 0`, :math:`b` = 0 or the frozen torque); saturation narrows the
+actuator's ``forcerange`` to :math:`\\pm L`; delay writes the delayed command
+:math:`g\\,u(t - d) + b` into the bias (:math:`g = 0`); intermittent gates another kind.
 """
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fsmc_mj import scenario as sc
 from fsmc_mj.plant import JOINT_NAMES
@@ -41,9 +56,190 @@ def _effect(fault: sc.GainFault | sc.OffsetFault | sc.MixedFault) -> tuple[float
     raise TypeError(f"unknown fault {fault!r}")
 
 
-def is_active(fault: sc.GainFault | sc.OffsetFault | sc.MixedFault, t: float) -> bool:
-    """Whether ``fault`` is on at time ``t``: start ≤ t < end."""
+def is_active(fault: sc.Fault, t: float) -> bool:
+    """Whether ``t`` is inside the fault's window: start ≤ t < end."""
     return fault.start <= t + _TIME_EPS and (fault.end is None or t + _TIME_EPS < fault.end)
+
+
+@dataclass
+class Actuator:
+    """One joint's actuator for one control period, as the active faults leave it.
+
+    .. math::
+
+        T_a = \\mathrm{clip}(g\\,u + b,\\ -L,\\ L)
+
+    ``hold`` (float, stuck), when set, replaces :math:`g\\,u + b` by a fixed torque
+    (written as :math:`g = 0`, :math:`b` = ``hold``); ``command`` (delay), when set,
+    replaces :math:`u` (written as :math:`g = 0`, :math:`b = g\\,u_d + b`).
+    """
+
+    gain: float = 1.0
+    bias: float = 0.0
+    hold: float | None = None
+    command: float | None = None
+    limit: float = math.inf
+
+
+class _Hook:
+    """The effect of one ``faults:`` entry on its joint's `Actuator` (a wrapper, as a
+    Gymnasium ``ActionWrapper`` wraps the action): one subclass per kind."""
+
+    def __init__(self, cfg: sc.Fault) -> None:
+        self.cfg = cfg
+
+    def active(self, t: float) -> bool:
+        return is_active(self.cfg, t)
+
+    def varying(self, t: float) -> bool:
+        """Whether the effect can change before the next start or end time."""
+        return False
+
+    def record(self, t: float, command: float) -> None:
+        """See the command of every period (active or not); only a delay keeps it."""
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        """Modify ``act`` for the period starting at ``t`` (the fault is active).
+
+        ``onset``: the fault was inactive in the previously evaluated period;
+        ``previous``: the torque this joint applied in the period before ``t``.
+        """
+        raise NotImplementedError
+
+
+class _Affine(_Hook):
+    """gain, offset, mixed: :math:`g \\leftarrow \\rho\\,g,\\ b \\leftarrow b + T_{off}`."""
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        rho, t_off = _effect(self.cfg)
+        act.gain *= rho
+        act.bias += t_off
+
+
+class _Float(_Hook):
+    """Loss of actuator: :math:`T_a = 0`."""
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        act.hold = 0.0
+
+
+class _Stuck(_Hook):
+    """Lock-in-place: :math:`T_a = T_a(t_{on} - T)`, or ``value``."""
+
+    frozen = 0.0
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        if onset:
+            self.frozen = previous if self.cfg.value is None else self.cfg.value
+        act.hold = self.frozen
+
+
+class _Saturation(_Hook):
+    """:math:`L \\leftarrow \\min(L, \\text{limit})`."""
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        act.limit = min(act.limit, self.cfg.limit)
+
+
+class _Drift(_Hook):
+    """:math:`b \\leftarrow b + \\mathrm{clip}(r\\,(t - t_s), -c, c)`."""
+
+    varying = _Hook.active  # its offset changes every period while active
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        drift = self.cfg.rate * max(t - self.cfg.start, 0.0)
+        cap = self.cfg.cap
+        act.bias += drift if cap is None else min(max(drift, -cap), cap)
+
+
+class _Noise(_Hook):
+    """:math:`b \\leftarrow b + \\sigma\\,n_k`, :math:`n_k \\sim \\mathcal N(0, 1)` per period."""
+
+    varying = _Hook.active  # a new draw every period while active
+
+    def __init__(self, cfg: sc.NoiseFault, seed: np.random.SeedSequence) -> None:
+        super().__init__(cfg)
+        self.rng = np.random.default_rng(seed)
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        act.bias += self.cfg.std * self.rng.standard_normal()
+
+
+class _Delay(_Hook):
+    """:math:`u \\leftarrow u(t - d)`, the latest command issued at or before t − d."""
+
+    varying = _Hook.active  # the delayed command changes every period while active
+
+    def __init__(self, cfg: sc.DelayFault) -> None:
+        super().__init__(cfg)
+        self.history: deque[tuple[float, float]] = deque()
+
+    def record(self, t: float, command: float) -> None:
+        self.history.append((t, command))
+        # Keep one command at or before t − d: older ones can no longer be applied.
+        while len(self.history) > 1 and self.history[1][0] <= t - self.cfg.value + _TIME_EPS:
+            self.history.popleft()
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        t_old, command = self.history[0]
+        act.command = command if t_old <= t - self.cfg.value + _TIME_EPS else 0.0
+
+
+class _Intermittent(_Hook):
+    """The wrapped fault, gated by the on-phases of the schedule."""
+
+    def __init__(self, cfg: sc.IntermittentFault, inner: _Hook) -> None:
+        super().__init__(cfg)
+        self.inner = inner
+
+    def active(self, t: float) -> bool:
+        return is_active(self.cfg, t) and self._on_phase(t) and self.inner.active(t)
+
+    def _on_phase(self, t: float) -> bool:
+        cfg = self.cfg
+        if cfg.windows is not None:
+            return any(t0 <= t + _TIME_EPS < t1 for t0, t1 in cfg.windows)
+        return (t - cfg.start + _TIME_EPS) % cfg.period < cfg.duty * cfg.period
+
+    def varying(self, t: float) -> bool:
+        return is_active(self.cfg, t)  # the phase switches between start and end
+
+    def record(self, t: float, command: float) -> None:
+        self.inner.record(t, command)
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        self.inner.apply(act, t, onset, previous)
+
+
+def _hook(cfg: sc.Fault, seed: np.random.SeedSequence) -> _Hook:
+    """The hook of one fault entry; ``seed`` seeds its noise, if any."""
+    match cfg:
+        case sc.GainFault() | sc.OffsetFault() | sc.MixedFault():
+            return _Affine(cfg)
+        case sc.FloatFault():
+            return _Float(cfg)
+        case sc.StuckFault():
+            return _Stuck(cfg)
+        case sc.SaturationFault():
+            return _Saturation(cfg)
+        case sc.DriftFault():
+            return _Drift(cfg)
+        case sc.NoiseFault():
+            return _Noise(cfg, seed)
+        case sc.DelayFault():
+            return _Delay(cfg)
+        case sc.IntermittentFault():
+            return _Intermittent(cfg, _hook(cfg.fault, seed))
+    raise TypeError(f"unknown fault {cfg!r}")
+
+
+def _written(act: Actuator, healthy_gain: float) -> tuple[float, float]:
+    """(g, b) to write for ``act``: a held torque or a delayed command goes into the bias."""
+    if act.hold is not None:
+        return 0.0, act.hold
+    if act.command is not None:
+        return 0.0, healthy_gain * act.gain * act.command + act.bias
+    return act.gain, act.bias
 
 
 class ActuatorFaults:
@@ -55,49 +251,87 @@ class ActuatorFaults:
         The scenario's ``faults:`` list.
     model : mujoco.MjModel
         The plant; its actuators 0 and 1 drive joint1 and joint2. It is modified
-        in place (the healthy gains are remembered).
+        in place (the healthy gains, biases and force ranges are remembered).
+    seed : int
+        The scenario's seed; entry ``i``'s noise is drawn from
+        ``default_rng(SeedSequence([seed, i]))``, so two noise faults are independent.
     """
 
-    def __init__(self, faults: Sequence[sc.Fault], model: mujoco.MjModel) -> None:
+    def __init__(self, faults: Sequence[sc.Fault], model: mujoco.MjModel, seed: int = 0) -> None:
         self.faults = list(faults)
         self.model = model
         self._joint = [JOINT_NAMES.index(f.joint) for f in self.faults]
+        self._hooks = [_hook(f, np.random.SeedSequence([seed, i]))
+                       for i, f in enumerate(self.faults)]
+        self._on = [False] * len(self._hooks)
         self._healthy_gain = model.actuator_gainprm[:2, 0].copy()
         self._healthy_bias = model.actuator_biasprm[:2, 0].copy()
+        self._healthy_limited = model.actuator_forcelimited[:2].copy()
+        self._healthy_range = model.actuator_forcerange[:2].copy()
         # A motor's bias type is NONE, which ignores biasprm: make it affine. Its
         # length and velocity coefficients stay 0 (plant.check_arm requires motors).
         model.actuator_biastype[:2] = mujoco.mjtBias.mjBIAS_AFFINE
         self._events = sorted({f.start for f in self.faults} |
                               {f.end for f in self.faults if f.end is not None})
         self._next_event = -np.inf
+        self._varying = False
         self.gain = np.ones(2)
         self.offset = np.zeros(2)
+        self.limit = np.full(2, np.inf)
         self._write()
 
-    def update(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, t: float, command: ArrayLike, previous: ArrayLike
+               ) -> tuple[np.ndarray, np.ndarray]:
         """Set the actuators for the control period starting at ``t``.
 
-        Faults are piecewise constant, so the active set is recomputed only when
-        ``t`` passes a start or end time (times must not decrease between calls).
+        Between start and end times faults are constant, except drift, noise and
+        intermittent ones: the active set is recomputed when ``t`` passes a start
+        or end time, or every period while one of those is in its window (times
+        must not decrease between calls, one call per control period).
+
+        Parameters
+        ----------
+        t : float
+            Start of the control period, s.
+        command : array_like, shape (2,)
+            The torque u commanded for this period (what a delay fault remembers).
+        previous : array_like, shape (2,) or more
+            The torque each actuator applied in the previous control period
+            (``data.actuator_force``): what a stuck fault freezes at its onset.
 
         Returns
         -------
         gain, offset : ndarray, shape (2,)
-            The active ρ and T_off per joint.
+            The gain and bias written per joint (ρ and T_off for the paper's kinds).
         """
-        if t + _TIME_EPS >= self._next_event:
-            gain, offset = np.ones(2), np.zeros(2)
-            for joint, fault in zip(self._joint, self.faults, strict=True):
-                if is_active(fault, t):
-                    rho, t_off = _effect(fault)
-                    gain[joint] *= rho
-                    offset[joint] += t_off
-            self.gain, self.offset = gain, offset
+        for joint, hook in zip(self._joint, self._hooks, strict=True):
+            hook.record(t, float(command[joint]))
+        if self._varying or t + _TIME_EPS >= self._next_event:
+            acts = [Actuator(), Actuator()]
+            self._varying = False
+            for i, (joint, hook) in enumerate(zip(self._joint, self._hooks, strict=True)):
+                on = hook.active(t)
+                if on:
+                    hook.apply(acts[joint], t, not self._on[i], float(previous[joint]))
+                self._on[i] = on
+                self._varying = self._varying or hook.varying(t)
+            written = [_written(a, g) for a, g in zip(acts, self._healthy_gain, strict=True)]
+            self.gain = np.array([gain for gain, _ in written])
+            self.offset = np.array([bias for _, bias in written])
+            self.limit = np.array([a.limit for a in acts])
             self._write()
             later = [x for x in self._events if x > t + _TIME_EPS]
             self._next_event = min(later, default=np.inf)
         return self.gain, self.offset
 
     def _write(self) -> None:
-        self.model.actuator_gainprm[:2, 0] = self._healthy_gain * self.gain
-        self.model.actuator_biasprm[:2, 0] = self._healthy_bias + self.offset
+        model = self.model
+        model.actuator_gainprm[:2, 0] = self._healthy_gain * self.gain
+        model.actuator_biasprm[:2, 0] = self._healthy_bias + self.offset
+        # forcerange clamps gain·ctrl + bias, so a saturation fault lives there too:
+        # the narrower of the plant's own range and ±limit.
+        limited = self._healthy_limited | np.isfinite(self.limit)
+        own = np.where(self._healthy_limited[:, None], self._healthy_range, [-np.inf, np.inf])
+        narrowed = np.clip(own, -self.limit[:, None], self.limit[:, None])
+        model.actuator_forcelimited[:2] = limited
+        model.actuator_forcerange[:2] = np.where(limited[:, None], narrowed, self._healthy_range)

@@ -247,6 +247,15 @@ Controller = Annotated[SmcConfig | FsmcConfig | PdConfig, Field(discriminator="k
 Joint = Literal["joint1", "joint2"]
 
 
+def _interval(x: Any) -> Any:
+    if isinstance(x, list | tuple) and len(x) == 2:
+        return tuple(x)
+    raise ValueError(f"must be a list [t0, t1], got {x!r}")
+
+
+Interval = Annotated[tuple[Real, Real], BeforeValidator(_interval)]
+
+
 class _FaultWindow(Strict):
     joint: Joint
     start: Real = Field(default=0.0, ge=0.0)
@@ -281,7 +290,102 @@ class MixedFault(_FaultWindow):
     offset: Real
 
 
-Fault = Annotated[GainFault | OffsetFault | MixedFault, Field(discriminator="kind")]
+class FloatFault(_FaultWindow):
+    """Loss of actuator (the joint floats): applied = 0, whatever the command."""
+
+    kind: Literal["float"]
+
+
+class StuckFault(_FaultWindow):
+    """Lock-in-place: applied = the torque applied in the period before onset, or ``value``."""
+
+    kind: Literal["stuck"]
+    value: Real | None = None
+
+
+class SaturationFault(_FaultWindow):
+    """Saturation: applied = clip(actuator output, −``limit``, ``limit``), N·m."""
+
+    kind: Literal["saturation"]
+    limit: Real = Field(gt=0.0)
+
+
+class DriftFault(_FaultWindow):
+    """Incipient fault: applied = u + ``rate``·(t − start), |offset| ≤ ``cap`` (N·m/s, N·m)."""
+
+    kind: Literal["drift"]
+    rate: Real
+    cap: Real | None = Field(default=None, gt=0.0)
+
+
+class NoiseFault(_FaultWindow):
+    """Additive Gaussian noise: applied = u + n, n ~ N(0, ``std``²) drawn once per period."""
+
+    kind: Literal["noise"]
+    std: Real = Field(ge=0.0)
+
+
+class DelayFault(_FaultWindow):
+    """Transport delay: applied = u(t − ``value``), the command ``value`` s earlier (0 before
+    the run started)."""
+
+    kind: Literal["delay"]
+    value: Real = Field(gt=0.0)
+
+
+class IntermittentFault(_FaultWindow):
+    """``fault`` switched on for ``duty``·``period`` at the start of each ``period``
+    (counted from ``start``), or during the given ``windows`` [[t0, t1], ...] (s)."""
+
+    kind: Literal["intermittent"]
+    fault: Fault
+    period: Real | None = Field(default=None, gt=0.0)
+    duty: Real | None = None
+    windows: list[Interval] | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _inner_joint(cls, data: Any) -> Any:
+        # The wrapped fault acts on the wrapper's joint; writing it twice is optional.
+        inner = data.get("fault") if isinstance(data, dict) else None
+        if isinstance(inner, dict) and "joint" not in inner and "joint" in data:
+            return {**data, "fault": {**inner, "joint": data["joint"]}}
+        return data
+
+    @field_validator("duty")
+    @classmethod
+    def _duty_range(cls, v: float | None) -> float | None:
+        if v is not None and not 0.0 < v <= 1.0:
+            raise ValueError(f"must be in (0, 1], got {v}")
+        return v
+
+    @field_validator("windows")
+    @classmethod
+    def _windows_forward(cls, v: list[tuple[float, float]] | None
+                         ) -> list[tuple[float, float]] | None:
+        for t0, t1 in v or ():
+            if t0 < 0 or t1 <= t0:
+                raise ValueError(f"each window must be [t0, t1] with 0 <= t0 < t1, got {[t0, t1]}")
+        return v
+
+    @model_validator(mode="after")
+    def _one_schedule(self) -> IntermittentFault:
+        if self.fault.joint != self.joint:
+            raise ValueError(f"fault.joint must be the wrapper's joint ({self.joint})")
+        if self.windows is not None:
+            if self.period is not None or self.duty is not None:
+                raise ValueError("give either windows or period and duty, not both")
+        elif self.period is None or self.duty is None:
+            raise ValueError("needs period and duty, or windows")
+        return self
+
+
+Fault = Annotated[
+    GainFault | OffsetFault | MixedFault | FloatFault | StuckFault | SaturationFault
+    | DriftFault | NoiseFault | DelayFault | IntermittentFault,
+    Field(discriminator="kind"),
+]
+IntermittentFault.model_rebuild()  # its `fault` field refers to the union defined after it
 
 # -------------------------------------------------------------------- disturbance
 
@@ -614,11 +718,16 @@ def _apply_override(data: dict[str, Any], text: str) -> None:
         raise UserError(f"--set {_dotted(path)}: cannot set {_dotted(path)}")
 
 
-def _field_names(model: type[BaseModel], out: set[str]) -> set[str]:
+def _field_names(model: type[BaseModel], out: set[str],
+                 seen: set[type[BaseModel]] | None = None) -> set[str]:
+    seen = set() if seen is None else seen
+    if model in seen:  # IntermittentFault holds a Fault: the models are recursive
+        return out
+    seen.add(model)
     for name, info in model.model_fields.items():
         out.add(info.alias or name)
         for arg in _model_args(info.annotation):
-            _field_names(arg, out)
+            _field_names(arg, out, seen)
     return out
 
 

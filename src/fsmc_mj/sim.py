@@ -154,7 +154,7 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
     data = mujoco.MjData(model)
     reference = make_reference(sc.reference)
     disturbance = make_disturbance(sc.disturbance)
-    faults = ActuatorFaults(sc.faults, model)
+    faults = ActuatorFaults(sc.faults, model, sc.seed)
     controller.reset()
 
     data.qpos[:], data.qvel[:] = initial_state(sc, reference)
@@ -181,7 +181,7 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
             if not (math.isfinite(tau0) and math.isfinite(tau1)):
                 status, status_time, reason = "diverged", t, f"controller torque {tau}"
                 break
-            gain, offset = faults.update(t)
+            gain, offset = faults.update(t, tau, data.actuator_force)
             omega = disturbance(t)
             data.ctrl[:] = tau
             data.qfrc_applied[:] = omega
