@@ -101,8 +101,11 @@ LATE_FAULTS = {
 
 
 @pytest.mark.parametrize("faults", LATE_FAULTS.values(), ids=LATE_FAULTS.keys())
-def test_episodes_repeat_exactly_and_are_the_simulate_run(faults):
-    sc = scenario(faults=faults)
+@pytest.mark.parametrize("disturbance", [{"kind": "sinusoid", "amplitude": [3.0, 1.0]},
+                                         {"kind": "noise", "std": [5.0, 2.0]}],
+                         ids=["sinusoid", "noise"])
+def test_episodes_repeat_exactly_and_are_the_simulate_run(faults, disturbance):
+    sc = scenario(faults=faults, disturbance=disturbance)
     env = make_env(sc)
     policy = policy_from(make_controller(sc.controller, sc.period))
     first, second = episode(env, policy), episode(env, policy)

@@ -207,3 +207,32 @@ def test_kinds_combine_on_one_joint(faults, equation):
     # The plant's own torque_limit (forcerange) still clips after the faults.
     assert np.allclose(r.tau_applied[:, 0], _clip(equation(r), 400.0), rtol=0, atol=1e-9)
     assert np.array_equal(r.tau_applied[:, 1], _clip(r.tau_cmd[:, 1], 150.0))
+
+
+def _omega(disturbance: dict, **changes) -> tuple[np.ndarray, np.ndarray]:
+    r = simulate(load_scenario(base_scenario(duration=0.5, disturbance=disturbance, **changes)))
+    return r.t, r.disturbance
+
+
+def test_step_and_impulse_disturbances_are_exact():
+    t, omega = _omega({"kind": "step", "value": [10.0, -4.0], "at": 0.2})
+    on = t >= 0.2 - 1e-12
+    assert np.array_equal(omega, np.where(on[:, None], [10.0, -4.0], 0.0))
+    t, omega = _omega({"kind": "impulse", "value": [50.0, 0.0], "at": 0.1, "duration": 0.005})
+    assert np.flatnonzero(omega[:, 0]).tolist() == [100, 101, 102, 103, 104]
+    t, omega = _omega({"kind": "impulse", "value": 7.0, "at": 0.3})  # one control period
+    assert np.flatnonzero(omega[:, 1]).tolist() == [300] and omega[300, 1] == 7.0
+
+
+def test_noise_disturbance_is_seeded_and_has_its_statistics():
+    noise = {"kind": "noise", "std": [2.0, 0.5], "mean": [1.0, 0.0]}
+    _, a = _omega(noise)
+    _, b = _omega(noise)
+    _, c = _omega(noise, seed=1)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert abs(a[:, 0].mean() - 1.0) < 0.3 and abs(a[:, 0].std() - 2.0) < 0.3
+    assert abs(a[:, 1].std() - 0.5) < 0.08
+    # Its stream is not the fault layer's: a noise fault with the same seed differs.
+    r = simulate(load_scenario(base_scenario(duration=0.5, faults=[
+        {"joint": "joint1", "kind": "noise", "std": 2.0}])))
+    assert not np.allclose(r.tau_applied[:, 0] - r.tau_cmd[:, 0], a[:, 0] - 1.0)

@@ -25,6 +25,10 @@ faults:
 
 # (description, file text, expected fragment of the one-line message)
 BAD = [
+    ("negative noise std", GOOD + "disturbance: {kind: noise, std: -1.0}\n",
+     "bad.yaml:9: disturbance.std: must be >= 0 for each joint"),
+    ("impulse without time", GOOD + "disturbance: {kind: impulse, value: 5.0}\n",
+     "bad.yaml:9: disturbance.at: missing required key"),
     ("malformed YAML", "name: x\nduration: [1.0\n", "bad.yaml:3: invalid YAML"),
     (
         "unknown key",

@@ -87,7 +87,6 @@ class TrackingTask(base.Task):
         super().__init__(random=random)
         self.scenario = scenario
         self._reference = make_reference(scenario.reference)
-        self._disturbance = make_disturbance(scenario.disturbance)
         self._healthy: tuple[np.ndarray, ...] | None = None
         self._faults: ActuatorFaults | None = None
         self._t = 0.0
@@ -112,6 +111,9 @@ class TrackingTask(base.Task):
             for name, healthy in zip(params, self._healthy, strict=True):
                 getattr(model, name)[:] = healthy
         self._faults = ActuatorFaults(self.scenario.faults, model, self.scenario.seed)
+        # A fresh disturbance each episode: a noise stream restarts as in `simulate`.
+        self._disturbance = make_disturbance(self.scenario.disturbance, self.scenario.seed,
+                                             self.scenario.period)
         physics.data.qpos[:], physics.data.qvel[:] = initial_state(self.scenario,
                                                                     self._reference)
         super().initialize_episode(physics)  # calls after_step: samples t_0

@@ -411,8 +411,39 @@ class SinusoidDisturbance(Strict):
     offset: Pair = (0.0, 0.0)
 
 
+class StepDisturbance(Strict):
+    """ω = 0 before ``at`` (s), ``value`` (N·m per joint) from then on."""
+
+    kind: Literal["step"]
+    value: Pair
+    at: Real = Field(default=0.0, ge=0.0)
+
+
+class ImpulseDisturbance(Strict):
+    """ω = ``value`` (N·m per joint) for ``duration`` s from ``at``, 0 otherwise
+    (default duration: one control period)."""
+
+    kind: Literal["impulse"]
+    value: Pair
+    at: Real = Field(ge=0.0)
+    duration: Real | None = Field(default=None, gt=0.0)
+
+
+class NoiseDisturbance(Strict):
+    """ω ~ N(mean, std²) per joint, one draw per control period, from a generator
+    seeded by the scenario's ``seed`` (identical for identical seeds)."""
+
+    kind: Literal["noise"]
+    std: Pair
+    mean: Pair = (0.0, 0.0)
+
+    _nonneg = field_validator("std")(_nonneg_pair)
+
+
 Disturbance = Annotated[
-    NoDisturbance | ConstantDisturbance | SinusoidDisturbance, Field(discriminator="kind")
+    NoDisturbance | ConstantDisturbance | SinusoidDisturbance | StepDisturbance
+    | ImpulseDisturbance | NoiseDisturbance,
+    Field(discriminator="kind"),
 ]
 
 # ------------------------------------------------------------------- the scenario

@@ -153,7 +153,7 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
     sc, model, controller = setup.scenario, setup.model, setup.controller
     data = mujoco.MjData(model)
     reference = make_reference(sc.reference)
-    disturbance = make_disturbance(sc.disturbance)
+    disturbance = make_disturbance(sc.disturbance, sc.seed, sc.period)
     faults = ActuatorFaults(sc.faults, model, sc.seed)
     controller.reset()
 
