@@ -92,6 +92,11 @@ def test_episodes_end_at_the_duration(duration, period, steps):
 # Faults still active at the end: they must not leak into the next episode.
 LATE_FAULTS = {
     "mixed": [{"joint": "joint1", "kind": "mixed", "gain": 0.5, "offset": 10.0, "start": 0.5}],
+    "state-triggered, latched": [
+        {"joint": "joint1", "kind": "gain", "value": 0.3, "when": "abs(e1) > 0.01",
+         "latch": True},
+        {"joint": "joint2", "kind": "offset", "value": 5.0, "when": "qdot2 > 0.5"},
+    ],
     "saturation, noise, stuck": [
         {"joint": "joint1", "kind": "saturation", "limit": 5.0, "start": 0.5},
         {"joint": "joint1", "kind": "noise", "std": 2.0, "start": 0.2},

@@ -236,3 +236,19 @@ def test_noise_disturbance_is_seeded_and_has_its_statistics():
     r = simulate(load_scenario(base_scenario(duration=0.5, faults=[
         {"joint": "joint1", "kind": "noise", "std": 2.0}])))
     assert not np.allclose(r.tau_applied[:, 0] - r.tau_cmd[:, 0], a[:, 0] - 1.0)
+
+
+@pytest.mark.parametrize("latch", [False, True])
+def test_state_triggered_fault_follows_its_condition(latch):
+    # A gain fault on joint 2 while its error exceeds 0.05 rad: joint 2 starts 3.14 rad/s
+    # off its reference, so the condition switches on and (without latch) off again.
+    fault = {"joint": "joint2", "kind": "gain", "value": 0.5, "when": "abs(e2) > 0.05",
+             "latch": latch, "start": 0.01}
+    r = _run([fault], duration=2.0, controller={"kind": "pd", "kp": 100.0, "kd": 20.0})
+    cond = (np.abs(r.e[:, 1]) > 0.05) & (r.t >= 0.01 - 1e-12)
+    on = np.maximum.accumulate(cond) if latch else cond
+    switches = np.flatnonzero(np.diff(on.astype(int))).size
+    assert switches == (1 if latch else 4)
+    assert np.array_equal(r.fault_gain[:, 1], np.where(on, 0.5, 1.0))
+    expected = np.where(on, 0.5, 1.0) * r.tau_cmd[:, 1]
+    assert np.allclose(r.tau_applied[:, 1], expected, rtol=0, atol=1e-12)

@@ -25,6 +25,8 @@ faults:
 
 # (description, file text, expected fragment of the one-line message)
 BAD = [
+    ("bad condition", GOOD.replace("value: 0.4}", "value: 0.4, when: 'abs(q3) > 1'}"),
+     "bad.yaml:8: faults.0.when: condition 'abs(q3) > 1': unknown name 'q3'"),
     ("negative noise std", GOOD + "disturbance: {kind: noise, std: -1.0}\n",
      "bad.yaml:9: disturbance.std: must be >= 0 for each joint"),
     ("impulse without time", GOOD + "disturbance: {kind: impulse, value: 5.0}\n",

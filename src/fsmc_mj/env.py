@@ -24,7 +24,7 @@ from dm_env import specs
 
 from fsmc_mj.controllers import Controller
 from fsmc_mj.disturbances import make_disturbance
-from fsmc_mj.faults import ActuatorFaults
+from fsmc_mj.faults import ActuatorFaults, state_of
 from fsmc_mj.plant import build_model
 from fsmc_mj.references import ReferenceSample, make_reference
 from fsmc_mj.scenario import Scenario
@@ -123,7 +123,11 @@ class TrackingTask(base.Task):
         action = np.asarray(action, dtype=float)
         if action.shape != (2,):
             raise ValueError(f"action must be 2 joint torques, shape (2,), got {action.shape}")
-        self._faults.update(self._t, action, physics.data.actuator_force)
+        state = None
+        if self._faults.needs_state:
+            q, qdot = physics.data.qpos.copy(), physics.data.qvel.copy()
+            state = state_of(self._t, q, qdot, self._ref.q - q, action)
+        self._faults.update(self._t, action, physics.data.actuator_force, state)
         physics.data.qfrc_applied[:] = self._disturbance(self._t)
         super().before_step(action, physics)
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fsmc_mj import scenario as sc
+from fsmc_mj.conditions import parse as parse_condition
 from fsmc_mj.plant import JOINT_NAMES
 
 # Fault times are compared with sample times k·T; this absorbs the rounding of k·T.
@@ -87,13 +88,22 @@ class _Hook:
 
     def __init__(self, cfg: sc.Fault) -> None:
         self.cfg = cfg
+        self.condition = parse_condition(cfg.when) if cfg.when is not None else None
+        self.latched = False
 
-    def active(self, t: float) -> bool:
-        return is_active(self.cfg, t)
+    def active(self, t: float, state: Mapping[str, float]) -> bool:
+        """In the window and, for a state-triggered fault, its condition holds (or held
+        once, with ``latch``)."""
+        if not is_active(self.cfg, t):
+            return False
+        if self.condition is None:
+            return True
+        self.latched = (self.latched and self.cfg.latch) or self.condition(state)
+        return self.latched
 
     def varying(self, t: float) -> bool:
         """Whether the effect can change before the next start or end time."""
-        return False
+        return self.condition is not None and is_active(self.cfg, t)
 
     def record(self, t: float, command: float) -> None:
         """See the command of every period (active or not); only a delay keeps it."""
@@ -144,7 +154,8 @@ class _Saturation(_Hook):
 class _Drift(_Hook):
     """:math:`b \\leftarrow b + \\mathrm{clip}(r\\,(t - t_s), -c, c)`."""
 
-    varying = _Hook.active  # its offset changes every period while active
+    def varying(self, t: float) -> bool:
+        return is_active(self.cfg, t)  # its offset changes every period while active
 
     def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
         drift = self.cfg.rate * max(t - self.cfg.start, 0.0)
@@ -155,7 +166,8 @@ class _Drift(_Hook):
 class _Noise(_Hook):
     """:math:`b \\leftarrow b + \\sigma\\,n_k`, :math:`n_k \\sim \\mathcal N(0, 1)` per period."""
 
-    varying = _Hook.active  # a new draw every period while active
+    def varying(self, t: float) -> bool:
+        return is_active(self.cfg, t)  # a new draw every period while active
 
     def __init__(self, cfg: sc.NoiseFault, seed: np.random.SeedSequence) -> None:
         super().__init__(cfg)
@@ -168,7 +180,8 @@ class _Noise(_Hook):
 class _Delay(_Hook):
     """:math:`u \\leftarrow u(t - d)`, the latest command issued at or before t − d."""
 
-    varying = _Hook.active  # the delayed command changes every period while active
+    def varying(self, t: float) -> bool:
+        return is_active(self.cfg, t)  # the delayed command changes every period
 
     def __init__(self, cfg: sc.DelayFault) -> None:
         super().__init__(cfg)
@@ -192,8 +205,9 @@ class _Intermittent(_Hook):
         super().__init__(cfg)
         self.inner = inner
 
-    def active(self, t: float) -> bool:
-        return is_active(self.cfg, t) and self._on_phase(t) and self.inner.active(t)
+    def active(self, t: float, state: Mapping[str, float]) -> bool:
+        return (super().active(t, state) and self._on_phase(t)
+                and self.inner.active(t, state))
 
     def _on_phase(self, t: float) -> bool:
         cfg = self.cfg
@@ -233,6 +247,18 @@ def _hook(cfg: sc.Fault, seed: np.random.SeedSequence) -> _Hook:
     raise TypeError(f"unknown fault {cfg!r}")
 
 
+def _conditional(cfg: sc.Fault) -> bool:
+    """Whether a fault entry, or the fault it wraps, is state-triggered."""
+    inner = getattr(cfg, "fault", None)
+    return cfg.when is not None or (inner is not None and _conditional(inner))
+
+
+def state_of(t: float, q, qdot, e, tau) -> dict[str, float]:
+    """The measured state a ``when`` condition reads (`fsmc_mj.conditions.NAMES`)."""
+    return {"q1": q[0], "q2": q[1], "qdot1": qdot[0], "qdot2": qdot[1], "e1": e[0],
+            "e2": e[1], "tau1": tau[0], "tau2": tau[1], "t": t}
+
+
 def _written(act: Actuator, healthy_gain: float) -> tuple[float, float]:
     """(g, b) to write for ``act``: a held torque or a delayed command goes into the bias."""
     if act.hold is not None:
@@ -264,6 +290,8 @@ class ActuatorFaults:
         self._hooks = [_hook(f, np.random.SeedSequence([seed, i]))
                        for i, f in enumerate(self.faults)]
         self._on = [False] * len(self._hooks)
+        #: Whether `update` needs the measured state (a fault has a ``when`` condition).
+        self.needs_state = any(_conditional(f) for f in self.faults)
         self._healthy_gain = model.actuator_gainprm[:2, 0].copy()
         self._healthy_bias = model.actuator_biasprm[:2, 0].copy()
         self._healthy_limited = model.actuator_forcelimited[:2].copy()
@@ -280,8 +308,8 @@ class ActuatorFaults:
         self.limit = np.full(2, np.inf)
         self._write()
 
-    def update(self, t: float, command: ArrayLike, previous: ArrayLike
-               ) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, t: float, command: ArrayLike, previous: ArrayLike,
+               state: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Set the actuators for the control period starting at ``t``.
 
         Between start and end times faults are constant, except drift, noise and
@@ -298,6 +326,9 @@ class ActuatorFaults:
         previous : array_like, shape (2,) or more
             The torque each actuator applied in the previous control period
             (``data.actuator_force``): what a stuck fault freezes at its onset.
+        state : mapping, optional
+            The measured state of the period (`fsmc_mj.conditions.NAMES`), which
+            state-triggered faults test; required when any fault has ``when``.
 
         Returns
         -------
@@ -310,7 +341,7 @@ class ActuatorFaults:
             acts = [Actuator(), Actuator()]
             self._varying = False
             for i, (joint, hook) in enumerate(zip(self._joint, self._hooks, strict=True)):
-                on = hook.active(t)
+                on = hook.active(t, state or {})
                 if on:
                     hook.apply(acts[joint], t, not self._on[i], float(previous[joint]))
                 self._on[i] = on

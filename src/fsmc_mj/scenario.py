@@ -257,15 +257,30 @@ Interval = Annotated[tuple[Real, Real], BeforeValidator(_interval)]
 
 
 class _FaultWindow(Strict):
+    """When a fault is on: inside [start, end) and, if ``when`` is given, while that
+    state condition holds (docs/faults.md) — from its first true period to ``end``
+    with ``latch: true``."""
+
     joint: Joint
     start: Real = Field(default=0.0, ge=0.0)
     end: Real | None = None
+    when: str | None = None
+    latch: bool = False
 
     @model_validator(mode="after")
     def _window(self) -> _FaultWindow:
         if self.end is not None and self.end <= self.start:
             raise ValueError(f"end must be after start ({self.start}), got {self.end}")
         return self
+
+    @field_validator("when")
+    @classmethod
+    def _condition(cls, v: str | None) -> str | None:
+        if v is not None:
+            from fsmc_mj.conditions import parse
+
+            parse(v)  # raises ValueError naming what it expected
+        return v
 
 
 class GainFault(_FaultWindow):

@@ -32,7 +32,7 @@ from fsmc_mj import provenance
 from fsmc_mj.controllers import Controller, make_controller
 from fsmc_mj.disturbances import make_disturbance
 from fsmc_mj.errors import UserError
-from fsmc_mj.faults import ActuatorFaults
+from fsmc_mj.faults import ActuatorFaults, state_of
 from fsmc_mj.plant import build_plant
 from fsmc_mj.recorders import Recorder, RunInfo
 from fsmc_mj.references import make_reference
@@ -181,7 +181,8 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
             if not (math.isfinite(tau0) and math.isfinite(tau1)):
                 status, status_time, reason = "diverged", t, f"controller torque {tau}"
                 break
-            gain, offset = faults.update(t, tau, data.actuator_force)
+            state = state_of(t, q, qdot, ref.q - q, tau) if faults.needs_state else None
+            gain, offset = faults.update(t, tau, data.actuator_force, state)
             omega = disturbance(t)
             data.ctrl[:] = tau
             data.qfrc_applied[:] = omega
