@@ -50,15 +50,16 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def _output_dir(out: Path | None) -> Path:
-    """The log directory: the default logs/ is created, a given one must exist."""
+def _output_dir(out: Path | None, default: Path = DEFAULT_OUT) -> Path:
+    """The output directory: ``default`` (under logs/) is created, a given one must
+    exist; either must be writable."""
     if out is None:
         try:
-            DEFAULT_OUT.mkdir(exist_ok=True)
+            default.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise UserError(f"cannot create output directory: {exc.strerror}",
-                            file=str(DEFAULT_OUT)) from None
-        return DEFAULT_OUT
+                            file=str(default)) from None
+        out = default
     if not out.is_dir():
         raise UserError("output directory does not exist", file=str(out))
     probe = out / ".fsmc-mj-write-test"
@@ -295,14 +296,7 @@ def paper(
     if study is not None:
         _study(study, prof, expected, out, workers)
         return
-    if out is None:
-        out = DEFAULT_OUT / f"paper-{prof.name}"
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(f"cannot create output directory: {exc.strerror}",
-                            file=str(out)) from None
-    out = _output_dir(out)
+    out = _output_dir(out, DEFAULT_OUT / f"paper-{prof.name}")
     log_dir = out / "mcap"
     log_dir.mkdir(exist_ok=True)
     runs = paper_mod.run_cells(paper_mod.all_cells(), prof, workers=workers, log_dir=log_dir,
@@ -334,8 +328,7 @@ def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> 
 
     if kind not in ("sensitivity", "timestep"):
         raise UserError(f"--study: unknown study {kind!r} (expected sensitivity or timestep)")
-    out = _output_dir(out) if out is not None else DEFAULT_OUT
-    DEFAULT_OUT.mkdir(exist_ok=True)
+    out = _output_dir(out)
     text = sensitivity.markdown(kind, sensitivity.study(kind, prof, expected, workers))
     path = out / f"{kind}-{prof.name}.md"
     path.write_text(f"Profile `{prof.name}`.\n\n{text}")
@@ -358,14 +351,7 @@ def sweep(
     from fsmc_mj import sweep as sweep_mod
 
     sweep_mod.load_sweep(sweep_file)  # validate before creating anything
-    if out is None:
-        out = DEFAULT_OUT / f"sweep-{sweep_file.stem}"
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(f"cannot create output directory: {exc.strerror}",
-                            file=str(out)) from None
-    out = _output_dir(out)
+    out = _output_dir(out, DEFAULT_OUT / f"sweep-{sweep_file.stem}")
     table = sweep_mod.run_sweep(sweep_file, workers=workers, out_dir=out, logs=logs,
                                 progress=_progress("sweep"))
     console.print(f"table: {table}")
