@@ -313,7 +313,8 @@ def paper(
         first = load_scenario(paper_mod.paper_dir() / "cgf_60.yaml")
         write_figures(runs, out, first.steady_state_from, first.metrics.band)
     _print_report(report)
-    console.print(f"report: {out / 'report.md'} (and report.json, cells.csv, figures, mcap/)")
+    also = "report.json, cells.csv, figures, mcap/" if figures else "report.json, cells.csv, mcap/"
+    console.print(f"report: {out / 'report.md'} (and {also})")
     if failures:
         console.print(f"[bold red]check failed[/]: {len(failures)} problem(s)")
         for failure in failures:
