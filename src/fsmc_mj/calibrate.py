@@ -159,7 +159,4 @@ def write_profile(profile: paper.Profile, path: Path) -> Path:
               "# do not edit by hand. `fsmc-mj paper --profile calibrated` reads it.\n")
     body = yaml.safe_dump(profile.model_dump(mode="json"), sort_keys=False, width=100,
                           allow_unicode=True)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(header + body)
-    tmp.replace(path)
-    return path
+    return paper.write_atomic(path, header + body)

@@ -305,7 +305,7 @@ def paper(
     failures = paper_mod.check(report, expected) if check else None
     paper_mod.write_outputs(report, out, failures)
     if json_file is not None:
-        paper_mod._atomic_write(json_file, json.dumps(report, indent=2) + "\n")
+        paper_mod.write_atomic(json_file, json.dumps(report, indent=2) + "\n")
     if figures:
         from fsmc_mj.figures import write_figures
         from fsmc_mj.scenario import load_scenario

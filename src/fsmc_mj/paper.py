@@ -478,7 +478,7 @@ def write_outputs(report: dict[str, Any], out: Path, failures: Sequence[str] | N
     }
     written = []
     for name, text in files.items():
-        written.append(_atomic_write(out / name, text))
+        written.append(write_atomic(out / name, text))
     rows = [[t, *r] for t in ("table1", "table2") for r in table_rows(report, t)]
     tmp = out / "cells.csv.part"
     with tmp.open("w", newline="") as f:
@@ -490,7 +490,8 @@ def write_outputs(report: dict[str, Any], out: Path, failures: Sequence[str] | N
     return written
 
 
-def _atomic_write(path: Path, text: str) -> Path:
+def write_atomic(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path.part``, then rename: never half a file under ``path``."""
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(text)
     os.replace(tmp, path)

@@ -31,6 +31,7 @@ from pydantic import (
 )
 
 from fsmc_mj.errors import UserError
+from fsmc_mj.model import PAPER
 
 JOINTS: tuple[str, str] = ("joint1", "joint2")
 
@@ -143,12 +144,13 @@ Reference = Annotated[
 class NominalModel(Strict):
     """The controller's own eq. (8) coefficients (default: the paper's)."""
 
-    v: Real = 13.3
-    q01: Real = 8.98
-    q02: Real = 8.75
-    gc1: Real = 15.0
-    gc2: Real = 8.75
-    g: Real = 9.8
+    # The paper's values live once, in fsmc_mj.model.PAPER.
+    v: Real = PAPER.v
+    q01: Real = PAPER.q01
+    q02: Real = PAPER.q02
+    gc1: Real = PAPER.gc1
+    gc2: Real = PAPER.gc2
+    g: Real = PAPER.g
 
 
 class SmcConfig(Strict):
