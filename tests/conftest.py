@@ -14,7 +14,7 @@ SCENARIOS = ROOT / "scenarios"
 MODEL_PATH = ROOT / "models" / "two_link.xml"
 
 
-def make_run_info(**metadata: str) -> RunInfo:
+def make_run_info(fault_labels: tuple[str, ...] = (), **metadata: str) -> RunInfo:
     """A RunInfo for recorder tests, on the real arm, with the given metadata."""
     mjcf = MODEL_PATH.read_text()
     return RunInfo(
@@ -25,6 +25,7 @@ def make_run_info(**metadata: str) -> RunInfo:
         model=mujoco.MjModel.from_xml_string(mjcf),
         seed=42,
         metadata={"git_commit": "0123abc", **metadata},
+        fault_labels=fault_labels,
     )
 
 

@@ -33,6 +33,10 @@ def test_run_writes_a_log_and_prints_json(tmp_path, capsys):
     code, out, _ = _cli(capsys, "info", rows[0]["log"], "--json")
     summary = json.loads(out)
     assert code == 0 and summary["scenario"] == "cdf_50" and summary["sample_count"] == 500
+    # cdf_50's two fault entries, named in the plain summary too.
+    assert summary["faults"] == ["0: offset joint1 [0, ∞) s", "1: offset joint2 [0, ∞) s"]
+    code, out, _ = _cli(capsys, "info", rows[0]["log"])
+    assert code == 0 and "fault:     1: offset joint2 [0, ∞) s" in out
 
 
 def test_diverged_run_exits_1_with_a_closed_log(tmp_path, capsys):

@@ -33,6 +33,33 @@ def test_gain_and_offset_exact_inside_window_and_switch_within_one_period():
     assert t[k_on] - 0.5 < 0.002 + 1e-12
 
 
+def test_fault_active_records_each_entry_per_period(tmp_path):
+    from fsmc_mj.recorders.mcap_log import McapRecorder, load_log, log_summary
+
+    faults = [
+        {"joint": "joint1", "kind": "gain", "value": 0.4, "start": 0.5, "end": 1.2},
+        {"joint": "joint2", "kind": "offset", "value": 5.0, "start": 0.25},
+        {"joint": "joint1", "kind": "float", "start": 1.5, "when": "abs(q1) > 5"},  # never
+        {"joint": "joint2", "kind": "intermittent", "period": 0.4, "duty": 0.5,
+         "fault": {"kind": "gain", "value": 0.5}},
+    ]
+    recorder = McapRecorder(tmp_path)
+    r = simulate(load_scenario(base_scenario(faults=faults)), recorders=[recorder])
+    t = r.t
+    assert r.fault_active.shape == (len(t), 4) and r.fault_active.dtype == bool
+    np.testing.assert_array_equal(r.fault_active[:, 0], (t >= 0.5 - 1e-12) & (t < 1.2 - 1e-12))
+    np.testing.assert_array_equal(r.fault_active[:, 1], t >= 0.25 - 1e-12)
+    assert not r.fault_active[:, 2].any()
+    on = r.fault_active[:, 3]
+    np.testing.assert_array_equal(on, np.mod(t + 1e-12, 0.4) < 0.2)
+    np.testing.assert_array_equal(r.fault_gain[:, 1], np.where(on, 0.5, 1.0))
+    # The log keeps the flags and names the entries.
+    assert load_log(recorder.path).equal_arrays(r)
+    labels = log_summary(recorder.path)["faults"]
+    assert labels[0] == "0: gain joint1 [0.5, 1.2) s"
+    assert labels[2] == "2: float joint1 [1.5, ∞) s when abs(q1) > 5"
+
+
 def test_mixed_and_stacked_faults_combine():
     faults = [
         {"joint": "joint1", "kind": "mixed", "gain": 0.5, "offset": 10.0},

@@ -39,9 +39,12 @@ from tests.conftest import make_run_info
 N = 3000
 
 
+FAULT_LABELS = ("0: gain joint1 [1, 2) s", "1: offset joint2 [0, ∞) s", "2: noise joint1 [0, ∞) s")
+
+
 @pytest.fixture(scope="module")
 def info() -> RunInfo:
-    return make_run_info(host="ci")
+    return make_run_info(FAULT_LABELS, host="ci")
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +59,7 @@ def result() -> RunResult:
     return RunResult(
         t=t,
         **arrays,
+        fault_active=rng.random((N, len(FAULT_LABELS))) < 0.5,
         status="diverged",
         status_time=float(t[-1]),
         status_reason="|q| exceeded 100 rad",
@@ -270,6 +274,12 @@ def test_flat_messages_decode_by_field_name(log: Path, result: RunResult) -> Non
     assert [m.qddot2 for m in ref] == result.qddot_ref[:, 1].tolist()
     assert [m.joint2_rate for m in fields["/tracking_error"]] == result.edot[:, 1].tolist()
     assert [m.offset_joint1 for m in fields["/fault"]] == result.fault_offset[:, 0].tolist()
+    # Which faults act, per sample, and their names in the channel metadata.
+    assert [list(m.active) for m in fields["/fault"]] == result.fault_active.tolist()
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    (fault,) = (c for c in summary.channels.values() if c.topic == "/fault")
+    assert json.loads(fault.metadata["faults"]) == list(FAULT_LABELS)
     v = np.array([m.V for m in fields["/lyapunov"]])
     v_dot = np.array([m.V_dot for m in fields["/lyapunov"]])
     np.testing.assert_allclose(v, 0.5 * np.sum(result.s**2, axis=1), rtol=1e-15)

@@ -24,7 +24,6 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
-import mcap.writer
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -34,6 +33,7 @@ from fsmc_mj import paper as paper_mod
 from fsmc_mj.cli import main
 from fsmc_mj.recorders import mcap_log
 from fsmc_mj.recorders.mcap_log import SAMPLE_TOPICS, McapRecorder, load_log, log_summary, recover
+from fsmc_mj.recorders.mcap_writer import BlockWriter
 from fsmc_mj.result import RunResult
 from tests.conftest import SCENARIOS
 
@@ -222,17 +222,18 @@ class _SigintAt:
 
 
 def _sigint_in_the_mcap_writer(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
-    # Half-way through the second block, inside a message of the MCAP writer itself.
-    add = mcap.writer.Writer.add_message
+    # Inside the MCAP writer itself, between encoding the first block of samples (the
+    # second chunk: the first holds the static messages) and writing it.
+    add = BlockWriter.add_block
     calls = [0]
 
-    def add_message(self: Any, *args: Any, **kwargs: Any) -> None:
+    def add_block(self: Any, *args: Any, **kwargs: Any) -> None:
         calls[0] += 1
-        if calls[0] == 2 + 10 * 1500 + 5:  # two static messages, then 10 per sample
+        if calls[0] == 2:
             signal.raise_signal(signal.SIGINT)
         add(self, *args, **kwargs)
 
-    monkeypatch.setattr(mcap.writer.Writer, "add_message", add_message)
+    monkeypatch.setattr(BlockWriter, "add_block", add_block)
     return []
 
 
@@ -417,7 +418,7 @@ def test_a_missing_output_directory_is_one_line(tmp_path: Path, what: str,
 
 class FullDisk:
     """A log file on a disk that fills up after ``limit`` bytes: a write past it fails with
-    ENOSPC. ``synced`` holds the size at each fsync, i.e. what is certainly on disk."""
+    ENOSPC. ``synced`` holds the size at each flush, i.e. what the OS certainly has."""
 
     def __init__(self, file: IO[bytes], limit: float) -> None:
         self._file, self._limit = file, limit
@@ -430,9 +431,9 @@ class FullDisk:
         self.written += len(data)
         return self._file.write(data)
 
-    def fileno(self) -> int:
-        self.synced.append(self.written)  # the recorder asks for it only to fsync
-        return self._file.fileno()
+    def flush(self) -> None:
+        self.synced.append(self.written)
+        self._file.flush()
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._file, name)
@@ -464,15 +465,16 @@ def full_disk_for(monkeypatch: pytest.MonkeyPatch, prefix: str, limit: float
 
 @pytest.fixture(scope="module")
 def third_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[RunResult, list[int]]:
-    """The third run of `THREE` as it should be, and its log's size at each fsync."""
+    """The third run of `THREE` as it should be, and its log's size at each flush."""
     recorder = McapRecorder(tmp_path_factory.mktemp("reference"))
     with pytest.MonkeyPatch.context() as mp, full_disk_for(mp, "cdf_200", float("inf")) as disks:
         result = simulate(load_scenario(THREE[2], THREE_SETS), recorders=[recorder])
-    assert len(disks[0].synced) == 4  # start, 2000 and 4000 samples, finish
+    # start, 2000 and 4000 samples, the last 500 (finish), the summary (commit)
+    assert len(disks[0].synced) == 5
     return result, disks[0].synced
 
 
-# when the disk fills up -> (bytes it holds, from the fsync offsets; samples flushed by then)
+# when the disk fills up -> (bytes it holds, from the flush offsets; samples flushed by then)
 FULL_AT: dict[str, tuple[Callable[[list[int]], int], int]] = {
     "start": (lambda synced: synced[0] // 2, 0),
     "mid-run": (lambda synced: (synced[1] + synced[2]) // 2, 2000),

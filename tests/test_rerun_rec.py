@@ -32,6 +32,7 @@ RERUN_BIN = Path(rerun_cli.__file__).with_name("rerun")
 QUIET_ENV = {**os.environ, "RUST_LOG": "error"}
 N = 3000
 BLOCK = 700
+FAULT_LABELS = ("0: gain joint1 [0.5, 1.5) s", "1: offset joint2 [1, ∞) s", "2: stuck joint1")
 
 #: Entities the contract promises for the two-link model.
 STATIC_PATHS = {
@@ -52,6 +53,7 @@ PLOT_ORIGINS = {
     *(f"plots/{group}/{j}" for group in ("angle", "error", "torque") for j in ("joint1", "joint2")),
     "plots/sliding_surface",
     "plots/lyapunov",
+    "plots/fault/active",
     "plots/fault/gain",
     "plots/fault/offset",
     "plots/disturbance",
@@ -67,7 +69,7 @@ def _quiet_rerun() -> None:
 
 @pytest.fixture(scope="module")
 def info() -> RunInfo:
-    return make_run_info()
+    return make_run_info(FAULT_LABELS)
 
 
 @pytest.fixture(scope="module")
@@ -75,9 +77,12 @@ def result() -> RunResult:
     rng = np.random.default_rng(7)
     # t = k·1 ms: k·1e-3·1e9 is not an integer in floating point, so this checks rounding.
     t = np.arange(N) * 1e-3
+    active = np.zeros((N, len(FAULT_LABELS)), dtype=bool)
+    active[500:1500, 0] = active[1000:, 1] = True  # entry 2 never acts
     return RunResult(
         t=t,
         **{name: rng.standard_normal((N, 2)) for name in JOINT_ARRAYS},
+        fault_active=active,
         status="diverged",
         status_time=float(t[-1]),
         status_reason="joint speed above 100 rad/s",
@@ -191,7 +196,23 @@ def test_rrd_holds_the_entity_contract(
     assert "Capsules3D:lengths" in rrd.static["/world/arm/link1/link1_geom"]
     assert "Points3D:positions" in rrd.static["/world/arm/tip"]
     assert {p: rrd.rows[p] for p in TEMPORAL_PATHS} == dict.fromkeys(TEMPORAL_PATHS, N)
-    assert rrd.rows["/run/events"] == 1
+    # The divergence, and each fault's onset and end (an entry active to the end has none).
+    assert rrd.rows["/run/events"] == 4
+    for i in range(len(FAULT_LABELS)):
+        t_ns, on = rrd.column(f"/plots/fault/active/{i}", "Scalars:scalars")
+        np.testing.assert_array_equal(on, result.fault_active[:, i])
+    events = [
+        (int(t), text)
+        for chunk in rrd.chunks if chunk.entity_path == "/run/events"
+        for t, (text,) in zip(chunk.to_record_batch().column("sim_time").cast("int64").to_pylist(),
+                              chunk.to_record_batch().column("TextLog:text").to_pylist(),
+                              strict=True)
+    ]
+    assert sorted(e for e in events if e[1].startswith("fault")) == [
+        (500_000_000, f"fault on: {FAULT_LABELS[0]}"),
+        (1_000_000_000, f"fault on: {FAULT_LABELS[1]}"),
+        (1_500_000_000, f"fault off: {FAULT_LABELS[0]}"),
+    ]
 
     t_ns, e1 = rrd.column("/plots/error/joint1", "Scalars:scalars")
     np.testing.assert_array_equal(t_ns, np.arange(N) * 1_000_000)

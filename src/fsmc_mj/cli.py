@@ -473,6 +473,8 @@ def info(
                   f"mujoco {summary['run'].get('mujoco_version')}, "
                   f"commit {summary['run'].get('git_commit')}")
     console.print(f"attached:  {', '.join(summary['attachments'])}")
+    for label in summary["faults"]:
+        console.print(f"fault:     {label}")
     channels = Table(title="channels")
     channels.add_column("topic")
     channels.add_column("messages", justify="right")

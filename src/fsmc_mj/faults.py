@@ -259,6 +259,14 @@ def state_of(t: float, q, qdot, e, tau) -> dict[str, float]:
             "e2": e[1], "tau1": tau[0], "tau2": tau[1], "t": t}
 
 
+def label(index: int, cfg: sc.Fault) -> str:
+    """A short name of ``faults:`` entry ``index`` for logs and plots, e.g.
+    ``"0: gain joint1 [1, 3) s"``."""
+    window = f"[{cfg.start:g}, {'∞' if cfg.end is None else f'{cfg.end:g}'}) s"
+    condition = "" if cfg.when is None else f" when {cfg.when}"
+    return f"{index}: {cfg.kind} {cfg.joint} {window}{condition}"
+
+
 def _written(act: Actuator, healthy_gain: float) -> tuple[float, float]:
     """(g, b) to write for ``act``: a held torque or a delayed command goes into the bias."""
     if act.hold is not None:
@@ -290,6 +298,7 @@ class ActuatorFaults:
         self._hooks = [_hook(f, np.random.SeedSequence([seed, i]))
                        for i, f in enumerate(self.faults)]
         self._on = [False] * len(self._hooks)
+        self._active = np.zeros(len(self._hooks), dtype=bool)
         #: Whether `update` needs the measured state (a fault has a ``when`` condition).
         self.needs_state = any(_conditional(f) for f in self.faults)
         self._healthy_gain = model.actuator_gainprm[:2, 0].copy()
@@ -346,6 +355,7 @@ class ActuatorFaults:
                     hook.apply(acts[joint], t, not self._on[i], float(previous[joint]))
                 self._on[i] = on
                 self._varying = self._varying or hook.varying(t)
+            self._active = np.array(self._on, dtype=bool)
             written = [_written(a, g) for a, g in zip(acts, self._healthy_gain, strict=True)]
             self.gain = np.array([gain for gain, _ in written])
             self.offset = np.array([bias for _, bias in written])
@@ -354,6 +364,11 @@ class ActuatorFaults:
             later = [x for x in self._events if x > t + _TIME_EPS]
             self._next_event = min(later, default=np.inf)
         return self.gain, self.offset
+
+    @property
+    def active(self) -> np.ndarray:
+        """Which ``faults`` entries act in the period of the last `update`, shape (F,)."""
+        return self._active
 
     def _write(self) -> None:
         model = self.model

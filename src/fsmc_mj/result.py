@@ -9,6 +9,7 @@ during the following control period.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -59,6 +60,9 @@ class RunResult:
         External generalized force ω of eq. (7), N·m.
     fault_gain, fault_offset : ndarray, shape (N, 2)
         Active actuator gain ρ and offset :math:`T_{off}` per joint.
+    fault_active : ndarray of bool, shape (N, F)
+        Which of the scenario's F ``faults:`` entries is active in each control period
+        (column i is entry i). Defaults to no fault entries, shape (N, 0).
     status : str
         ``"ok"``, ``"diverged"`` or ``"interrupted"``.
     status_time : float or None
@@ -85,6 +89,7 @@ class RunResult:
     disturbance: np.ndarray
     fault_gain: np.ndarray
     fault_offset: np.ndarray
+    fault_active: np.ndarray | None = None
     status: str = "ok"
     status_time: float | None = None
     status_reason: str = ""
@@ -99,6 +104,14 @@ class RunResult:
             arr = getattr(self, name)
             if arr.shape != (n, 2):
                 raise ValueError(f"{name} must have shape ({n}, 2), got {arr.shape}")
+        if self.fault_active is None:
+            self.fault_active = np.zeros((n, 0), dtype=bool)
+        if self.fault_active.ndim != 2 or self.fault_active.shape[0] != n:
+            raise ValueError(
+                f"fault_active must have shape ({n}, F), got {self.fault_active.shape}"
+            )
+        if self.fault_active.dtype != bool:
+            raise ValueError(f"fault_active must be boolean, got {self.fault_active.dtype}")
         if self.status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
 
@@ -110,8 +123,12 @@ class RunResult:
         return self.status == "ok"
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """All sampled arrays by name: ``t`` and every entry of `JOINT_ARRAYS`."""
-        return {"t": self.t, **{name: getattr(self, name) for name in JOINT_ARRAYS}}
+        """All sampled arrays by name: ``t``, every entry of `JOINT_ARRAYS`, ``fault_active``."""
+        return {
+            "t": self.t,
+            **{name: getattr(self, name) for name in JOINT_ARRAYS},
+            "fault_active": self.fault_active,
+        }
 
     def window(self, start: int, stop: int) -> RunResult:
         """Samples ``start:stop`` as a new `RunResult` (status and metrics are not carried)."""
@@ -119,6 +136,18 @@ class RunResult:
         return RunResult(
             **{name: arr[rows] for name, arr in self.arrays().items()},
             scenario_name=self.scenario_name,
+        )
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[RunResult]) -> RunResult:
+        """Consecutive blocks of one run as one `RunResult` (status and metrics are not
+        carried)."""
+        if not parts:
+            raise ValueError("concatenate needs at least one RunResult")
+        arrays = [part.arrays() for part in parts]
+        return cls(
+            **{name: np.concatenate([a[name] for a in arrays]) for name in arrays[0]},
+            scenario_name=parts[0].scenario_name,
         )
 
     def equal_arrays(self, other: RunResult) -> bool:

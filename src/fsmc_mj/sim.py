@@ -33,6 +33,7 @@ from fsmc_mj.controllers import Controller, make_controller
 from fsmc_mj.disturbances import make_disturbance
 from fsmc_mj.errors import UserError
 from fsmc_mj.faults import ActuatorFaults, state_of
+from fsmc_mj.faults import label as fault_label
 from fsmc_mj.plant import build_plant
 from fsmc_mj.recorders import Recorder, RunInfo
 from fsmc_mj.references import make_reference
@@ -94,6 +95,7 @@ def run_info(setup: Setup) -> RunInfo:
         model=setup.model,
         seed=sc.seed,
         metadata=provenance.metadata(),
+        fault_labels=tuple(fault_label(i, f) for i, f in enumerate(sc.faults)),
     )
 
 
@@ -163,11 +165,16 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
     n, period, substeps = sc.n_samples, sc.period, sc.substeps
     vmax = sc.divergence.max_velocity
     # Measured signals; e and ė are derived from them in _window (same arithmetic).
-    buf = {"t": np.empty(n), **{name: np.empty((n, 2)) for name in _MEASURED}}
+    buf = {
+        "t": np.empty(n),
+        **{name: np.empty((n, 2)) for name in _MEASURED},
+        "fault_active": np.empty((n, len(sc.faults)), dtype=bool),
+    }
     t_buf, q_buf, qdot_buf = buf["t"], buf["q"], buf["qdot"]
     qref_buf, qdref_buf, qddref_buf = buf["q_ref"], buf["qdot_ref"], buf["qddot_ref"]
     cmd_buf, applied_buf, s_buf = buf["tau_cmd"], buf["tau_applied"], buf["s"]
     dist_buf, gain_buf, offset_buf = buf["disturbance"], buf["fault_gain"], buf["fault_offset"]
+    active_buf = buf["fault_active"]
     status, status_time, reason = "ok", None, ""
     flushed = k = 0
     bad_qacc = data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
@@ -194,6 +201,7 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
             qref_buf[k], qdref_buf[k], qddref_buf[k] = ref
             cmd_buf[k], applied_buf[k], s_buf[k] = tau, data.actuator_force, s
             dist_buf[k], gain_buf[k], offset_buf[k] = omega, gain, offset
+            active_buf[k] = faults.active
 
             v0, v1 = data.qvel
             if bad_qacc.number > warnings_before:

@@ -29,6 +29,7 @@ _CAPSULE, _CYLINDER, _SPHERE, _BOX, _ELLIPSOID = (
         mujoco.mjtGeom.mjGEOM_ELLIPSOID,
     )
 )
+_HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 _URDF_JOINT_TYPES = {
     int(mujoco.mjtJoint.mjJNT_HINGE): "revolute",
     int(mujoco.mjtJoint.mjJNT_SLIDE): "prismatic",
@@ -250,33 +251,91 @@ def _fmt(values: np.ndarray) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
+#: A body's joint in `FramePoses`: MuJoCo joint type, axis, column of q.
+_Joint = tuple[int, np.ndarray, int]
+
+
 class FramePoses:
     """World poses of every body (but the world) and every site, for a batch of q.
 
     Both recorders draw the arm from these: `frames` lists body links first, then
-    sites, named as in the URDF. A private MjData is used: the simulation's own must
-    not be touched by a recorder.
+    sites, named as in the URDF. The poses are the forward kinematics of the tree
+    that `urdf_from_model` describes (each body attached by its offset and at most one
+    hinge or slide joint at its origin), evaluated over the whole batch at once: a
+    recorder pays a few NumPy operations per body for a block of samples instead of
+    one ``mj_kinematics`` call per sample. They equal MuJoCo's ``xpos``/``xquat`` and
+    ``site_xpos`` to rounding (test: 1e-12).
     """
 
     def __init__(self, model: mujoco.MjModel) -> None:
-        self._model = model
-        self._data = mujoco.MjData(model)
-        self._qpos = [int(model.joint(name).qposadr[0]) for name in ("joint1", "joint2")]
+        columns = {
+            int(model.joint(name).qposadr[0]): c for c, name in enumerate(("joint1", "joint2"))
+        }
+        # Per body (but the world): parent, offset, and (kind, axis, q column) of its joint.
+        self._chain: list[tuple[int, np.ndarray, np.ndarray, _Joint | None]] = []
+        for b in range(1, model.nbody):
+            joint = None
+            if model.body_jntnum[b] > 1:
+                raise ValueError(f"body {link_name(model, b)!r}: more than one joint")
+            if model.body_jntnum[b] == 1:
+                j = int(model.body_jntadr[b])
+                adr = int(model.jnt_qposadr[j])
+                if adr not in columns:
+                    raise ValueError(f"body {link_name(model, b)!r}: its joint is not joint1/2")
+                joint = (int(model.jnt_type[j]), model.jnt_axis[j].copy(), columns[adr])
+            offset, rotation = model.body_pos[b].copy(), model.body_quat[b].copy()
+            self._chain.append((int(model.body_parentid[b]), offset, rotation, joint))
+        self._sites = [
+            (int(model.site_bodyid[s]), model.site_pos[s].copy(), model.site_quat[s].copy())
+            for s in range(model.nsite)
+        ]
         self.bodies = [link_name(model, b) for b in range(1, model.nbody)]
         self.sites = [site_name(model, s) for s in range(model.nsite)]
         self.frames = self.bodies + self.sites
 
     def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions, shape (N, frames, 3), and w, x, y, z quaternions, (N, frames, 4)."""
-        model, data = self._model, self._data
-        nb = model.nbody - 1
-        pos = np.empty((len(q), len(self.frames), 3))
-        quat = np.empty((len(q), len(self.frames), 4))
-        for k, qk in enumerate(q):
-            data.qpos[self._qpos] = qk
-            mujoco.mj_kinematics(model, data)
-            pos[k, :nb], pos[k, nb:] = data.xpos[1:], data.site_xpos
-            quat[k, :nb] = data.xquat[1:]
-            for s in range(model.nsite):
-                mujoco.mju_mat2Quat(quat[k, nb + s], data.site_xmat[s])
-        return pos, quat
+        q = np.asarray(q, dtype=float)
+        n = len(q)
+        pos = [np.zeros((n, 3))]  # the world frame, then each body in MuJoCo's order
+        quat = [np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (n, 4))]
+        for parent, offset, rotation, joint in self._chain:
+            # MuJoCo orders bodies parents first, so the parent's pose is known.
+            p = pos[parent] + _rotate(quat[parent], offset)
+            r = _quat_mul(quat[parent], rotation)
+            if joint is not None:
+                kind, axis, column = joint
+                if kind == _HINGE:
+                    half = 0.5 * q[:, column]
+                    spin = np.column_stack((np.cos(half), np.sin(half)[:, None] * axis))
+                    r = _quat_mul(r, spin)
+                else:  # slide: along the axis in the body frame
+                    p = p + _rotate(r, q[:, column, None] * axis)
+            pos.append(p)
+            quat.append(r)
+        for body, offset, rotation in self._sites:
+            pos.append(pos[body] + _rotate(quat[body], offset))
+            quat.append(_quat_mul(quat[body], rotation))
+        return np.stack(pos[1:], axis=1), np.stack(quat[1:], axis=1)
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of w, x, y, z quaternions, row by row (``b`` may be one)."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b), -1, 0)
+    return np.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        axis=-1,
+    )
+
+
+def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v`` rotated by unit quaternions ``quat``: v + 2w(u×v) + 2u×(u×v)."""
+    w, u = quat[..., :1], quat[..., 1:]
+    uv = np.cross(u, np.broadcast_to(v, u.shape))
+    return v + 2.0 * (w * uv + np.cross(u, uv))

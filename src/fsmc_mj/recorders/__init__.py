@@ -29,6 +29,9 @@ class RunInfo:
     seed: int
     #: Free-form string metadata (versions, git commit, ...).
     metadata: dict[str, str] = field(default_factory=dict)
+    #: One label per entry of the scenario's ``faults:`` list (columns of
+    #: ``RunResult.fault_active``).
+    fault_labels: tuple[str, ...] = ()
 
 
 class Recorder(Protocol):

@@ -13,10 +13,11 @@ round(t * 1e9)``) and no payload holds wall-clock time, so one scenario run twic
 gives byte-identical messages. The float ``t`` of each sample is stored as the
 ``t`` double of every flat message, which makes `load_log` an exact inverse.
 
-Crash safety: the recorder writes ``NAME.mcap.part``, ends the open chunk and
-fsyncs every ``flush_every`` samples, and renames the file to ``NAME.mcap`` only
-in `McapRecorder.finish`. A killed run leaves the ``.part``; `recover` rewrites
-its complete chunks into a valid file.
+Crash safety: the recorder writes ``NAME.mcap.part``, one complete chunk every
+``flush_every`` samples handed to the operating system at once (a killed process loses
+none of it), and fsyncs and renames the file to ``NAME.mcap`` only in
+`McapRecorder.finish`. A killed run leaves the ``.part``; `recover` rewrites its
+complete chunks into a valid file. `McapRecorder.abort` fsyncs what it wrote.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ from mcap.records import (
 )
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+from mcap.writer import LIBRARY_IDENTIFIER, Writer
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_protobuf.schema import register_schema as register_protobuf_schema
 from mcap_ros2._dynamic import serialize_dynamic
@@ -67,6 +68,17 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from fsmc_mj.provenance import version as package_version
 from fsmc_mj.recorders import RunInfo
+from fsmc_mj.recorders.mcap_writer import BlockWriter
+from fsmc_mj.recorders.wire import (
+    Rows,
+    concat,
+    constant,
+    little_endian,
+    pb_doubles,
+    pb_message,
+    pb_packed_bools,
+    pb_varint,
+)
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import (
     WORLD_FRAME,
@@ -105,6 +117,7 @@ JOINT_STATES = "/joint_states"
 TF = "/tf"
 ROBOT_DESCRIPTION = "/robot_description"
 SCENE = "/scene"
+FAULT_TOPIC = "/fault"
 
 JOINT_STATE_MSGDEF = """\
 std_msgs/Header header
@@ -131,6 +144,11 @@ FLAT_MESSAGES: dict[str, tuple[str, ...]] = {
     "Lyapunov": ("V", "V_dot"),
     "Fault": ("gain_joint1", "gain_joint2", "offset_joint1", "offset_joint2"),
 }
+#: ``Fault`` also has ``repeated bool active`` after its doubles: one flag per entry of
+#: the scenario's ``faults:`` list, true while that entry acts (channel metadata
+#: ``faults`` names the entries). RunResult field: ``fault_active``.
+FAULT_ACTIVE_FIELD = "active"
+_FAULT_ACTIVE_NUMBER = len(FLAT_MESSAGES["Fault"]) + 2
 #: Flat channels: topic -> (message, the (N, 2) arrays whose columns fill its fields in
 #: order). ``lyapunov`` is derived from ``s``; every other source is a `RunResult` array.
 FLAT_TOPICS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -140,7 +158,7 @@ FLAT_TOPICS: dict[str, tuple[str, tuple[str, ...]]] = {
     "/torque/applied": ("JointPair", ("tau_applied",)),
     "/sliding_surface": ("JointPair", ("s",)),
     "/lyapunov": ("Lyapunov", ("lyapunov",)),
-    "/fault": ("Fault", ("fault_gain", "fault_offset")),
+    FAULT_TOPIC: ("Fault", ("fault_gain", "fault_offset")),
     "/disturbance": ("JointPair", ("disturbance",)),
 }
 #: The flat channel whose ``t`` field `load_log` takes the sample times from.
@@ -163,6 +181,13 @@ def _build_flat_types() -> dict[str, type]:
                 type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
                 label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL,
             )
+        if name == "Fault":
+            message.field.add(
+                name=FAULT_ACTIVE_FIELD,
+                number=_FAULT_ACTIVE_NUMBER,
+                type=descriptor_pb2.FieldDescriptorProto.TYPE_BOOL,
+                label=descriptor_pb2.FieldDescriptorProto.LABEL_REPEATED,
+            )
     # A private pool: re-importing the module must not clash with the default pool.
     pool = descriptor_pool.DescriptorPool()
     pool.Add(proto)
@@ -181,21 +206,47 @@ _ENCODE_STRING = serialize_dynamic("std_msgs/msg/String", STRING_MSGDEF)["std_ms
 _TRUNCATION_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError)
 
 
-def _encode_flat(message: str, columns: np.ndarray) -> list[bytes]:
-    """One serialized flat ``message`` per row of ``columns`` (``t``, then its fields).
+#: ``sensor_msgs/msg/JointState`` in CDR with ``name = [joint1, joint2]`` and an empty
+#: ``frame_id``: every byte is fixed but the stamp and the three arrays of two doubles.
+#: Offsets (4-byte encapsulation header included; doubles 8-aligned after it).
+_JOINT_STATE_TEMPLATE = _ENCODE_JOINT_STATE(
+    {
+        "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
+        "name": list(JOINT_NAMES),
+        "position": [0.0, 0.0],
+        "velocity": [0.0, 0.0],
+        "effort": [0.0, 0.0],
+    }
+)
+_SEC, _NANOSEC, _POSITION, _VELOCITY, _EFFORT = 4, 8, 52, 76, 100
 
-    About 1.5 µs a message. Proto3 leaves 0.0 off the wire, which decodes back to the
-    same bits; ``-0.0`` is written.
-    """
-    cls, fields = FLAT_TYPES[message], ("t", *FLAT_MESSAGES[message])
-    return [
-        cls(**dict(zip(fields, row, strict=True))).SerializeToString() for row in columns.tolist()
-    ]
+
+def _joint_states(stamps: np.ndarray, q: np.ndarray, qdot: np.ndarray,
+                  effort: np.ndarray) -> Rows:
+    """``/joint_states`` payloads, one row per sample (the bytes of mcap_ros2's encoder)."""
+    n, raw = len(stamps), _JOINT_STATE_TEMPLATE
+    sec, nanosec = np.divmod(stamps, 1_000_000_000)
+    return concat(
+        constant(n, raw[:_SEC]),
+        little_endian(sec, "<i4"),
+        little_endian(nanosec, "<u4"),
+        constant(n, raw[_NANOSEC + 4 : _POSITION]),
+        little_endian(q, "<f8"),
+        constant(n, raw[_POSITION + 16 : _VELOCITY]),
+        little_endian(qdot, "<f8"),
+        constant(n, raw[_VELOCITY + 16 : _EFFORT]),
+        little_endian(effort, "<f8"),
+    )
 
 
-def _stamps(t: np.ndarray) -> list[int]:
-    """``round(t * 1e9)`` for each sample, as Python ints for the MCAP writer."""
-    return np.rint(np.asarray(t) * 1e9).astype(np.int64).tolist()
+def _flat(columns: np.ndarray) -> Rows:
+    """A flat message per row of ``columns``: ``t``, then its fields, all doubles."""
+    return pb_doubles(columns)
+
+
+def _stamps(t: np.ndarray) -> np.ndarray:
+    """``round(t * 1e9)`` for each sample: the log time, ns."""
+    return np.rint(np.asarray(t) * 1e9).astype(np.int64)
 
 
 def flatten_metrics(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
@@ -313,38 +364,40 @@ def _scene(model: mujoco.MjModel) -> SceneUpdate:
 
 class _Poses:
     """World poses of every body (but the world) and every site of a model, encoded as
-    ``foxglove.FrameTransforms``."""
+    ``foxglove.FrameTransforms`` (field numbers of its .proto)."""
 
     def __init__(self, model: mujoco.MjModel) -> None:
         self._poses = FramePoses(model)
-        self._msg = FrameTransforms()
-        for name in self._poses.frames:
-            self._msg.transforms.add(parent_frame_id=WORLD_FRAME, child_frame_id=name)
+        self._names = [
+            (_protobuf_string(2, WORLD_FRAME), _protobuf_string(3, name))
+            for name in self._poses.frames
+        ]
 
-    def payloads(self, q: np.ndarray, stamps: list[int]) -> list[bytes]:
-        transforms, out = self._msg.transforms, []
+    def payloads(self, q: np.ndarray, stamps: np.ndarray) -> Rows:
         positions, quats = self._poses(q)
-        for pos_k, quat_k, stamp in zip(positions.tolist(), quats.tolist(), stamps, strict=True):
-            seconds, nanos = divmod(stamp, 1_000_000_000)
-            for tr, (x, y, z), (qw, qx, qy, qz) in zip(transforms, pos_k, quat_k, strict=True):
-                tr.timestamp.seconds, tr.timestamp.nanos = seconds, nanos
-                tr.translation.x, tr.translation.y, tr.translation.z = x, y, z
-                tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = qx, qy, qz, qw
-            out.append(self._msg.SerializeToString(deterministic=True))
-        return out
+        seconds, nanos = np.divmod(stamps, 1_000_000_000)
+        timestamp = pb_message(1, concat(pb_varint(1, seconds), pb_varint(2, nanos)))
+        n = len(stamps)
+        transforms = []
+        for i, (parent, child) in enumerate(self._names):
+            w, x, y, z = quats[:, i].T
+            transform = concat(
+                timestamp,
+                constant(n, parent),
+                constant(n, child),
+                pb_message(4, pb_doubles(positions[:, i])),
+                pb_message(5, pb_doubles(np.column_stack((x, y, z, w)))),
+            )
+            transforms.append(pb_message(1, transform))
+        return concat(*transforms)
 
 
-def _joint_state_payloads(
-    stamps: list[int], q: np.ndarray, qdot: np.ndarray, effort: np.ndarray
-) -> list[bytes]:
-    stamp = {"sec": 0, "nanosec": 0}
-    msg = {"header": {"stamp": stamp, "frame_id": ""}, "name": list(JOINT_NAMES)}
-    out = []
-    for ns, qk, vk, ek in zip(stamps, q.tolist(), qdot.tolist(), effort.tolist(), strict=True):
-        stamp["sec"], stamp["nanosec"] = divmod(ns, 1_000_000_000)
-        msg["position"], msg["velocity"], msg["effort"] = qk, vk, ek
-        out.append(_ENCODE_JOINT_STATE(msg))
-    return out
+def _protobuf_string(field: int, text: str) -> bytes:
+    """A protobuf string field (shorter than 128 bytes: one-byte length)."""
+    raw = text.encode()
+    if len(raw) > 127:
+        raise ValueError(f"frame name longer than 127 bytes: {text!r}")
+    return bytes([field << 3 | 2, len(raw)]) + raw
 
 
 class McapRecorder:
@@ -355,8 +408,8 @@ class McapRecorder:
     out_dir : Path
         Directory of the log; created if missing.
     flush_every : int, default 2000
-        Samples between two flushes: the open chunk is ended, written and fsynced,
-        so a killed process loses at most this many samples.
+        Samples per chunk: each is written and flushed to the operating system as
+        soon as it is complete, so a killed process loses at most this many samples.
 
     Attributes
     ----------
@@ -377,7 +430,8 @@ class McapRecorder:
         self.flush_every = flush_every
         self.path: Path | None = None
         self._file: IO[bytes] | None = None
-        self._writer: Writer | None = None
+        self._writer: BlockWriter | None = None
+        self._pending: list[RunResult] = []  # samples not yet in a chunk
 
     def start(self, info: RunInfo) -> None:
         """Create ``NAME.mcap.part``; write schemas, channels, run metadata, attachments
@@ -406,8 +460,9 @@ class McapRecorder:
     def _start_file(self, info: RunInfo, urdf: bytes, scene: bytes) -> None:
         """The part of `start` that writes: everything before the first sample."""
         assert self._file is not None
-        writer = self._writer = Writer(self._file, compression=CompressionType.ZSTD)
-        writer.start(profile="", library=f"fsmc_mj/{package_version()} {LIBRARY_IDENTIFIER}")
+        writer = self._writer = BlockWriter(
+            self._file, profile="", library=f"fsmc_mj/{package_version()} {LIBRARY_IDENTIFIER}"
+        )
 
         def ros2_schema(name: str, msgdef: str) -> int:
             return writer.register_schema(name, SchemaEncoding.ROS2, msgdef.encode())
@@ -422,14 +477,18 @@ class McapRecorder:
         cdr, protobuf = MessageEncoding.CDR, MessageEncoding.Protobuf
         description_channel = writer.register_channel(ROBOT_DESCRIPTION, cdr, string_schema)
         scene_channel = writer.register_channel(SCENE, protobuf, scene_schema)
+        metadata = {FAULT_TOPIC: {"faults": json.dumps(list(info.fault_labels))}}
         self._channels = {
             JOINT_STATES: writer.register_channel(JOINT_STATES, cdr, joint_state_schema),
             TF: writer.register_channel(TF, protobuf, tf_schema),
             **{
-                topic: writer.register_channel(topic, protobuf, flat_schemas[message])
+                topic: writer.register_channel(
+                    topic, protobuf, flat_schemas[message], metadata.get(topic)
+                )
                 for topic, (message, _) in FLAT_TOPICS.items()
             },
         }
+        self._n_faults = len(info.fault_labels)
 
         self._run = {
             **info.metadata,
@@ -450,56 +509,74 @@ class McapRecorder:
         for name, media_type, text in attachments:
             if text is not None:
                 # Times are 0, not wall clock, so that reruns give identical files.
-                writer.add_attachment(0, 0, name, media_type, text.encode())
-        writer.add_message(description_channel, 0, urdf, 0)
-        writer.add_message(scene_channel, 0, scene, 0)
+                writer.add_attachment(name, media_type, text.encode())
+        writer.add_block(
+            [description_channel, scene_channel],
+            np.zeros(1, dtype=np.int64),
+            np.zeros(1, dtype=np.int64),
+            [constant(1, urdf), constant(1, scene)],
+        )
 
-        self._written = self._since_flush = 0
+        self._written = 0
         self._first_t = self._last_t = 0.0
         self._last_v_t: tuple[float, float] | None = None  # (V, t) of the last sample
         self._flush()
 
     def write(self, chunk: RunResult) -> None:
-        """Write every channel's messages for the samples of ``chunk``, sample by sample,
-        flushing each time `flush_every` samples have accumulated."""
+        """Take the samples of ``chunk``; each time `flush_every` samples have come, write
+        them as one chunk (every channel's messages, sample by sample) and flush it."""
+        self._require_writer()
+        if len(chunk) and chunk.fault_active.shape[1] != self._n_faults:
+            raise ValueError(
+                f"fault_active has {chunk.fault_active.shape[1]} columns, "
+                f"the run has {self._n_faults} faults"
+            )
+        self._pending.append(chunk)
+        held = sum(len(c) for c in self._pending)
+        while held >= self.flush_every:
+            self._write_block(self.flush_every)
+            held -= self.flush_every
+
+    def _write_block(self, count: int | None = None) -> None:
+        """Write the first ``count`` pending samples (all when None) as one chunk, flush."""
         writer = self._require_writer()
-        n = len(chunk)
+        pending = self._pending
+        if not pending:
+            return
+        merged = pending[0] if len(pending) == 1 else RunResult.concatenate(pending)
+        n = len(merged) if count is None else count
+        block, rest = merged.window(0, n), merged.window(n, len(merged))
+        self._pending = [rest] if len(rest) else []
         if n == 0:
             return
-        stamps = _stamps(chunk.t)
+        stamps = _stamps(block.t)
         payloads = [
-            _joint_state_payloads(stamps, chunk.q, chunk.qdot, chunk.tau_applied),
-            self._poses.payloads(chunk.q, stamps),
+            _joint_states(stamps, block.q, block.qdot, block.tau_applied),
+            self._poses.payloads(block.q, stamps),
         ]
-        sources = {**chunk.arrays(), "lyapunov": self._lyapunov(chunk.t, chunk.s)}
-        for message, arrays in FLAT_TOPICS.values():
-            columns = np.column_stack([chunk.t, *(sources[a] for a in arrays)])
-            payloads.append(_encode_flat(message, columns))
-        per_sample = list(zip(*payloads, strict=True))
+        sources = {**block.arrays(), "lyapunov": self._lyapunov(block.t, block.s)}
+        for topic, (_, arrays) in FLAT_TOPICS.items():
+            flat = _flat(np.column_stack([block.t, *(sources[a] for a in arrays)]))
+            if topic == FAULT_TOPIC:
+                flat = concat(flat, pb_packed_bools(_FAULT_ACTIVE_NUMBER, block.fault_active))
+            payloads.append(flat)
+        sequence = (self._written + np.arange(n)) & 0xFFFFFFFF
         channels = [self._channels[topic] for topic in SAMPLE_TOPICS]
-        add = writer.add_message
-        start = 0
-        while start < n:
-            stop = min(n, start + self.flush_every - self._since_flush)
-            for k in range(start, stop):
-                seq, stamp = (self._written + k) & 0xFFFFFFFF, stamps[k]
-                for channel, data in zip(channels, per_sample[k], strict=True):
-                    add(channel, stamp, data, stamp, seq)
-            self._since_flush += stop - start
-            if self._since_flush == self.flush_every:
-                self._flush()
-            start = stop
+        writer.add_block(channels, stamps, sequence, payloads)
+        self._flush()
         if self._written == 0:
-            self._first_t = float(chunk.t[0])
-        self._last_t = float(chunk.t[-1])
+            self._first_t = float(block.t[0])
+        self._last_t = float(block.t[-1])
         self._written += n
 
     def finish(self, result: RunResult) -> None:
         """Write samples of ``result`` not yet written, the final run and metrics
         metadata and the summary; fsync and rename ``.part`` to `path`."""
         writer = self._require_writer()
-        if len(result) > self._written:
-            self.write(result.window(self._written, len(result)))
+        held = self._written + sum(len(c) for c in self._pending)
+        if len(result) > held:
+            self._pending.append(result.window(held, len(result)))
+        self._write_block()
         run = _with_status(
             self._run,
             result.status,
@@ -517,26 +594,29 @@ class McapRecorder:
         self._file = self._writer = None
 
     def abort(self) -> None:
-        """Flush what was written, close the file and leave ``path.part`` for `recover`."""
+        """Write the samples taken, close the file and leave ``path.part`` for `recover`."""
         if self._writer is None or self._file is None:
             return
         try:
+            if self._pending:
+                self._write_block()
             self._flush()
+            os.fsync(self._file.fileno())
         finally:
             self._file.close()
             self._file = self._writer = None
 
-    def _require_writer(self) -> Writer:
+    def _require_writer(self) -> BlockWriter:
         if self._writer is None:
             raise RuntimeError("McapRecorder is not started (or already finished)")
         return self._writer
 
     def _flush(self) -> None:
-        # Writer.flush ends the open chunk and flushes the stream; fsync makes it durable.
-        assert self._writer is not None and self._file is not None
-        self._writer.flush()
-        os.fsync(self._file.fileno())
-        self._since_flush = 0
+        # A chunk is complete once written: handed to the OS, it outlives this process.
+        # fsync (durability against a power cut) costs ~3 ms here, so only commit_part
+        # and abort pay it.
+        assert self._file is not None
+        self._file.flush()
 
     def _lyapunov(self, t: np.ndarray, s: np.ndarray) -> np.ndarray:
         """``[V, V_dot]`` per sample: V = ½ sᵀs, V_dot a backward difference that
@@ -583,12 +663,15 @@ def load_log(path: Path) -> RunResult:
     """
     topics = (JOINT_STATES, *FLAT_TOPICS)
     rows: dict[str, list[Any]] = {topic: [] for topic in topics}
+    labels: list[str] = []
     with open(path, "rb") as f:
         # Fresh factories per file: the protobuf one caches classes by schema id.
         reader = make_reader(f, decoder_factories=[Ros2DecoderFactory(), ProtobufDecoderFactory()])
         run, metrics = _read_metadata(reader)
         for _, channel, _, decoded in reader.iter_decoded_messages(topics, log_time_order=False):
             rows[channel.topic].append(decoded)
+            if channel.topic == FAULT_TOPIC and not labels:
+                labels = json.loads(channel.metadata.get("faults", "[]"))
     n = min(len(msgs) for msgs in rows.values())
     states = rows[JOINT_STATES][:n]
     arrays: dict[str, np.ndarray] = {
@@ -603,6 +686,8 @@ def load_log(path: Path) -> RunResult:
             arrays["t"] = values[:, 0].copy()
         for i, name in enumerate(sources):
             arrays[name] = values[:, 1 + 2 * i : 3 + 2 * i].copy()
+    active = [list(getattr(m, FAULT_ACTIVE_FIELD)) for m in rows[FAULT_TOPIC][:n]]
+    arrays["fault_active"] = np.array(active, dtype=bool).reshape(n, len(labels))
     if run.get("status") == RECOVERED:
         status, reason = "interrupted", RECOVERED_REASON
         status_time = float(arrays["t"][-1]) if n else None
@@ -612,6 +697,7 @@ def load_log(path: Path) -> RunResult:
     return RunResult(
         t=arrays["t"],
         **{name: arrays[name] for name in JOINT_ARRAYS},
+        fault_active=arrays["fault_active"],
         status=status,
         status_time=status_time,
         status_reason=reason,
@@ -765,8 +851,9 @@ def log_summary(path: Path) -> dict[str, Any]:
     dict
         ``scenario``, ``status`` (as recorded: ``recovered`` stays ``recovered``),
         ``status_time``, ``status_reason``, ``channels`` (topic -> message count),
-        ``sample_count``, ``duration`` (s), ``metrics``, ``attachments`` (names) and
-        ``run`` (the whole `RUN_METADATA` record).
+        ``sample_count``, ``duration`` (s), ``metrics``, ``attachments`` (names),
+        ``faults`` (the label of each ``faults:`` entry) and ``run`` (the whole
+        `RUN_METADATA` record).
 
     Raises
     ------
@@ -785,6 +872,11 @@ def log_summary(path: Path) -> dict[str, Any]:
         channels = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
         run, metrics = _read_metadata(reader)
         attachments = [index.name for index in summary.attachment_indexes]
+        faults = [
+            json.loads(ch.metadata.get("faults", "[]"))
+            for ch in summary.channels.values()
+            if ch.topic == FAULT_TOPIC
+        ]
     status_time = run.get("status_time")
     return {
         "scenario": run.get("scenario_name", ""),
@@ -796,5 +888,6 @@ def log_summary(path: Path) -> dict[str, Any]:
         "duration": float(run.get("duration_s", "0")),
         "metrics": metrics,
         "attachments": attachments,
+        "faults": faults[0] if faults else [],
         "run": run,
     }

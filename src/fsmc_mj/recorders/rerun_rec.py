@@ -27,17 +27,20 @@ path                                when       content
 ``plots/lyapunov/V``                sim_time   ``Scalars``: V = ½ sᵀs
 ``plots/fault/gain/{joint}``        sim_time   ``Scalars``: actuator gain ρ
 ``plots/fault/offset/{joint}``      sim_time   ``Scalars``: actuator offset T_off, N·m
+``plots/fault/active/{i}``          sim_time   ``Scalars``: 1 while ``faults:`` entry i acts, else 0
 ``plots/disturbance/{joint}``       sim_time   ``Scalars``: external torque ω, N·m
 ``run/scenario``                    static     ``TextDocument``: resolved scenario YAML
 ``run/scenario_file``               static     ``TextDocument``: scenario file as given
 ``run/status``                      static     ``TextDocument`` (markdown): ``running`` at start,
                                                status, samples and run metadata at finish
 ``run/metrics``                     static     ``TextDocument`` (markdown): metrics table
-``run/events``                      sim_time   ``TextLog`` at the time a run diverged or was
-                                               interrupted
+``run/events``                      sim_time   ``TextLog`` at each fault onset and end
+                                               (``fault on: LABEL``), and when a run
+                                               diverged or was interrupted
 ==================================  =========  ===============================================
 
-Every scalar entity also carries a static ``SeriesLines`` (legend name, colour). The
+Every scalar entity also carries a static ``SeriesLines`` (legend name, colour; a fault
+window's name is its label, e.g. ``0: gain joint1 [1, 3) s``). The
 timeline is ``sim_time``, a duration holding the simulation time rounded to the
 nanosecond like the MCAP ``log_time``. Wall-clock time appears only in Rerun's own
 recording properties.
@@ -85,6 +88,12 @@ TIMELINE = "sim_time"
 DEFAULT_GRPC_PORT = 9876
 #: Longest wait for the sinks in `RerunRecorder.finish`, s.
 FLUSH_TIMEOUT_S = 30.0
+#: Samples per send when only saving an ``.rrd``: fewer, larger ``send_columns`` calls
+#: (the file is complete only at `RerunRecorder.finish` anyway). Streaming sends every
+#: block `simulate` writes (`fsmc_mj.sim.CHUNK` samples), so a viewer follows the run.
+FILE_BATCH = 20_000
+#: Entity of the 0/1 window of fault entry ``i`` (``plots/fault/active/{i}``).
+FAULT_ACTIVE = "plots/fault/active"
 #: Attachments of an MCAP log that `replay` reads (see docs/logging.md).
 SCENARIO_ATTACHMENT = "scenario.yaml"
 RESOLVED_ATTACHMENT = "scenario.resolved.yaml"
@@ -102,6 +111,8 @@ _BLUE, _ORANGE, _GREEN, _RED, _PURPLE = (
 )
 #: Colour of each joint where both joints share a view.
 _JOINT_COLORS = (_BLUE, _GREEN)
+#: Colours of the fault windows, entry i taking colour i (cycling).
+_FAULT_COLORS = (_RED, _ORANGE, _PURPLE, _GREEN, _BLUE)
 
 
 @dataclass(frozen=True)
@@ -160,8 +171,9 @@ _PLOT_ROWS: tuple[tuple[tuple[str, str], ...], ...] = (
     tuple((f"plots/torque/{j}", f"{j}: torque commanded vs applied (N·m)") for j in JOINT_NAMES),
     (("plots/sliding_surface", "sliding surface s"), ("plots/lyapunov", "Lyapunov V = ½ sᵀs")),
     (
-        ("plots/fault/gain", "active faults: gain ρ"),
-        ("plots/fault/offset", "active faults: offset T_off (N·m)"),
+        (FAULT_ACTIVE, "fault windows (1 = entry active)"),
+        ("plots/fault/gain", "actuator gain ρ"),
+        ("plots/fault/offset", "actuator offset T_off (N·m)"),
         ("plots/disturbance", "disturbance ω (N·m)"),
     ),
 )
@@ -342,6 +354,9 @@ class RerunRecorder:
         Port of that server.
     application_id : str, default "fsmc_mj"
         Rerun application id (the viewer groups recordings and blueprints by it).
+    batch : int, optional
+        Samples per send. Default: each block `write` gets when streaming
+        (``connect``/``serve``), `FILE_BATCH` when only saving.
 
     Attributes
     ----------
@@ -357,9 +372,14 @@ class RerunRecorder:
         serve: bool = False,
         serve_port: int = DEFAULT_GRPC_PORT,
         application_id: str = "fsmc_mj",
+        batch: int | None = None,
     ) -> None:
         if rrd_path is None and connect is None and not serve:
             raise ValueError("RerunRecorder needs rrd_path, connect or serve")
+        if batch is not None and batch < 1:
+            raise ValueError(f"batch must be >= 1, got {batch}")
+        live = connect is not None or serve
+        self.batch = batch if batch is not None else (1 if live else FILE_BATCH)
         # A callable is resolved in `start`, e.g. to name the .rrd after the MCAP log
         # that a recorder started just before names itself.
         self._rrd_source = rrd_path
@@ -371,6 +391,7 @@ class RerunRecorder:
         self.serve_uri: str | None = None
         self._rec: rr.RecordingStream | None = None
         self._written = 0
+        self._pending: list[RunResult] = []
 
     @property
     def part_path(self) -> Path | None:
@@ -395,6 +416,8 @@ class RerunRecorder:
         if not rec.is_enabled():
             raise RuntimeError("Rerun logging is disabled (environment variable RERUN=off)")
         self._rec, self._written, self._metadata = rec, 0, dict(info.metadata)
+        self._pending, self._faults = [], info.fault_labels
+        self._last_active = np.zeros(len(info.fault_labels), dtype=bool)
         try:
             rec.set_sinks(*self._sinks(), default_blueprint=default_blueprint())
             rec.send_recording_name(f"{info.scenario_name} (seed {info.seed})")
@@ -407,6 +430,10 @@ class RerunRecorder:
                     rr.SeriesLines(names=series.label, colors=series.color),
                     static=True,
                 )
+            for i, label in enumerate(self._faults):
+                color = _FAULT_COLORS[i % len(_FAULT_COLORS)]
+                rec.log(f"{FAULT_ACTIVE}/{i}", rr.SeriesLines(names=label, colors=color),
+                        static=True)
             rec.log("run/scenario", rr.TextDocument(info.resolved_yaml), static=True)
             if info.scenario_text is not None:
                 rec.log("run/scenario_file", rr.TextDocument(info.scenario_text), static=True)
@@ -429,8 +456,20 @@ class RerunRecorder:
         return sinks
 
     def write(self, chunk: RunResult) -> None:
-        """Send every series and frame pose of ``chunk``: one ``send_columns`` each."""
+        """Take the samples of ``chunk``; send them once `batch` samples have come."""
+        self._require_stream()
+        self._pending.append(chunk)
+        if sum(len(c) for c in self._pending) >= self.batch:
+            self._send()
+
+    def _send(self) -> None:
+        """Send every series, fault window and frame pose of the samples taken: one
+        ``send_columns`` each; a fault's onset and end also as ``run/events``."""
         rec = self._require_stream()
+        pending, self._pending = self._pending, []
+        if not pending:
+            return
+        chunk = pending[0] if len(pending) == 1 else RunResult.concatenate(pending)
         if len(chunk) == 0:
             return
         times = [_sim_time(chunk.t)]
@@ -443,6 +482,7 @@ class RerunRecorder:
             if series.column is not None:
                 values = values[:, series.column]
             rec.send_columns(series.path, indexes=times, columns=rr.Scalars.columns(scalars=values))
+        self._send_faults(rec, chunk)
         pos, quat = self._poses(chunk.q)
         for i, path in enumerate(self._poses.paths):
             rec.send_columns(
@@ -452,13 +492,37 @@ class RerunRecorder:
             )
         self._written += len(chunk)
 
+    def _send_faults(self, rec: rr.RecordingStream, chunk: RunResult) -> None:
+        active = chunk.fault_active
+        if active.shape[1] != len(self._faults):
+            raise ValueError(f"fault_active has {active.shape[1]} columns, the run has "
+                             f"{len(self._faults)} faults")
+        times = [_sim_time(chunk.t)]
+        for i in range(active.shape[1]):
+            rec.send_columns(f"{FAULT_ACTIVE}/{i}", indexes=times,
+                             columns=rr.Scalars.columns(scalars=active[:, i].astype(float)))
+        # Onsets and ends, the previous block's last sample included.
+        changed = np.diff(np.vstack((self._last_active, active)).astype(np.int8), axis=0)
+        rows, entries = np.nonzero(changed)
+        if len(rows):
+            text = [f"fault {'on' if changed[k, i] > 0 else 'off'}: {self._faults[i]}"
+                    for k, i in zip(rows, entries, strict=True)]
+            rec.send_columns(
+                "run/events",
+                indexes=[_sim_time(chunk.t[rows])],
+                columns=rr.TextLog.columns(text=text, level=["INFO"] * len(text)),
+            )
+        self._last_active = active[-1].copy()
+
     def finish(self, result: RunResult) -> None:
         """Send samples of ``result`` not yet written, the status, metrics and (for a run
         that did not end ``ok``) an event; flush, rename the ``.part`` to `rrd_path` and
         close the stream, unless serving."""
         rec = self._require_stream()
-        if len(result) > self._written:
-            self.write(result.window(self._written, len(result)))
+        held = self._written + sum(len(c) for c in self._pending)
+        if len(result) > held:
+            self._pending.append(result.window(held, len(result)))
+        self._send()
         self._log_outcome(rec, result)
         try:
             rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
@@ -563,7 +627,8 @@ def replay(
         If ``log_path`` is not a finished log or has no MJCF attachment.
     """
     log_path = Path(log_path)
-    run = log_summary(log_path)["run"]
+    summary = log_summary(log_path)
+    run = summary["run"]
     texts = _attachments(log_path)
     if MJCF_ATTACHMENT not in texts:
         raise ValueError(f"{log_path}: no {MJCF_ATTACHMENT} attachment to draw the arm from")
@@ -577,6 +642,7 @@ def replay(
         seed=int(run["seed"]),
         # The status keys describe the end of the run, which finish logs from the result.
         metadata={k: v for k, v in run.items() if not k.startswith("status")},
+        fault_labels=tuple(summary["faults"]),
     )
     recorder = RerunRecorder(rrd_path=rrd_path, connect=connect, serve=serve)
     recorder.start(info)

@@ -1,0 +1,209 @@
+"""Wire encodings of a whole block of messages at once: protobuf, ROS 2 CDR, MCAP records.
+
+A 10 s run at 1 kHz logs ten messages a sample, 100 000 in all. Built one by one
+through ``protobuf``, ``mcap_ros2`` and ``mcap.Writer`` they cost about 80 µs a
+sample, more than the physics (50 µs). The messages of one log have fixed schemas,
+so each field of a block of N messages is one column, and a block is encoded with a
+few NumPy operations per field.
+
+`Rows` holds N byte strings as a list of fields, each a padded matrix with the length
+of each row's bytes; concatenating fields joins lists, and the encoded block is
+gathered once. What the encoders produce, tests hold against the libraries they stand
+in for: mcap_ros2's CDR byte for byte; protobuf messages parse to the same values
+(and are byte-identical to protobuf's own serialization but for one thing: doubles
+equal to 0.0 are written, not left out, see `pb_doubles`); MCAP Message records and
+message indexes read back through ``mcap``'s readers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "Rows",
+    "concat",
+    "constant",
+    "little_endian",
+    "mcap_message_records",
+    "pb_doubles",
+    "pb_message",
+    "pb_packed_bools",
+    "pb_varint",
+    "varint",
+]
+
+class Rows:
+    """N byte strings, kept as the list of fields they are made of.
+
+    Each part is a padded matrix ``data`` (uint8, shape (N, W)) and how many of its
+    leading bytes each row keeps, ``size`` (shape (N,); None: all W). Concatenating
+    strings joins the lists without copying; the bytes are gathered once, by `joined`.
+    """
+
+    __slots__ = ("n", "parts")
+
+    def __init__(self, n: int, parts: tuple[tuple[np.ndarray, np.ndarray | None], ...]) -> None:
+        for data, size in parts:
+            if data.ndim != 2 or data.shape[0] != n or (size is not None and size.shape != (n,)):
+                raise ValueError(f"a part of shape {data.shape} does not fit {n} rows")
+        self.n, self.parts = n, parts
+
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Length of each string, shape (N,)."""
+        total = np.full(self.n, sum(d.shape[1] for d, size in self.parts if size is None))
+        for _, size in self.parts:
+            if size is not None:
+                total += size
+        return total
+
+    def _gathered(self) -> tuple[np.ndarray, np.ndarray | None]:
+        if not self.parts:
+            return np.empty((self.n, 0), np.uint8), None
+        data = np.hstack([d for d, _ in self.parts])
+        mask = None
+        column = 0
+        for d, size in self.parts:
+            width = d.shape[1]
+            if size is not None:  # only the parts of varying length need a mask
+                if mask is None:
+                    mask = np.ones(data.shape, dtype=bool)
+                mask[:, column : column + width] = np.arange(width) < size[:, None]
+            column += width
+        return data, mask
+
+    def joined(self) -> bytes:
+        """Every string, in order, as one byte string."""
+        data, mask = self._gathered()
+        return data.tobytes() if mask is None else data[mask].tobytes()
+
+    def strings(self) -> list[bytes]:
+        """The N strings (for tests and small blocks)."""
+        data, mask = self._gathered()
+        if mask is None:
+            return [row.tobytes() for row in data]
+        return [row[m].tobytes() for row, m in zip(data, mask, strict=True)]
+
+
+def concat(*parts: Rows) -> Rows:
+    """Row ``k`` of the result is row ``k`` of each part, one after the other."""
+    return Rows(parts[0].n, tuple(p for rows in parts for p in rows.parts))
+
+
+def constant(n: int, raw: bytes) -> Rows:
+    """The same ``raw`` bytes in each of ``n`` rows."""
+    return Rows(n, ((np.broadcast_to(np.frombuffer(raw, dtype=np.uint8), (n, len(raw))), None),))
+
+
+def little_endian(values: np.ndarray, dtype: str) -> Rows:
+    """Each row's values (shape (N,) or (N, k)) as little-endian ``dtype``, e.g. ``"<f8"``."""
+    values = np.asarray(values)
+    column = np.ascontiguousarray(values.reshape(len(values), -1), dtype=dtype)
+    return Rows(len(values), ((column.view(np.uint8).reshape(len(values), -1), None),))
+
+
+def varint(values: np.ndarray) -> Rows:
+    """Base-128 varints (protobuf's, least significant group first) of values ≥ 0."""
+    v = np.asarray(values).astype(np.uint64)
+    largest = int(v.max(initial=0))
+    if largest < 0x80:  # one byte each, most lengths of small messages: no mask needed
+        return Rows(len(v), ((v.astype(np.uint8)[:, None], None),))
+    width = (largest.bit_length() + 6) // 7
+    groups = v[:, None] >> (7 * np.arange(width)).astype(np.uint64)
+    count = np.maximum(1, (groups != 0).sum(axis=1))
+    data = (groups & np.uint64(0x7F)).astype(np.uint8)
+    data |= np.where(np.arange(width) < (count - 1)[:, None], 0x80, 0).astype(np.uint8)
+    return Rows(len(v), ((data, None if count.min() == width else count),))
+
+
+def _tag(field: int, wire_type: int) -> bytes:
+    if not 1 <= field <= 15:
+        raise ValueError(f"field numbers 1..15 have one-byte tags, got {field}")
+    return bytes([field << 3 | wire_type])
+
+
+def _omit(rows: Rows, present: np.ndarray) -> Rows:
+    """``rows`` where ``present``, empty strings elsewhere."""
+    return Rows(rows.n, tuple(
+        (data, np.where(present, data.shape[1] if size is None else size, 0))
+        for data, size in rows.parts
+    ))
+
+
+def pb_doubles(columns: np.ndarray) -> Rows:
+    """Protobuf ``double`` fields 1, 2, …, k from the columns of ``columns`` (N, k).
+
+    Every field is written, 0.0 included: proto3's serializer leaves a zero out, but
+    parsers read an explicit zero as the same value, and fields of fixed size make
+    every message of a channel the same length (no mask to gather them).
+    """
+    columns = np.ascontiguousarray(columns, dtype="<f8")
+    n, k = columns.shape
+    data = np.empty((n, k, 9), dtype=np.uint8)
+    data[:, :, 0] = [_tag(i + 1, 1)[0] for i in range(k)]
+    data[:, :, 1:] = columns.view(np.uint8).reshape(n, k, 8)
+    return Rows(n, ((data.reshape(n, 9 * k), None),))
+
+
+def pb_varint(field: int, values: np.ndarray) -> Rows:
+    """A protobuf varint field (``int32``/``int64``/``uint*`` ≥ 0), left out when 0."""
+    values = np.asarray(values)
+    rows = concat(constant(len(values), _tag(field, 0)), varint(values))
+    return _omit(rows, values != 0)
+
+
+def pb_message(field: int, inner: Rows) -> Rows:
+    """A length-delimited field holding ``inner`` (a submessage, always present)."""
+    return concat(constant(len(inner), _tag(field, 2)), varint(inner.lengths), inner)
+
+
+def pb_packed_bools(field: int, values: np.ndarray) -> Rows:
+    """A packed ``repeated bool`` field from (N, k) booleans; absent when k = 0."""
+    values = np.asarray(values, dtype=bool)
+    n, k = values.shape
+    if k == 0:
+        return Rows(n, ())
+    head = _tag(field, 2) + varint(np.array([k])).joined()
+    return concat(constant(n, head), Rows(n, ((values.view(np.uint8), None),)))
+
+
+#: MCAP Message record: opcode, record length, then the fields before the payload.
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIXED = 2 + 4 + 8 + 8  # channel_id u16, sequence u32, log_time u64, publish_time u64
+
+
+def mcap_message_records(
+    channel_ids: list[int], sequence: np.ndarray, log_time: np.ndarray, payloads: list[Rows]
+) -> tuple[Rows, np.ndarray]:
+    """MCAP Message records of N samples on several channels, sample after sample.
+
+    Row ``k`` holds the records of sample ``k``: one per channel, in the order of
+    ``channel_ids``, each with ``publish_time = log_time[k]``.
+
+    Returns
+    -------
+    records : Rows
+        One row per sample.
+    lengths : ndarray, shape (N, channels)
+        Length of each record, to place them in the chunk (message indexes).
+    """
+    n = len(log_time)
+    stamps = little_endian(log_time, "<u8")
+    seq = little_endian(sequence, "<u4")
+    parts, lengths = [], []
+    for channel, payload in zip(channel_ids, payloads, strict=True):
+        size = payload.lengths
+        parts += [
+            constant(n, bytes([_MESSAGE_OPCODE])),
+            little_endian(_MESSAGE_FIXED + size, "<u8"),
+            constant(n, channel.to_bytes(2, "little")),
+            seq,
+            stamps,
+            stamps,
+            payload,
+        ]
+        lengths.append(1 + 8 + _MESSAGE_FIXED + size)
+    return concat(*parts), np.column_stack(lengths)

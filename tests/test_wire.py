@@ -1,0 +1,270 @@
+"""Vectorised wire encodings and the block MCAP writer, held against the libraries they
+stand in for: mcap_ros2's CDR, protobuf, mcap's records, writer and readers."""
+
+from __future__ import annotations
+
+import io
+
+import mujoco
+import numpy as np
+import pytest
+import zstandard
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from google.protobuf.internal.encoder import _VarintBytes
+from mcap.data_stream import RecordBuilder
+from mcap.reader import make_reader
+from mcap.records import Chunk, Message, MessageIndex
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import Writer
+
+from fsmc_mj.recorders import mcap_log
+from fsmc_mj.recorders.mcap_writer import BlockWriter
+from fsmc_mj.recorders.wire import (
+    Rows,
+    concat,
+    constant,
+    little_endian,
+    mcap_message_records,
+    pb_doubles,
+    pb_message,
+    pb_packed_bools,
+    pb_varint,
+    varint,
+)
+from fsmc_mj.urdf import FramePoses
+from tests.conftest import MODEL_PATH
+
+RNG = np.random.default_rng(11)
+N = 257
+
+
+def test_varints_are_protobufs() -> None:
+    edges = [0, 1, 127, 128, 300, 16383, 16384, 2**31 - 1, 2**32, 2**63 - 1, 2**64 - 1]
+    values = np.array(edges + RNG.integers(0, 2**40, 50).tolist(), dtype=np.uint64)
+    assert varint(values).strings() == [_VarintBytes(int(v)) for v in values]
+    small = np.arange(128)  # one byte each: the unmasked path
+    assert varint(small).strings() == [_VarintBytes(int(v)) for v in small]
+
+
+def test_rows_concatenate_row_by_row() -> None:
+    a = varint(np.array([1, 300, 70000]))
+    b = constant(3, b"xy")
+    c = little_endian(np.array([[1, 2], [3, 4], [5, 6]]), "<u2")
+    rows = concat(a, b, c)
+    expected = [x + y + z for x, y, z in zip(a.strings(), b.strings(), c.strings(), strict=True)]
+    assert rows.strings() == expected
+    assert rows.joined() == b"".join(expected)
+    np.testing.assert_array_equal(rows.lengths, [len(x) for x in expected])
+    with pytest.raises(ValueError, match="does not fit 3 rows"):
+        Rows(3, ((np.zeros((2, 4), np.uint8), None),))
+
+
+def test_flat_messages_parse_to_the_values_and_match_protobuf_without_zeros() -> None:
+    cls = mcap_log.FLAT_TYPES["Reference"]
+    fields = ("t", *mcap_log.FLAT_MESSAGES["Reference"])
+    columns = RNG.standard_normal((N, len(fields)))
+    columns[:3] = [[-0.0] * 7, [np.inf, -np.inf, np.nan, 5e-324, 1e308, -1e-308, 2.0], [0.0] * 7]
+    encoded = pb_doubles(columns).strings()
+    for row, raw in zip(columns, encoded, strict=True):
+        parsed = cls.FromString(raw)
+        got = np.array([getattr(parsed, f) for f in fields])
+        assert got.tobytes() == row.tobytes()  # every bit, NaN and -0.0 included
+    # Protobuf leaves +0.0 out; anywhere else the bytes are its own.
+    for row, raw in zip(columns[3:], encoded[3:], strict=True):
+        assert raw == cls(**dict(zip(fields, row.tolist(), strict=True))).SerializeToString()
+
+
+def test_fault_messages_carry_the_active_flags() -> None:
+    cls = mcap_log.FLAT_TYPES["Fault"]
+    columns = RNG.standard_normal((N, 5)) + 3.0
+    for k in (0, 1, 4):
+        active = RNG.random((N, k)) < 0.5
+        rows = concat(pb_doubles(columns),
+                      pb_packed_bools(mcap_log._FAULT_ACTIVE_NUMBER, active)).strings()
+        for raw, flags, row in zip(rows, active, columns, strict=True):
+            expected = cls(t=row[0], gain_joint1=row[1], gain_joint2=row[2],
+                           offset_joint1=row[3], offset_joint2=row[4], active=flags.tolist())
+            assert raw == expected.SerializeToString()
+
+
+def test_joint_states_are_mcap_ros2_cdr() -> None:
+    stamps = np.concatenate(([0, 999_999_999, 1_000_000_000, 2**31 * 10**9 - 1],
+                             RNG.integers(0, 10**12, N)))
+    q, qdot, effort = (RNG.standard_normal((len(stamps), 2)) for _ in range(3))
+    encoded = mcap_log._joint_states(stamps, q, qdot, effort).strings()
+    for k, raw in enumerate(encoded):
+        sec, nanosec = divmod(int(stamps[k]), 1_000_000_000)
+        message = {
+            "header": {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": ""},
+            "name": ["joint1", "joint2"],
+            "position": q[k].tolist(),
+            "velocity": qdot[k].tolist(),
+            "effort": effort[k].tolist(),
+        }
+        assert raw == mcap_log._ENCODE_JOINT_STATE(message)
+
+
+def test_frame_transforms_parse_to_the_poses() -> None:
+    model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+    q = RNG.uniform(-4, 4, (N, 2))
+    stamps = np.concatenate(([0, 5, 1_000_000_000], RNG.integers(0, 10**11, N - 3)))
+    encoded = mcap_log._Poses(model).payloads(q, stamps).strings()
+    poses = FramePoses(model)
+    positions, quats = poses(q)
+    for k, raw in enumerate(encoded):
+        expected = FrameTransforms()
+        seconds, nanos = divmod(int(stamps[k]), 1_000_000_000)
+        for i, name in enumerate(poses.frames):
+            tr = expected.transforms.add(parent_frame_id="world", child_frame_id=name)
+            tr.timestamp.seconds, tr.timestamp.nanos = seconds, nanos
+            x, y, z = positions[k, i]
+            tr.translation.x, tr.translation.y, tr.translation.z = x, y, z
+            w, x, y, z = quats[k, i]
+            tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = x, y, z, w
+        assert FrameTransforms.FromString(raw) == expected
+
+
+def test_submessages_and_varint_fields() -> None:
+    values = np.array([0, 1, 200, 10**10])
+    inner = concat(pb_varint(1, values), pb_varint(2, values[::-1]))
+    rows = pb_message(3, inner).strings()
+    for raw, a, b in zip(rows, values, values[::-1], strict=True):
+        body = b""
+        if a:
+            body += b"\x08" + _VarintBytes(int(a))
+        if b:
+            body += b"\x10" + _VarintBytes(int(b))
+        assert raw == b"\x1a" + _VarintBytes(len(body)) + body
+    with pytest.raises(ValueError, match="one-byte tags"):
+        pb_varint(16, values)
+
+
+def test_message_records_are_mcap_records() -> None:
+    payloads = [varint(RNG.integers(0, 10**6, N)), constant(N, b"abc")]
+    log_time = np.sort(RNG.integers(0, 10**12, N)).astype(np.uint64)
+    sequence = np.arange(N) + 2**32 - 5  # wraps: the recorder masks it to u32
+    records, lengths = mcap_message_records([3, 7], sequence & 0xFFFFFFFF, log_time, payloads)
+    expected = []
+    for k in range(N):
+        for channel, payload in zip((3, 7), payloads, strict=True):
+            builder = RecordBuilder()
+            Message(channel_id=channel, sequence=int(sequence[k]) & 0xFFFFFFFF,
+                    log_time=int(log_time[k]), publish_time=int(log_time[k]),
+                    data=payload.strings()[k]).write(builder)
+            expected.append(builder.end())
+    assert records.joined() == b"".join(expected)
+    assert lengths.ravel().tolist() == [len(r) for r in expected]
+
+
+def _write_both(writer_kind: str) -> bytes:
+    """The same file content through mcap's Writer and through BlockWriter."""
+    stream = io.BytesIO()
+    n, rng = 1200, np.random.default_rng(3)
+    payloads = [[rng.bytes(int(rng.integers(0, 40))) for _ in range(n)] for _ in range(2)]
+    times = np.sort(rng.integers(0, 10**10, n))
+    if writer_kind == "mcap":
+        writer = Writer(stream)
+        writer.start(profile="", library="test")
+    else:
+        writer = BlockWriter(stream, profile="", library="test")
+    schema = writer.register_schema("s", "jsonschema", b"{}")
+    channels = [writer.register_channel(f"/c{i}", "json", schema, {"i": str(i)}) for i in (0, 1)]
+    if writer_kind == "mcap":
+        writer.add_attachment(0, 0, "a.txt", "text/plain", b"hello")
+        writer.add_metadata("m", {"k": "v"})
+        for k in range(n):
+            for channel, payload in zip(channels, payloads, strict=True):
+                writer.add_message(channel, int(times[k]), payload[k], int(times[k]), k)
+    else:
+        writer.add_attachment("a.txt", "text/plain", b"hello")
+        writer.add_metadata("m", {"k": "v"})
+        for start in (0, 500):  # two chunks
+            stop = 500 if start == 0 else n
+            rows = [_rows(payload[start:stop]) for payload in payloads]
+            writer.add_block(channels, times[start:stop], np.arange(start, stop), rows)
+    writer.finish()
+    return stream.getvalue()
+
+
+def _rows(strings: list[bytes]) -> Rows:
+    width = max(len(s) for s in strings)
+    data = np.array([np.frombuffer(s.ljust(width, b"\0"), np.uint8) for s in strings])
+    return Rows(len(strings), ((data, np.array([len(s) for s in strings])),))
+
+
+def test_block_writer_file_reads_like_mcaps_own() -> None:
+    ours, theirs = (_write_both(kind) for kind in ("block", "mcap"))
+
+    def content(raw: bytes) -> tuple:
+        reader = make_reader(io.BytesIO(raw))
+        summary = reader.get_summary()
+        stats = summary.statistics
+        messages = [(c.topic, m.log_time, m.publish_time, m.sequence, m.data)
+                    for _, c, m in reader.iter_messages()]
+        return (
+            messages,
+            {c.topic: (c.message_encoding, c.metadata) for c in summary.channels.values()},
+            (stats.message_count, dict(stats.channel_message_counts), stats.message_start_time,
+             stats.message_end_time, stats.attachment_count, stats.metadata_count),
+            [(a.name, a.data) for a in reader.iter_attachments()],
+            [(m.name, m.metadata) for m in reader.iter_metadata()],
+        )
+
+    assert content(ours) == content(theirs)
+    # Every chunk's CRC holds and every message index points at its message.
+    records = list(StreamReader(io.BytesIO(ours), emit_chunks=True).records)
+    chunks = [r for r in records if isinstance(r, Chunk)]
+    assert len(chunks) == 2
+    indexes = [r for r in records if isinstance(r, MessageIndex)]
+    assert len(indexes) == 4
+    for number, chunk in enumerate(chunks):
+        list(breakup_chunk(chunk, validate_crc=True))
+        raw = zstandard.ZstdDecompressor().decompress(chunk.data,
+                                                      max_output_size=chunk.uncompressed_size)
+        for index in indexes[2 * number : 2 * number + 2]:
+            for log_time, offset in index.records:
+                record = next(StreamReader(io.BytesIO(raw[offset:]), skip_magic=True).records)
+                assert isinstance(record, Message)
+                assert (record.channel_id, record.log_time) == (index.channel_id, log_time)
+
+
+def _chain_model() -> mujoco.MjModel:
+    """Rotated body offsets, a slide joint, a fixed body and a rotated site."""
+    return mujoco.MjModel.from_xml_string("""
+<mujoco>
+  <worldbody>
+    <body name="a" pos="0.1 0.2 0.3" quat="0.9 0.1 0.3 0.2">
+      <joint name="joint1" type="hinge" axis="0.3 0.4 0.866"/>
+      <geom size="0.1" mass="1"/>
+      <body name="b" pos="0.5 -0.1 0.2" euler="10 20 30">
+        <joint name="joint2" type="slide" axis="1 1 0"/>
+        <geom size="0.1" mass="1"/>
+        <body name="c" pos="0 0 0.4" euler="0 45 0">
+          <geom size="0.1" mass="1"/>
+          <site name="s" pos="0.2 0.1 0" euler="30 0 60"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>""")
+
+
+@pytest.mark.parametrize("model", [
+    mujoco.MjModel.from_xml_path(str(MODEL_PATH)), _chain_model()
+], ids=["two_link", "chain"])
+def test_frame_poses_are_mujocos_kinematics(model: mujoco.MjModel) -> None:
+    poses = FramePoses(model)
+    q = RNG.uniform(-4, 4, (64, 2))
+    positions, quats = poses(q)
+    data = mujoco.MjData(model)
+    nb = model.nbody - 1
+    for k in range(len(q)):
+        data.qpos[:] = q[k]
+        mujoco.mj_kinematics(model, data)
+        np.testing.assert_allclose(positions[k, :nb], data.xpos[1:], atol=1e-12)
+        np.testing.assert_allclose(quats[k, :nb], data.xquat[1:], atol=1e-12)
+        np.testing.assert_allclose(positions[k, nb:], data.site_xpos, atol=1e-12)
+        for s in range(model.nsite):
+            mat = np.empty(9)
+            mujoco.mju_quat2Mat(mat, quats[k, nb + s])
+            np.testing.assert_allclose(mat, data.site_xmat[s], atol=1e-12)
