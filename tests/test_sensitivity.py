@@ -32,4 +32,14 @@ def test_remaining_gain_reading():
 def test_markdown_ratios():
     results = {"baseline": {"a": 2.0, "b": math.inf}, "v": {"a": 3.0, "b": 1.0}}
     text = sensitivity.markdown("sensitivity", results)
-    assert "| a | 2 | ×1.5 |" in text and "| b | inf | — |" in text
+    assert "| a | 2 | ×1.5 |" in text and "| b | inf | = 1 |" in text
+
+
+def test_finestep_overrides_are_valid_at_every_step():
+    for dt in sensitivity.FINE_STEPS:
+        for cell in sensitivity.FINE_CELLS:
+            scenario = load_scenario(paper.paper_dir() / f"{cell.scenario}.yaml",
+                                     sensitivity.fine_step(dt))
+            assert scenario.timestep == dt and scenario.period == dt
+            assert scenario.integrator == "rk4" and scenario.substeps == 1
+    assert {c.table for c in sensitivity.FINE_CELLS} == {"table1", "table2"}

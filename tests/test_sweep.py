@@ -174,6 +174,59 @@ def test_table_is_the_same_for_any_worker_count_and_diverged_runs_are_rows(tmp_p
         tmp_path / "w2" / "sweep.parquet").read_bytes()
 
 
+#: Two lockstep groups (time steps) of 2 × 2 × 2 runs, with diverging runs, three laws.
+ENGINES = """axes:
+  - {key: timestep, values: [0.001, 0.0005]}
+  - {key: divergence.max_velocity, values: [1000.0, 0.5]}
+  - {key: faults.0.value, values: [0.4, 0.8]}
+  - {key: controller, values: [{kind: fsmc, C: [10.0, 20.0]}, {kind: smc, k: 20.0}, {kind: pd}]}
+"""
+
+
+def test_the_batch_engine_writes_the_table_of_the_single_engine(tmp_path):
+    import fsmc_mj.sweep as sweep_mod
+
+    path = write(tmp_path, ENGINES)
+    sweep = load_sweep(path)
+    jobs = sweep_mod._jobs(sweep.points, "batch", 2, None)
+    assert all(job.batched for job in jobs) and len(jobs) == 4  # 2 groups, 2 workers
+    assert sum(len(job.points) for job in jobs) == len(sweep.points) == 24
+    single = run_sweep(path, workers=1, out_dir=tmp_path / "single", engine="single")
+    batch = run_sweep(path, workers=2, out_dir=tmp_path / "batch", engine="batch")
+    assert single.read_bytes() == batch.read_bytes()
+    assert (tmp_path / "single" / "sweep.parquet").read_bytes() == (
+        tmp_path / "batch" / "sweep.parquet").read_bytes()
+    _, rows = read_table(batch)
+    assert {r["status"] for r in rows} == {"ok", "diverged"}
+
+
+def test_logs_and_lone_runs_run_alone(tmp_path):
+    import fsmc_mj.sweep as sweep_mod
+
+    sweep = load_sweep(write(tmp_path, "axes: [{key: plant.payload_mass, values: [0.0, 1.0]}, "
+                                       "{key: faults.0.value, values: [0.2, 0.6]}]\n"))
+    jobs = sweep_mod._jobs(sweep.points, "batch", 2, None)
+    assert sorted(len(job.points) for job in jobs) == [2, 2]  # one group per plant
+    logged = sweep_mod._jobs(sweep.points, "batch", 2, str(tmp_path))
+    assert [(len(job.points), job.batched) for job in logged] == [(1, False)] * 4
+    lone = load_sweep(write(tmp_path, "axes: [{key: timestep, values: [0.001, 0.002]}]\n"))
+    assert not any(job.batched for job in sweep_mod._jobs(lone.points, "batch", 1, None))
+
+
+def test_bad_engine_executor_or_missing_ray_are_user_errors(tmp_path, monkeypatch):
+    import sys
+
+    path = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2]}]\n")
+    with pytest.raises(UserError, match="unknown engine 'fast'"):
+        run_sweep(path, out_dir=tmp_path / "out", engine="fast")
+    with pytest.raises(UserError, match="unknown executor 'dask'"):
+        run_sweep(path, out_dir=tmp_path / "out", executor="dask")
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray fails
+    with pytest.raises(UserError, match=r"pip install 'fsmc-mj\[ray\]'"):
+        run_sweep(path, out_dir=tmp_path / "out", executor="ray")
+    assert not (tmp_path / "out").exists()
+
+
 def test_rerun_runs_only_the_missing_points(tmp_path):
     half = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.6]}]\n", "half.yaml")
     full = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.4, 0.6, 0.8]}]\n")
@@ -204,22 +257,23 @@ axes:
         (kind, limit) for kind in ("smc", "pd") for limit in (None, "[500, 400]")}
 
 
-def test_an_interrupted_run_is_not_recorded_and_runs_again(tmp_path, monkeypatch):
+@pytest.mark.parametrize("engine", ["batch", "single"])
+def test_an_interrupted_run_is_not_recorded_and_runs_again(tmp_path, monkeypatch, engine):
     import fsmc_mj.sweep as sweep_mod
 
     path = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.4, 0.6]}]\n")
-    real = sweep_mod._run_point
+    real = sweep_mod._run_job
 
-    def ctrl_c_on_second(args):
-        row = real(args)
-        return {**row, "status": "interrupted"} if args[1].values["faults.0.value"] == 0.4 else row
+    def ctrl_c_on_second(job):
+        return [{**row, "status": "interrupted"} if row["faults.0.value"] == 0.4 else row
+                for row in real(job)]
 
-    monkeypatch.setattr(sweep_mod, "_run_point", ctrl_c_on_second)
+    monkeypatch.setattr(sweep_mod, "_run_job", ctrl_c_on_second)
     with pytest.raises(KeyboardInterrupt):
-        run_sweep(path, workers=1, out_dir=tmp_path / "out")
+        run_sweep(path, workers=1, out_dir=tmp_path / "out", engine=engine)
     _, rows = read_table(tmp_path / "out" / "sweep.csv")
     assert sorted(r["faults.0.value"] for r in rows) == [0.2, 0.6]
-    monkeypatch.setattr(sweep_mod, "_run_point", real)
+    monkeypatch.setattr(sweep_mod, "_run_job", real)
     totals: list[int] = []
     run_sweep(path, out_dir=tmp_path / "out", progress=counting(totals))
     assert totals == [1]
@@ -262,3 +316,25 @@ def test_shipped_sweeps_load():
         sweep = load_sweep(path)
         assert len(sweep.points) >= 10
         assert all(not math.isnan(v) for p in sweep.points for v in p.values.values())
+
+
+def test_sweep_command_takes_engine_and_executor(tmp_path, capsys, monkeypatch):
+    import sys
+
+    from fsmc_mj.cli import main
+
+    path = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.6]}]\n")
+
+    def cli(*argv: str) -> tuple[int, str]:
+        with pytest.raises(SystemExit) as info:
+            main(["sweep", str(path), *argv])
+        return info.value.code, capsys.readouterr().err
+
+    assert cli("--out", str(tmp_path), "--engine", "single") == (0, "")
+    assert (tmp_path / "sweep.csv").read_text().count("\n") == 3
+    code, err = cli("--engine", "fast")
+    assert code == 2 and err == ("fsmc-mj: error: unknown engine 'fast' (expected batch or "
+                                 "single)\n")
+    monkeypatch.setitem(sys.modules, "ray", None)
+    code, err = cli("--executor", "ray")
+    assert code == 2 and err.count("\n") == 1 and "pip install 'fsmc-mj[ray]'" in err

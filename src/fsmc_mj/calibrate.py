@@ -72,8 +72,10 @@ def held_out_columns() -> dict[str, tuple[str, ...]]:
             for t in FIT_COLUMNS}
 
 
-def profile_from(values: dict[str, float], fit: dict[str, Any] | None = None) -> paper.Profile:
-    """A profile whose overrides set each `SEARCH_SPACE` key to ``values[key]``."""
+def profile_from(values: dict[str, float], fit: dict[str, Any] | None = None,
+                 reading: paper.Reading | None = None) -> paper.Profile:
+    """A profile whose overrides set each `SEARCH_SPACE` key to ``values[key]``, under
+    the fault-model ``reading`` (default: the paper's text)."""
     overrides: dict[str, dict[str, Any]] = {}
     for p in SEARCH_SPACE:
         overrides.setdefault(p.group, {})[p.key] = p.value(values[p.key])
@@ -82,6 +84,7 @@ def profile_from(values: dict[str, float], fit: dict[str, Any] | None = None) ->
         description="values the paper omits fitted to its Tables 1 and 2 by `fsmc-mj "
         "calibrate` (docs/reproduction.md); everything the paper states as printed",
         overrides=overrides,
+        reading=reading or paper.Reading(),
         fit=fit or {},
     )
 
@@ -113,8 +116,10 @@ def objective(runs: Sequence[paper.CellRun], expected: paper.Expected) -> float:
 
 
 def calibrate(trials: int = 60, seed: int = 0, workers: int | None = None,
-              progress=None) -> paper.Profile:
-    """Fit `SEARCH_SPACE` with Optuna's TPE sampler and return the calibrated profile."""
+              progress=None, reading: paper.Reading | None = None) -> paper.Profile:
+    """Fit `SEARCH_SPACE` with Optuna's TPE sampler, every run under the fault-model
+    ``reading`` (default: the paper's text), and return the calibrated profile."""
+    reading = reading or paper.Reading()
     try:
         import optuna
     except ImportError:
@@ -125,7 +130,8 @@ def calibrate(trials: int = 60, seed: int = 0, workers: int | None = None,
     def evaluate(trial: optuna.Trial) -> float:
         values = {p.key: trial.suggest_float(p.key, p.low, p.high, log=p.log)
                   for p in SEARCH_SPACE}
-        runs = paper.run_cells(fit_cells, profile_from(values), workers=workers)
+        runs = paper.run_cells(fit_cells, profile_from(values, reading=reading),
+                               workers=workers)
         return objective(runs, expected)
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -134,9 +140,11 @@ def calibrate(trials: int = 60, seed: int = 0, workers: int | None = None,
     callbacks = [progress] if progress else []
     study.optimize(evaluate, n_trials=trials, callbacks=callbacks)
     best = study.best_params
-    held = paper.run_cells(held_cells, profile_from(best), workers=workers)
+    held = paper.run_cells(held_cells, profile_from(best, reading=reading), workers=workers)
+    name = paper.reading_name(reading)
     fit = {
-        "command": f"fsmc-mj calibrate --trials {trials} --seed {seed}",
+        "command": f"fsmc-mj calibrate --trials {trials} --seed {seed}"
+                   + ("" if name == "paper_text" else f" --reading {name}"),
         "optimiser": f"optuna {optuna.__version__} TPESampler(seed={seed})",
         "objective": "mean over cells and joints of ln(ours/paper)^2; a missing or "
                      "non-finite value counts as ln(100)^2, and so does each cell and "
@@ -150,7 +158,7 @@ def calibrate(trials: int = 60, seed: int = 0, workers: int | None = None,
                                  "log": p.log, "why": p.why} for p in SEARCH_SPACE},
         "best_values": {k: float(v) for k, v in best.items()},
     }
-    return profile_from(best, fit)
+    return profile_from(best, fit, reading)
 
 
 def write_profile(profile: paper.Profile, path: Path) -> Path:

@@ -214,16 +214,15 @@ def model_check(
     states: Annotated[int, typer.Option(min=1, help="Random states to compare.")] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of the random states.")] = 0,
     tolerance: Annotated[float, typer.Option(help="Largest accepted difference.")] = 1e-9,
+    gravity: Annotated[str, typer.Option(help="Gravity convention of the plant: eq7 (as "
+                                         "printed) or template (sign reversed).")] = "eq7",
 ) -> None:
     """Compare MuJoCo's M, Coriolis and gravity with the paper's eq. (8)."""
-    import mujoco
-
-    from fsmc_mj.plant import default_model_path
-    from fsmc_mj.plant import model_check as check
+    from fsmc_mj.plant import check_convention, default_model_path
 
     path = default_model_path()
-    result = check(mujoco.MjModel.from_xml_path(str(path)), states=states, seed=seed)
-    console.print(f"model: {path}")
+    result = check_convention(gravity, states=states, seed=seed)
+    console.print(f"model: {path} (gravity convention {gravity})")
     console.print(f"states compared: {result.states}")
     console.print(f"max |M_mujoco - M_eq8|        = {result.mass_matrix:.3e}")
     console.print(f"max |C_mujoco - B(q,qd) qd|   = {result.coriolis:.3e}")
@@ -275,7 +274,7 @@ def _print_report(report: dict[str, Any]) -> None:
 
 @app.command()
 def paper(
-    profile: Annotated[str, typer.Option(help="literal | calibrated.")] = "literal",
+    profile: Annotated[str, typer.Option(help="literal | calibrated | template.")] = "literal",
     out: Annotated[Path | None, typer.Option(help="Report directory "
                                              "(default logs/paper-PROFILE).")] = None,
     json_file: Annotated[Path | None, typer.Option("--json", help="Also write the report "
@@ -286,13 +285,26 @@ def paper(
                                                 "(default: all cores).")] = None,
     figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
     study: Annotated[str | None, typer.Option(help="Instead of the tables: 'sensitivity' "
-                                              "(each reading flipped) or 'timestep'.")] = None,
+                                              "(each reading flipped), 'timestep' or "
+                                              "'finestep' (1e-4, 1e-5 s RK4).")] = None,
+    reading: Annotated[str | None, typer.Option(help="Fault-model reading instead of the "
+                                                "profile's (paper_text, rho_model, ...; "
+                                                "docs/reproduction.md).")] = None,
+    compare_readings: Annotated[bool, typer.Option(
+        "--compare-readings", help="Instead of the tables: every Table 1/2 cell under each "
+        "fault-model reading, ranked by distance to the paper (written to "
+        "docs/reproduction.md).")] = False,
 ) -> None:
     """Run the paper's experiments and print them beside the paper's numbers."""
     from fsmc_mj import paper as paper_mod
 
     prof = paper_mod.load_profile(profile)
+    if reading is not None:
+        prof = prof.model_copy(update={"reading": paper_mod.reading_named(reading)})
     expected = paper_mod.load_expected()
+    if compare_readings:
+        _compare_readings(prof, expected, out, workers)
+        return
     if study is not None:
         _study(study, prof, expected, out, workers)
         return
@@ -325,16 +337,37 @@ def paper(
 
 
 def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> None:
+    from fsmc_mj import paper as paper_mod
     from fsmc_mj import sensitivity
 
-    if kind not in ("sensitivity", "timestep"):
-        raise UserError(f"--study: unknown study {kind!r} (expected sensitivity or timestep)")
+    if kind not in sensitivity.STUDIES:
+        raise UserError(f"--study: unknown study {kind!r} "
+                        f"(expected one of {', '.join(sensitivity.STUDIES)})")
     out = _output_dir(out)
     text = sensitivity.markdown(kind, sensitivity.study(kind, prof, expected, workers))
-    path = out / f"{kind}-{prof.name}.md"
-    path.write_text(f"Profile `{prof.name}`.\n\n{text}")
+    label = paper_mod.profile_label(prof)
+    text = f"Profile `{prof.name}`, reading `{paper_mod.reading_name(prof.reading)}`.\n\n{text}"
+    path = out / f"{kind}-{label}.md"
+    path.write_text(text)
+    # Into docs/reproduction.md too, where it has a generated section for this study.
+    docs = paper_mod.write_generated_section(f"{kind}-{label}", text)
     print(text)
-    console.print(f"written: {path}")
+    console.print(f"written: {path}" + (f" and {docs}" if docs else ""))
+
+
+def _compare_readings(prof, expected, out: Path | None, workers: int | None) -> None:
+    from fsmc_mj import paper as paper_mod
+    from fsmc_mj import sensitivity
+
+    out = _output_dir(out)
+    results = sensitivity.compare_readings(prof, expected, workers)
+    text = sensitivity.readings_markdown(prof, results, expected)
+    path = paper_mod.write_atomic(out / f"readings-{prof.name}.md", text)
+    docs = paper_mod.write_generated_section(f"readings-{prof.name}", text)
+    print(text)
+    best, dist = sensitivity.ranking(results, expected)[0]
+    console.print(f"closest reading for profile {prof.name}: {best} (×{dist:.3g})")
+    console.print(f"written: {path}" + (f" and {docs}" if docs else ""))
 
 
 @app.command()
@@ -347,14 +380,20 @@ def sweep(
     logs: Annotated[bool, typer.Option("--logs", help="Keep each run's MCAP log.")] = False,
     plot: Annotated[bool, typer.Option("--plot", help="Draw a metric over the axes.")] = False,
     metric: Annotated[str, typer.Option(help="Metric to plot.")] = "joint1.max_steady_error",
+    engine: Annotated[str, typer.Option(help="batch (runs in lockstep) | single (each "
+                                        "run alone); same table.")] = "batch",
+    executor: Annotated[str, typer.Option(help="local (process pool) | ray (RAY_ADDRESS "
+                                          "or a local Ray instance).")] = "local",
 ) -> None:
     """Run a grid or Monte-Carlo sweep into one resumable table (CSV, Parquet)."""
     from fsmc_mj import sweep as sweep_mod
 
+    sweep_mod.check_options(engine, executor)
     sweep_mod.load_sweep(sweep_file)  # validate before creating anything
     out = _output_dir(out, DEFAULT_OUT / f"sweep-{sweep_file.stem}")
     table = sweep_mod.run_sweep(sweep_file, workers=workers, out_dir=out, logs=logs,
-                                progress=_progress("sweep"))
+                                progress=_progress("sweep"), engine=engine,
+                                executor=executor)
     console.print(f"table: {table}")
     if plot:
         console.print(f"plot: {sweep_mod.plot_sweep(table, out / 'sweep.png', metric=metric)}")
@@ -371,13 +410,16 @@ def calibrate(
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs per trial.")] = None,
     out: Annotated[Path | None, typer.Option(help="Profile file (default "
                                              "scenarios/paper/calibrated.yaml).")] = None,
+    reading: Annotated[str, typer.Option(help="Fault-model reading the fit runs under "
+                                         "(docs/reproduction.md).")] = "paper_text",
 ) -> None:
     """Fit the values the paper omits to its Tables 1 and 2 (the calibrated profile)."""
     from tqdm import tqdm
 
     from fsmc_mj import calibrate as calibrate_mod
-    from fsmc_mj.paper import paper_dir
+    from fsmc_mj.paper import paper_dir, reading_named
 
+    fault_reading = reading_named(reading)
     path = out or paper_dir() / "calibrated.yaml"
     with tqdm(total=trials, desc="calibrate", unit="trial", disable=None) as bar:
         def tick(study, trial):
@@ -385,7 +427,7 @@ def calibrate(
             bar.set_postfix(best=f"{study.best_value:.4g}")
 
         profile = calibrate_mod.calibrate(trials=trials, seed=seed, workers=workers,
-                                          progress=tick)
+                                          progress=tick, reading=fault_reading)
     calibrate_mod.write_profile(profile, path)
     console.print(f"fit objective {profile.fit['fit_objective']:.4g}, held-out "
                   f"{profile.fit['held_out_objective']:.4g}")
@@ -424,12 +466,13 @@ def replay(
 
 @app.command()
 def bench(
-    what: Annotated[str, typer.Argument(help="fractional | recording | paper | all")] = "all",
+    what: Annotated[str, typer.Argument(help="fractional | recording | paper | closed_loop "
+                                        "| sweep | all")] = "all",
     json_file: Annotated[Path | None, typer.Option("--json", help="Write the results "
                                                    "here.")] = None,
     quick: Annotated[bool, typer.Option(help="Smaller sizes (a smoke run).")] = False,
 ) -> None:
-    """Measure: fractional operator cost, recording overhead, paper-suite wall time."""
+    """Measure: fractional operators, recording, paper suite, closed loop, sweep throughput."""
     from fsmc_mj import bench as bench_mod
 
     try:

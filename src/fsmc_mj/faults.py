@@ -20,6 +20,11 @@ The other kinds (docs/faults.md) stay inside the same actuator model:
 
     T_a = \\mathrm{clip}(g\\,u + b,\\ -L,\\ L)
 
+Fault-model readings (docs/faults.md): a gain's ``rho_on: model`` leaves the
+actuator whole and puts ρ into the controller's nominal model instead
+(`ModelFaults`), ``rho_on: both`` does both; an offset's ``offset_on: command``
+adds :math:`T_{off}` to the command before the gain, :math:`T_a = \rho (u + T_{off})`.
+
 drift and noise add to the bias :math:`b`; float and stuck hold the output
 (:math:`g = 0`, :math:`b` = 0 or the frozen torque); saturation narrows the
 actuator's ``forcerange`` to :math:`\\pm L`; delay writes the delayed command
@@ -28,6 +33,7 @@ actuator's ``forcerange`` to :math:`\\pm L`; delay writes the delayed command
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -39,7 +45,9 @@ from numpy.typing import ArrayLike
 
 from fsmc_mj import scenario as sc
 from fsmc_mj.conditions import parse as parse_condition
+from fsmc_mj.controllers.base import Command, Controller
 from fsmc_mj.plant import JOINT_NAMES
+from fsmc_mj.references import ReferenceSample
 
 # Fault times are compared with sample times k·T; this absorbs the rounding of k·T.
 _TIME_EPS = 1e-9
@@ -73,10 +81,13 @@ class Actuator:
     ``hold`` (float, stuck), when set, replaces :math:`g\\,u + b` by a fixed torque
     (written as :math:`g = 0`, :math:`b` = ``hold``); ``command`` (delay), when set,
     replaces :math:`u` (written as :math:`g = 0`, :math:`b = g\\,u_d + b`).
+    ``command_offset`` (offsets read ``offset_on: command``) is added to :math:`u`
+    before the gain: :math:`T_a = g\\,(u + c) + b`.
     """
 
     gain: float = 1.0
     bias: float = 0.0
+    command_offset: float = 0.0
     hold: float | None = None
     command: float | None = None
     limit: float = math.inf
@@ -118,12 +129,20 @@ class _Hook:
 
 
 class _Affine(_Hook):
-    """gain, offset, mixed: :math:`g \\leftarrow \\rho\\,g,\\ b \\leftarrow b + T_{off}`."""
+    """gain, offset, mixed: :math:`g \\leftarrow \\rho\\,g,\\ b \\leftarrow b + T_{off}`.
+
+    With ``rho_on: model`` the gain is left to `ModelFaults`; with ``offset_on:
+    command`` :math:`T_{off}` goes to the command offset :math:`c` instead of :math:`b`.
+    """
 
     def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
         rho, t_off = _effect(self.cfg)
-        act.gain *= rho
-        act.bias += t_off
+        if getattr(self.cfg, "rho_on", "applied") != "model":
+            act.gain *= rho
+        if getattr(self.cfg, "offset_on", "applied") == "command":
+            act.command_offset += t_off
+        else:
+            act.bias += t_off
 
 
 class _Float(_Hook):
@@ -271,9 +290,10 @@ def _written(act: Actuator, healthy_gain: float) -> tuple[float, float]:
     """(g, b) to write for ``act``: a held torque or a delayed command goes into the bias."""
     if act.hold is not None:
         return 0.0, act.hold
+    shift = healthy_gain * act.gain * act.command_offset
     if act.command is not None:
-        return 0.0, healthy_gain * act.gain * act.command + act.bias
-    return act.gain, act.bias
+        return 0.0, healthy_gain * act.gain * act.command + act.bias + shift
+    return act.gain, act.bias + shift
 
 
 class ActuatorFaults:
@@ -381,3 +401,64 @@ class ActuatorFaults:
         narrowed = np.clip(own, -self.limit[:, None], self.limit[:, None])
         model.actuator_forcelimited[:2] = limited
         model.actuator_forcerange[:2] = np.where(limited[:, None], narrowed, self._healthy_range)
+
+
+def _model_entries(faults: Sequence[sc.Fault]) -> list[tuple[int, sc.GainFault | sc.MixedFault]]:
+    """(joint index, fault) of the entries whose ρ enters the nominal model."""
+    return [(JOINT_NAMES.index(f.joint), f) for f in faults
+            if getattr(f, "rho_on", "applied") in ("model", "both")]
+
+
+class ModelFaults(Controller):
+    """A controller whose nominal model carries the ρ of the faults read ``rho_on:
+    model`` or ``both`` (docs/faults.md "Fault-model readings").
+
+    While such a fault is active on joint i, the wrapped controller's model is
+    its own with row i of M, B and G multiplied by ρ
+    (`fsmc_mj.model.ModelParams.actuator_gain`):
+
+    .. math::
+
+        M_0 = \\mathrm{diag}(\\rho) M, \\quad B_0 = \\mathrm{diag}(\\rho) B, \\quad
+        G_0 = \\mathrm{diag}(\\rho) G
+
+    For a computed-torque law (SMC, FSMC, PD) this multiplies the command by ρ,
+    so ``rho_on: model`` gives the same motion as ``rho_on: applied`` with the
+    applied torque equal to the command; a law with a model-bound gain (the
+    template's Γ) changes. Faults are read by time window only (``when`` is
+    refused for these readings by the scenario schema).
+
+    Parameters
+    ----------
+    inner : Controller
+        The controller; its ``params`` are replaced while a fault is active and
+        restored by `reset`.
+    faults : sequence of fault configs
+        The scenario's ``faults:`` list.
+    """
+
+    def __init__(self, inner: Controller, faults: Sequence[sc.Fault]) -> None:
+        super().__init__(inner.period, inner.params)
+        self.inner = inner
+        self._entries = _model_entries(faults)
+
+    def reset(self) -> None:
+        self.inner.params = self.params
+        self.inner.reset()
+
+    def compute(self, t: float, q: np.ndarray, qdot: np.ndarray,
+                ref: ReferenceSample) -> Command:
+        rho = list(self.params.actuator_gain)
+        for joint, fault in self._entries:
+            if is_active(fault, t):
+                rho[joint] *= _effect(fault)[0]
+        gain = (float(rho[0]), float(rho[1]))
+        if gain != self.inner.params.actuator_gain:
+            self.inner.params = dataclasses.replace(self.params, actuator_gain=gain)
+        return self.inner.compute(t, q, qdot, ref)
+
+
+def with_model_faults(controller: Controller, faults: Sequence[sc.Fault]) -> Controller:
+    """``controller`` wrapped in `ModelFaults` if a fault's ρ enters the nominal model,
+    else ``controller`` itself (the default reading changes nothing)."""
+    return ModelFaults(controller, faults) if _model_entries(faults) else controller

@@ -629,12 +629,17 @@ class SOECaputo(_DifferenceScheme):
             self._check_horizon(self._n)
         state = self._state
         if self._n % _FLUSH_EVERY == 0:
-            _flush_subnormals(state)
+            # Block by block over the leading channel axes (a view each), so that row b
+            # of channels (batch, 2) is flushed as an operator of channels 2 alone.
+            for block in state.reshape(-1, *state.shape[-2:]):
+                _flush_subnormals(block)
         if self._m == 2 and self._n == 2:
             np.multiply(self._delta_column, self._first, out=state)
         np.multiply(state, self._decay, out=state)
         np.add(state, self._delta_column, out=state)
-        return state.dot(self._coef)
+        # matmul over the leading rows is one gemv per (channels[-1], L) block, so row b
+        # of channels (batch, 2) is bit-identical to an operator of channels 2 alone.
+        return np.matmul(state, self._coef)
 
     def _advance(self, block: np.ndarray, chunk: int = 512) -> None:
         self._check_horizon(self._n + len(block) - 1)

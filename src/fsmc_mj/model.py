@@ -6,6 +6,11 @@ Plant (eq. 7), with :math:`q` measured from the horizontal, positive up:
 
     M(q)\\ddot q + B(q, \\dot q)\\dot q + G(q) = T + \\omega
 
+With the textbook template's gravity convention (``ModelParams.gravity =
+"template"``, ../shared/notes/paper-origin.md) the gravity term enters with the
+opposite sign, :math:`M\\ddot q + B\\dot q - w(q) = T`, where :math:`w` is the printed
+:math:`G`: `gravity` then returns :math:`-w`, the torque that holds the arm.
+
 Every controller evaluates these terms from its *own* `ModelParams` (by default the
 paper's values); it never reads MuJoCo's internals, so a plant that differs from the
 nominal model is a genuine model-mismatch experiment. `models/two_link.xml` is built
@@ -40,6 +45,14 @@ class ModelParams:
         Gravity coefficient of :math:`\\cos(q_1 + q_2)` (paper: 8.75).
     g : float
         Gravitational acceleration, m/s² (paper: 9.8).
+    gravity : {"eq7", "template"}
+        Sign convention of the gravity term: ``"eq7"`` as printed in eq. (7)
+        (:math:`+G` on the left), ``"template"`` the textbook template's
+        :math:`q̈ = M^{-1}(T - B\\dot q + w)` (:math:`-G` on the left).
+    actuator_gain : tuple of float
+        Actuator effectiveness ρ the model assumes per joint: every row of
+        M, B and G is multiplied by it (:math:`M_0 = \\mathrm{diag}(ρ) M`, etc.).
+        Set by the fault reading ``rho_on: model`` (docs/faults.md); 1 otherwise.
     """
 
     v: float = 13.3
@@ -48,9 +61,29 @@ class ModelParams:
     gc1: float = 15.0
     gc2: float = 8.75
     g: float = 9.8
+    gravity: str = "eq7"
+    actuator_gain: tuple[float, float] = (1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        if self.gravity not in GRAVITY_CONVENTIONS:
+            raise ValueError(f"gravity must be one of {GRAVITY_CONVENTIONS}, got {self.gravity!r}")
+
+
+#: The gravity sign conventions (`ModelParams.gravity`, ``plant.gravity``).
+GRAVITY_CONVENTIONS: tuple[str, str] = ("eq7", "template")
+_HEALTHY = (1.0, 1.0)
 
 
 PAPER = ModelParams()
+
+
+def _rows(out: np.ndarray, p: ModelParams, matrix: bool) -> np.ndarray:
+    """Scale row i of ``out`` (a (..., 2, 2) ``matrix`` or a (..., 2) vector) by
+    ``p.actuator_gain[i]``."""
+    if p.actuator_gain == _HEALTHY:
+        return out
+    rho = np.asarray(p.actuator_gain, dtype=float)
+    return out * (rho[:, None] if matrix else rho)
 
 
 def _check_state(q: np.ndarray, name: str = "q") -> np.ndarray:
@@ -86,7 +119,7 @@ def mass_matrix(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
     out[..., 0, 0] = p.v + p.q01 + 2.0 * p.q02 * c2
     out[..., 0, 1] = out[..., 1, 0] = p.q01 + p.q02 * c2
     out[..., 1, 1] = p.q01
-    return out
+    return _rows(out, p, matrix=True)
 
 
 def coriolis_matrix(q: np.ndarray, qdot: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
@@ -110,7 +143,7 @@ def coriolis_matrix(q: np.ndarray, qdot: np.ndarray, p: ModelParams = PAPER) -> 
     out[..., 0, 1] = -h * (qdot[..., 0] + qdot[..., 1])
     out[..., 1, 0] = h * qdot[..., 0]
     out[..., 1, 1] = 0.0
-    return out
+    return _rows(out, p, matrix=True)
 
 
 def gravity(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
@@ -121,6 +154,9 @@ def gravity(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
         G(q) = \\begin{bmatrix} 15 g\\cos q_1 + 8.75 g\\cos(q_1 + q_2) \\\\
                                 8.75 g \\cos(q_1 + q_2) \\end{bmatrix}
 
+    With ``p.gravity == "template"`` the result is :math:`-G(q)` (the template's
+    :math:`-w`): in both conventions it is the torque that holds the arm still.
+
     Returns
     -------
     ndarray, shape (..., 2)
@@ -129,7 +165,9 @@ def gravity(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
     out = np.empty(q.shape)
     out[..., 1] = p.gc2 * p.g * np.cos(q[..., 0] + q[..., 1])
     out[..., 0] = p.gc1 * p.g * np.cos(q[..., 0]) + out[..., 1]
-    return out
+    if p.gravity == "template":
+        out = -out
+    return _rows(out, p, matrix=False)
 
 
 def computed_torque(

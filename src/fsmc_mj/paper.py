@@ -2,12 +2,20 @@
 
 Table 1 (constant gain faults, sinusoid references), Table 2 (constant deviation
 faults, step references) and the two hardware extremes (Figs. 6, 7), each under
-SMC, FSMC and the PD baseline, in one of two profiles:
+SMC, FSMC and the PD baseline, in one of three profiles:
 
 - ``literal``: every value the paper states, every omitted value at the default
   documented in docs/reproduction.md (the scenario files as they are);
 - ``calibrated``: the omitted values fitted to Tables 1 and 2 by
-  ``fsmc-mj calibrate`` and stored in scenarios/paper/calibrated.yaml.
+  ``fsmc-mj calibrate`` and stored in scenarios/paper/calibrated.yaml;
+- ``template``: the textbook example the paper's model comes from
+  (../shared/notes/paper-origin.md): its bound-based SMC, the same law with the
+  paper's fractional terms as the FSMC, its gravity sign, initial state and
+  0.8-scaled nominal model (scenarios/paper/template.yaml).
+
+Every profile runs under a fault-model `Reading` (where ρ and T_off enter, how
+"CGF x %" maps to ρ); its default is the paper's text, and ``--reading NAME``
+picks one of `READINGS` (docs/reproduction.md "Fault-model readings").
 
 The paper's values and the tolerances of ``--check`` live in
 scenarios/paper/expected.yaml. Data flows one way: cells → runs (`simulate`) →
@@ -33,6 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from fsmc_mj.errors import UserError
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
+from fsmc_mj.scenario import OffsetOn, RhoOn
 
 CONTROLLERS: tuple[str, ...] = ("smc", "fsmc", "pd")
 LABELS = {"smc": "SMC", "fsmc": "FSMC", "pd": "PD"}
@@ -45,9 +54,16 @@ EXPERIMENTS: dict[str, dict[str, str]] = {
 }
 #: Metrics shown for the hardware extremes (Figs. 6, 7: ripple of the control output).
 HARDWARE_METRICS = ("tv_per_s", "hf_power_share", "peak_torque", "max_steady_error")
-PROFILES = ("literal", "calibrated")
-#: Override groups of a profile: every cell, step-reference cells, one controller.
-GROUPS = ("all", "step", *CONTROLLERS)
+PROFILES = ("literal", "calibrated", "template")
+#: Override groups of a profile: every cell, step-reference cells (Table 2),
+#: sinusoid-reference cells (Table 1 and the hardware extremes), one controller.
+GROUPS = ("all", "step", "sinusoid", *CONTROLLERS)
+#: The kind of the two fault entries of each experiment's scenario file.
+FAULT_KINDS: dict[str, Literal["gain", "offset"]] = {
+    "CGF60": "gain", "CGF40": "gain", "CGF20": "gain", "GAIN80": "gain",
+    "CDF50": "offset", "CDF100": "offset", "CDF200": "offset", "CDF300": "offset",
+    "OFFSET300": "offset",
+}
 
 
 def paper_dir() -> Path:
@@ -94,14 +110,64 @@ class Expected(_Strict):
         return next((x.tolerance for x in self.exceptions if x.cell == cell), self.tolerance)
 
 
+class Reading(_Strict):
+    """A fault-model reading of the paper (docs/reproduction.md "Fault-model readings").
+
+    ``rho_on``: where a gain fault's ρ enters (``applied`` torque — the paper's text
+    —, the controller's nominal ``model``, or ``both``); ``offset_on``: where T_off
+    enters (``applied``: ρ u + T_off, the paper's text; ``command``: ρ (u + T_off));
+    ``cgf``: "CGF x %" read as a ``loss`` (ρ = 1 − x, the scenario files) or as the
+    ``remaining`` gain (ρ = x). Defaults: the current behaviour.
+    """
+
+    rho_on: RhoOn = "applied"
+    offset_on: OffsetOn = "applied"
+    cgf: Literal["loss", "remaining"] = "loss"
+
+
+#: The named readings `--reading` and `--compare-readings` know, default first.
+READINGS: dict[str, Reading] = {
+    "paper_text": Reading(),
+    "rho_model": Reading(rho_on="model"),
+    "rho_both": Reading(rho_on="both"),
+    "offset_command": Reading(offset_on="command"),
+    "cgf_remaining": Reading(cgf="remaining"),
+    "cgf_remaining+rho_model": Reading(cgf="remaining", rho_on="model"),
+    "cgf_remaining+rho_both": Reading(cgf="remaining", rho_on="both"),
+}
+
+
+def reading_named(name: str) -> Reading:
+    """The `READINGS` entry ``name``; `UserError` naming the choices otherwise."""
+    if name not in READINGS:
+        raise UserError(f"--reading: unknown reading {name!r} "
+                        f"(expected one of {', '.join(READINGS)})")
+    return READINGS[name]
+
+
+def reading_name(reading: Reading) -> str:
+    """The `READINGS` name of ``reading`` (every combination of values has none)."""
+    return next((n for n, r in READINGS.items() if r == reading), json.dumps(
+        reading.model_dump()))
+
+
+def profile_label(profile: Profile) -> str:
+    """``NAME``, or ``NAME.READING`` when the profile runs under another reading than
+    the paper's text: the name of its study files and generated doc sections."""
+    name = reading_name(profile.reading)
+    return profile.name if name == "paper_text" else f"{profile.name}.{name}"
+
+
 class Profile(_Strict):
-    """A reproduction profile: scenario overrides per group (`GROUPS`)."""
+    """A reproduction profile: scenario overrides per group (`GROUPS`) and a `Reading`."""
 
     name: str
     description: str = ""
-    overrides: dict[Literal["all", "step", "smc", "fsmc", "pd"], dict[str, Any]] = Field(
-        default_factory=dict
-    )
+    overrides: dict[Literal["all", "step", "sinusoid", "smc", "fsmc", "pd"],
+                    dict[str, Any]] = Field(default_factory=dict)
+    reading: Reading = Reading()
+    #: Where each override comes from (paper equation or the textbook example).
+    sources: dict[str, str] = Field(default_factory=dict)
     #: Provenance of a fitted profile (command, objective, fitted and held-out cells).
     fit: dict[str, Any] = Field(default_factory=dict)
 
@@ -120,8 +186,13 @@ def _validated(model: type[BaseModel], data: Any, path: Path) -> Any:
         return model.model_validate(data)
     except ValidationError as exc:
         err = exc.errors(include_url=False)[0]
-        key = ".".join(str(p) for p in err["loc"])
-        raise UserError(err["msg"], file=str(path), key=key or None) from None
+        loc = tuple(err["loc"])
+        key = ".".join(str(p) for p in loc)
+        from fsmc_mj.scenario import line_index
+
+        index = line_index(path.read_text(), str(path))
+        line = next((index[loc[:n]] for n in range(len(loc), 0, -1) if loc[:n] in index), None)
+        raise UserError(err["msg"], file=str(path), key=key or None, line=line) from None
 
 
 def load_expected(path: Path | None = None) -> Expected:
@@ -130,7 +201,8 @@ def load_expected(path: Path | None = None) -> Expected:
 
 
 def load_profile(name: str, directory: Path | None = None) -> Profile:
-    """``literal`` (no overrides) or a fitted profile read from ``NAME.yaml``."""
+    """``literal`` (no overrides), or a profile read from ``NAME.yaml`` (``calibrated``:
+    written by ``fsmc-mj calibrate``; ``template``: hand-written)."""
     if name == "literal":
         return Profile(
             name="literal",
@@ -141,7 +213,8 @@ def load_profile(name: str, directory: Path | None = None) -> Profile:
         raise UserError(f"unknown profile {name!r} (expected one of {', '.join(PROFILES)})")
     path = (directory or paper_dir()) / f"{name}.yaml"
     if not path.is_file():
-        raise UserError("profile file missing: run `fsmc-mj calibrate` first", file=str(path))
+        hint = ": run `fsmc-mj calibrate` first" if name == "calibrated" else ""
+        raise UserError(f"profile file missing{hint}", file=str(path))
     return _validated(Profile, _read_yaml(path), path)
 
 
@@ -178,13 +251,28 @@ def all_cells(controllers: Sequence[str] = CONTROLLERS) -> list[Cell]:
     ]
 
 
+def reading_overrides(cell: Cell, reading: Reading) -> list[str]:
+    """``KEY=VALUE`` overrides that put ``reading`` into the cell's two fault entries
+    (none for the default reading: the scenario files are the paper's text)."""
+    out = []
+    kind = FAULT_KINDS[cell.column]
+    for i in range(2):
+        if kind == "gain" and reading.rho_on != "applied":
+            out.append(f"faults.{i}.rho_on={reading.rho_on}")
+        if kind == "offset" and reading.offset_on != "applied":
+            out.append(f"faults.{i}.offset_on={reading.offset_on}")
+        if cell.column.startswith("CGF") and reading.cgf == "remaining":
+            out.append(f"faults.{i}.value={int(cell.column.removeprefix('CGF')) / 100}")
+    return out
+
+
 def cell_overrides(cell: Cell, profile: Profile) -> list[str]:
     """``KEY=VALUE`` overrides that turn the cell's scenario file into the cell."""
-    groups = ["all", *(["step"] if cell.table == "table2" else []), cell.controller]
+    shape = "step" if cell.table == "table2" else "sinusoid"
     out = [f"controller.kind={cell.controller}"]
-    for group in groups:
+    for group in ("all", shape, cell.controller):
         out += [f"{k}={json.dumps(v)}" for k, v in profile.overrides.get(group, {}).items()]
-    return out
+    return out + reading_overrides(cell, profile.reading)
 
 
 @dataclass
@@ -353,7 +441,10 @@ def build_report(profile: Profile, runs: Sequence[CellRun], expected: Expected) 
     """The JSON-shaped report (the contract of ``fsmc-mj paper --json``)."""
     by_key = {r.cell.key: r for r in runs}
     report: dict[str, Any] = {"profile": profile.name, "description": profile.description,
-                              "overrides": profile.overrides, "metric": dict(expected.metric)}
+                              "overrides": profile.overrides,
+                              "reading": {"name": reading_name(profile.reading),
+                                          **profile.reading.model_dump()},
+                              "sources": profile.sources, "metric": dict(expected.metric)}
     for table in ("table1", "table2"):
         report[table] = {
             column: {
@@ -451,6 +542,10 @@ def markdown(report: dict[str, Any], failures: Sequence[str] | None = None) -> s
         f"# fsmc-mj paper reproduction — profile `{report['profile']}`",
         report["description"],
         f"Overrides: `{json.dumps(report['overrides'])}`" if report["overrides"] else "",
+        f"Fault-model reading: `{report['reading']['name']}`",
+        _md_table(("override", "where it comes from"),
+                  [[f"`{k}`", v] for k, v in report["sources"].items()])
+        if report["sources"] else "",
         f"## Table 1 — max steady-state error (rad), metric `{metric['table1']}`",
         _md_table(TABLE_HEADER, table_rows(report, "table1")),
         f"## Table 2 — time to the 5 % band (s), metric `{metric['table2']}`",
@@ -488,6 +583,31 @@ def write_outputs(report: dict[str, Any], out: Path, failures: Sequence[str] | N
     os.replace(tmp, out / "cells.csv")
     written.append(out / "cells.csv")
     return written
+
+
+def _generated_markers(name: str) -> tuple[str, str]:
+    return (f"<!-- generated: {name} (fsmc-mj writes this section; do not edit) -->",
+            f"<!-- end generated: {name} -->")
+
+
+def write_generated_section(name: str, text: str, doc: Path | None = None) -> Path | None:
+    """Replace the section between the ``generated: NAME`` markers of ``doc``
+    (default: docs/reproduction.md of the source tree) by ``text``.
+
+    Returns the file written, or None when there is no such file or it has no
+    such markers (an installed package, or a section nobody asked for): tables
+    in the docs come from runs, never typed.
+    """
+    doc = doc or paper_dir().parents[1] / "docs" / "reproduction.md"
+    if not doc.is_file():
+        return None
+    start, end = _generated_markers(name)
+    current = doc.read_text()
+    head, sep, rest = current.partition(start)
+    _, sep2, tail = rest.partition(end)
+    if not (sep and sep2):
+        return None
+    return write_atomic(doc, f"{head}{start}\n{text.rstrip()}\n{end}{tail}")
 
 
 def write_atomic(path: Path, text: str) -> Path:

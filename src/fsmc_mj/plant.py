@@ -9,6 +9,7 @@ and integrator. `model_check` compares MuJoCo's dynamics with the paper's eq. (8
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -114,7 +115,9 @@ def variant_mjcf(path: Path, plant: Plant, base: mujoco.MjModel) -> mjcf.RootEle
     ``joint_friction`` are added to the joints' own ``damping`` and
     ``frictionloss``; ``torque_limit`` L sets each motor's
     ``forcerange = [-L, L]``, which MuJoCo applies to gain·ctrl + bias, i.e. to
-    the applied torque after the fault layer.
+    the applied torque after the fault layer. ``gravity: template`` reverses
+    ``option/gravity``, so that MuJoCo's gravity torque is :math:`-G(q)` of
+    eq. (8) (the textbook template's sign, `fsmc_mj.model.ModelParams.gravity`).
 
     Parameters
     ----------
@@ -163,6 +166,10 @@ def variant_mjcf(path: Path, plant: Plant, base: mujoco.MjModel) -> mjcf.RootEle
             joint.frictionloss = base.dof_frictionloss[dof] + plant.joint_friction[i]
     if plant.payload_mass > 0:
         _add_payload(root, plant.payload_mass, where)
+    if plant.gravity == "template":
+        # Reversing gravity turns MuJoCo's gravity torque G(q) into −G(q): the
+        # template's M q̈ + B q̇ − w = τ with w the printed G (docs/model.md).
+        root.option.gravity = -np.asarray(base.opt.gravity)
     if plant.torque_limit is not None:
         # check_arm has made actuator i the motor of joint i, in document order.
         for actuator, limit in zip(root.find_all("actuator"), plant.torque_limit, strict=True):
@@ -254,7 +261,10 @@ def model_check(
     """Compare MuJoCo's M (``mj_fullM``), bias forces and gravity with eq. (8).
 
     Gravity is MuJoCo's bias force at zero velocity; the Coriolis term is the
-    bias force minus gravity, compared with :math:`B(q, \\dot q)\\dot q`.
+    bias force minus gravity, compared with :math:`B(q, \\dot q)\\dot q`. The
+    gravity term is compared in the convention of ``params.gravity``: a plant
+    built with ``plant.gravity: template`` must match
+    ``ModelParams(gravity="template")``, i.e. :math:`-G(q)`.
     States are drawn uniformly: q in [-π, π], q̇ in [-10, 10] rad/s.
     """
     rng = np.random.default_rng(seed)
@@ -276,3 +286,23 @@ def model_check(
         worst["B"] = max(worst["B"], float(np.abs(data.qfrc_bias - grav - coriolis).max()))
         worst["G"] = max(worst["G"], float(np.abs(grav - paper_model.gravity(q, params)).max()))
     return ModelCheck(worst["M"], worst["B"], worst["G"], states)
+
+
+def check_convention(gravity: str, states: int = 1000, seed: int = 0) -> ModelCheck:
+    """`model_check` of the default plant built with ``plant.gravity = gravity``
+    against eq. (8) in the same convention (``template``: :math:`-G`).
+
+    Raises
+    ------
+    UserError
+        If ``gravity`` is not a convention (`fsmc_mj.model.GRAVITY_CONVENTIONS`).
+    """
+    if gravity not in paper_model.GRAVITY_CONVENTIONS:
+        raise UserError(f"--gravity: unknown convention {gravity!r} (expected one of "
+                        f"{', '.join(paper_model.GRAVITY_CONVENTIONS)})")
+    from fsmc_mj.scenario import load_scenario
+
+    scenario = load_scenario({"name": "model-check", "duration": 1.0,
+                              "plant": {"gravity": gravity}})
+    params = dataclasses.replace(paper_model.PAPER, gravity=gravity)
+    return model_check(build_model(scenario), params, states=states, seed=seed)

@@ -141,6 +141,11 @@ Reference = Annotated[
 # -------------------------------------------------------------------- controllers
 
 
+#: ``eq7``: M q̈ + B q̇ + G = T + ω as printed; ``template``: the textbook template's
+#: M q̈ + B q̇ − G = T + ω (../shared/notes/paper-origin.md, docs/model.md).
+GravityConvention = Literal["eq7", "template"]
+
+
 class NominalModel(Strict):
     """The controller's own eq. (8) coefficients (default: the paper's)."""
 
@@ -151,6 +156,8 @@ class NominalModel(Strict):
     gc1: Real = PAPER.gc1
     gc2: Real = PAPER.gc2
     g: Real = PAPER.g
+    #: Sign convention of the gravity term the model assumes (`fsmc_mj.model.ModelParams`).
+    gravity: GravityConvention = "eq7"
 
 
 class SmcConfig(Strict):
@@ -162,6 +169,12 @@ class SmcConfig(Strict):
     model: NominalModel = NominalModel()
 
     _positive = field_validator("lambda_", "k")(_positive_pair)
+
+
+def _alpha_range(v: float) -> float:
+    if not 0.0 < v < 1.0:
+        raise ValueError(f"must be in (0, 1), got {v}")
+    return v
 
 
 FractionalMethod = Literal["soe", "l1", "gl", "gl_short", "oustaloup"]
@@ -216,13 +229,7 @@ class FsmcConfig(Strict):
     fractional: FractionalConfig = FractionalConfig()
     model: NominalModel = NominalModel()
 
-    @field_validator("alpha")
-    @classmethod
-    def _alpha_range(cls, v: float) -> float:
-        if not 0.0 < v < 1.0:
-            raise ValueError(f"must be in (0, 1), got {v}")
-        return v
-
+    _alpha = field_validator("alpha")(_alpha_range)
     _positive = field_validator("C", "phi")(_positive_pair)
     _nonneg = field_validator("K", "epsilon")(_nonneg_pair)
 
@@ -242,7 +249,55 @@ class PdConfig(Strict):
     _nonneg = field_validator("kp", "kd")(_nonneg_pair)
 
 
-Controller = Annotated[SmcConfig | FsmcConfig | PdConfig, Field(discriminator="kind")]
+class TemplateSmcConfig(Strict):
+    """The textbook template's bound-based SMC (`fsmc_mj.controllers.template`).
+
+    s = ė + C e;  τ = M0 (q̈_d + C ė) + B0 (q̇_d + C e) + G0 + Γ sign(s), with the
+    nominal model ``nominal_scale`` × ``model`` (template: 0.8) and
+    Γ = |ΔM| |q̈_d + C ė| + |ΔB| |q̇_d + C e| + |ΔG| + ``eta`` computed from the
+    model error against ``true_model`` (default: eq. 8 with the paper's values).
+    """
+
+    kind: Literal["template_smc"]
+    C: Pair = (20.0, 20.0)
+    eta: Pair = (0.1, 0.1)
+    nominal_scale: Real = Field(default=0.8, gt=0.0)
+    model: NominalModel = NominalModel()
+    true_model: NominalModel = NominalModel()
+
+    _positive = field_validator("C")(_positive_pair)
+    _nonneg = field_validator("eta")(_nonneg_pair)
+
+    @model_validator(mode="after")
+    def _one_convention(self) -> TemplateSmcConfig:
+        if self.true_model.gravity != self.model.gravity:
+            raise ValueError(f"true_model.gravity ({self.true_model.gravity}) must equal "
+                             f"model.gravity ({self.model.gravity}): Γ compares the two models")
+        return self
+
+
+class TemplateFsmcConfig(TemplateSmcConfig):
+    """The template's law with the paper's fractional terms, K and tanh (eq. 11, 13).
+
+    s = ė + C e + D^α e;  τ = M0 (q̈_d + C ė + D^(1+α) e) + B0 (q̇_d + C e + D^α e) + G0
+    + K s + Γ tanh(s/φ).
+    """
+
+    kind: Literal["template_fsmc"]  # type: ignore[assignment]
+    alpha: Real = 0.5
+    K: Pair = (5.0, 5.0)
+    phi: Pair = (1.0, 1.0)
+    fractional: FractionalConfig = FractionalConfig()
+
+    _alpha = field_validator("alpha")(_alpha_range)
+    _phi = field_validator("phi")(_positive_pair)
+    _k = field_validator("K")(_nonneg_pair)
+
+
+Controller = Annotated[
+    SmcConfig | FsmcConfig | PdConfig | TemplateSmcConfig | TemplateFsmcConfig,
+    Field(discriminator="kind"),
+]
 
 # ------------------------------------------------------------------------- faults
 
@@ -285,7 +340,29 @@ class _FaultWindow(Strict):
         return v
 
 
-class GainFault(_FaultWindow):
+#: Where a gain fault's ρ enters (docs/faults.md "Fault-model readings"): ``applied``
+#: the applied torque (the paper's text), ``model`` the controller's nominal model
+#: (M0 = diag(ρ) M, B0, G0 likewise; the torque is applied whole), ``both``.
+RhoOn = Literal["applied", "model", "both"]
+#: Where T_off enters: ``applied`` T_a = ρ u + T_off (the paper's text), ``command``
+#: T_a = ρ (u + T_off) (the offset joins the command before the gain).
+OffsetOn = Literal["applied", "command"]
+
+
+class _ModelReading(_FaultWindow):
+    """A fault whose ρ may enter the controller's nominal model (``rho_on``)."""
+
+    rho_on: RhoOn = "applied"
+
+    @model_validator(mode="after")
+    def _timed(self) -> _ModelReading:
+        if self.rho_on != "applied" and self.when is not None:
+            raise ValueError(f"rho_on: {self.rho_on} needs a time window; a `when` condition "
+                             "is not supported")
+        return self
+
+
+class GainFault(_ModelReading):
     """Constant gain fault: applied = ρ·u (ρ = ``value``; 0.4 keeps 40 % of the torque)."""
 
     kind: Literal["gain"]
@@ -297,14 +374,16 @@ class OffsetFault(_FaultWindow):
 
     kind: Literal["offset"]
     value: Real
+    offset_on: OffsetOn = "applied"
 
 
-class MixedFault(_FaultWindow):
-    """Both at once: applied = ρ·u + T_off."""
+class MixedFault(_ModelReading):
+    """Both at once: applied = ρ·u + T_off (``offset_on: command``: ρ·(u + T_off))."""
 
     kind: Literal["mixed"]
     gain: Real = Field(ge=0.0)
     offset: Real
+    offset_on: OffsetOn = "applied"
 
 
 class FloatFault(_FaultWindow):
@@ -389,6 +468,9 @@ class IntermittentFault(_FaultWindow):
     def _one_schedule(self) -> IntermittentFault:
         if self.fault.joint != self.joint:
             raise ValueError(f"fault.joint must be the wrapper's joint ({self.joint})")
+        if getattr(self.fault, "rho_on", "applied") != "applied":
+            raise ValueError("an intermittent fault's ρ must enter the applied torque "
+                             "(fault.rho_on: applied)")
         if self.windows is not None:
             if self.period is not None or self.duty is not None:
                 raise ValueError("give either windows or period and duty, not both")
@@ -474,8 +556,10 @@ class Plant(Strict):
     ``mass_scale``, ``length_scale``: per-link factors on mass and inertia, and on
     the link's geometry (I ∝ s²). ``joint_damping`` (N·m·s/rad) and
     ``joint_friction`` (N·m, dry friction): added to the MJCF's own.
-    ``torque_limit``: saturation of each applied torque, N·m (null: none). At the
-    defaults the plant is the MJCF file unchanged.
+    ``torque_limit``: saturation of each applied torque, N·m (null: none).
+    ``gravity``: ``eq7`` the file's gravity (eq. 7 as printed), ``template`` the
+    gravity direction reversed, which gives the textbook template's
+    q̈ = M⁻¹(τ − B q̇ + w). At the defaults the plant is the MJCF file unchanged.
     """
 
     model: str | None = None
@@ -485,6 +569,7 @@ class Plant(Strict):
     joint_damping: Pair = (0.0, 0.0)
     joint_friction: Pair = (0.0, 0.0)
     torque_limit: Pair | None = None
+    gravity: GravityConvention = "eq7"
 
     _positive = field_validator("mass_scale", "length_scale")(_positive_pair)
     _nonneg = field_validator("joint_damping", "joint_friction")(_nonneg_pair)
@@ -644,7 +729,7 @@ _MAX_NODES = 100_000
 _MAX_DEPTH = 64
 
 
-def _line_index(text: str, file: str) -> dict[tuple[Any, ...], int]:
+def line_index(text: str, file: str) -> dict[tuple[Any, ...], int]:
     """Map each key path of the YAML document to its 1-based line; reject duplicate keys."""
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
@@ -698,7 +783,7 @@ def _dotted(path: Iterable[Any]) -> str:
 
 
 def _parse_text(text: str, file: str) -> tuple[Any, dict[tuple[Any, ...], int]]:
-    index = _line_index(text, file)
+    index = line_index(text, file)
     try:
         data = yaml.safe_load(text)
     except RecursionError:

@@ -32,7 +32,7 @@ from fsmc_mj import provenance
 from fsmc_mj.controllers import Controller, make_controller
 from fsmc_mj.disturbances import make_disturbance
 from fsmc_mj.errors import UserError
-from fsmc_mj.faults import ActuatorFaults, state_of
+from fsmc_mj.faults import ActuatorFaults, state_of, with_model_faults
 from fsmc_mj.faults import label as fault_label
 from fsmc_mj.plant import build_plant
 from fsmc_mj.recorders import Recorder, RunInfo
@@ -81,7 +81,8 @@ def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
                 file=str(scenario.source_path or "<scenario>"),
                 key="control_period" if scenario.control_period is not None else "timestep",
             ) from None
-    return Setup(scenario, model, controller, mjcf_xml)
+    # Faults read `rho_on: model` / `both` act on the controller's nominal model.
+    return Setup(scenario, model, with_model_faults(controller, scenario.faults), mjcf_xml)
 
 
 def run_info(setup: Setup) -> RunInfo:

@@ -11,7 +11,11 @@ the table does not depend on the worker count or on the order in which runs fini
 A rerun skips the run ids already in the table. `plot_sweep` draws a metric over one
 axis (lines) or two (heatmap).
 
-Not here yet: a batched (vectorised) engine and a Ray backend.
+Runs are cut into jobs (`Job`): batches of runs that step in lockstep
+(`fsmc_mj.batch`, engine ``batch``, the default) or single runs (engine ``single``,
+and every run when MCAP logs are kept). An executor runs the jobs: a local fork pool
+or Ray tasks (docs/scale.md). The table is byte-identical whatever the engine,
+executor and worker count.
 """
 
 from __future__ import annotations
@@ -20,15 +24,16 @@ import contextlib
 import csv
 import difflib
 import hashlib
+import importlib.util
 import itertools
 import json
 import math
 import multiprocessing
 import os
 import time
-from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -36,8 +41,10 @@ import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from fsmc_mj.errors import UserError
+from fsmc_mj.result import RunResult
 from fsmc_mj.scenario import (
     Real,
+    Scenario,
     Strict,
     _clean_loc,
     _describe,
@@ -196,12 +203,15 @@ class Point:
         ``KEY=VALUE`` strings for `load_scenario`: fixed ones, then the axis values.
     scenario_sha : str
         Hash of the resolved scenario (name excluded).
+    scenario : Scenario
+        The run's scenario, ``load_scenario(base, overrides)``, as validated.
     """
 
     run_id: str
     values: dict[str, Any]
     overrides: list[str]
     scenario_sha: str
+    scenario: Scenario = field(compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -344,7 +354,8 @@ def _point(base: Path, fixed: list[str], values: dict[str, Any], name: str, file
         raise UserError(f"run {run_id} ({', '.join(overrides)}): {exc}", file=file) from None
     resolved = scenario.resolved()
     resolved.pop("name")
-    return Point(run_id, values, [*overrides, f"name={scenario.name}"], _digest(resolved))
+    return Point(run_id, values, [*overrides, f"name={scenario.name}"], _digest(resolved),
+                 scenario)
 
 
 # ------------------------------------------------------------------- the table
@@ -438,19 +449,132 @@ def _has_pyarrow() -> bool:
 # -------------------------------------------------------------------- running
 
 
-def _run_point(args: tuple[str, Point, str | None]) -> dict[str, Any]:
-    from fsmc_mj.recorders.mcap_log import McapRecorder, flatten_metrics
+@dataclass(frozen=True)
+class Job:
+    """One unit of work for an executor: runs of a sweep and how to run them.
+
+    ``batched``: one call of `fsmc_mj.batch.simulate_batch` (runs of one lockstep
+    group); otherwise each run alone with `fsmc_mj.sim.simulate`, its MCAP log into
+    ``log_dir`` if given. The points carry their loaded scenarios.
+    """
+
+    points: tuple[Point, ...]
+    batched: bool = False
+    log_dir: str | None = None
+
+
+def _run_job(job: Job) -> list[dict[str, Any]]:
+    """The table rows of a job's runs (runs in a worker process or a Ray task)."""
+    from fsmc_mj.batch import simulate_batch
+    from fsmc_mj.recorders.mcap_log import McapRecorder
     from fsmc_mj.sim import simulate
 
-    base, point, log_dir = args
-    scenario = load_scenario(base, point.overrides)
-    result = simulate(scenario, recorders=[McapRecorder(Path(log_dir))] if log_dir else [])
+    scenarios = [p.scenario for p in job.points]
+    if job.batched:
+        results = simulate_batch(scenarios)
+    else:
+        results = [simulate(s, recorders=[McapRecorder(Path(job.log_dir))] if job.log_dir
+                            else []) for s in scenarios]
+    return [_row(p, r) for p, r in zip(job.points, results, strict=True)]
+
+
+def _row(point: Point, result: RunResult) -> dict[str, Any]:
+    from fsmc_mj.recorders.mcap_log import flatten_metrics
+
     row = {ID_COLUMN: point.run_id, **point.values, "status": result.status,
            "status_time": result.status_time, "status_reason": result.status_reason,
            # flatten_metrics gives JSON text, which keeps every digit (and nan, inf).
            **{k: json.loads(v) for k, v in flatten_metrics(result.metrics).items()},
            SCENARIO_COLUMN: point.scenario_sha}
     return _normal(row)
+
+
+def _jobs(points: list[Point], engine: str, workers: int, log_dir: str | None) -> list[Job]:
+    """The jobs of ``points``: lockstep groups (engine ``batch``, no logs) cut into
+    batches of at most `batch_size` runs, at least ``workers`` of them when the
+    group is large enough; every other run alone."""
+    from fsmc_mj.batch import physics_key
+
+    if engine == "single" or log_dir is not None:
+        return [Job((p,), log_dir=log_dir) for p in points]
+    groups: dict[str, list[Point]] = {}
+    for point in points:
+        groups.setdefault(physics_key(point.scenario), []).append(point)
+    jobs = []
+    for members in groups.values():
+        if len(members) == 1:
+            jobs.append(Job((members[0],)))
+            continue
+        size = batch_size(members[0].scenario.n_samples)
+        pieces = max(math.ceil(len(members) / size), min(workers, len(members) // 2))
+        for part in np.array_split(np.arange(len(members)), pieces):
+            jobs.append(Job(tuple(members[i] for i in part), batched=True))
+    # Largest first: the last job to finish is a short one.
+    return sorted(jobs, key=lambda job: -len(job.points))
+
+
+#: Most runs in one lockstep batch, and the memory its buffers may take (bytes).
+MAX_BATCH = 64
+BATCH_BYTES = 256e6
+
+
+def batch_size(samples: int) -> int:
+    """Runs per batch for runs of ``samples`` control periods: at most `MAX_BATCH`, and
+    their sampled arrays (at most 16 float64 pairs per sample) within `BATCH_BYTES`."""
+    return int(max(2, min(MAX_BATCH, BATCH_BYTES // (samples * 16 * 2 * 8))))
+
+
+def _local(jobs: list[Job], workers: int) -> Iterator[list[dict[str, Any]]]:
+    """Rows of each job as it finishes, on a fork pool of ``workers`` processes."""
+    if workers == 1:
+        yield from map(_run_job, jobs)
+        return
+    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+    with ProcessPoolExecutor(workers, mp_context=context) as pool:
+        futures = [pool.submit(_run_job, job) for job in jobs]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            for future in futures:
+                future.cancel()
+
+
+def _ray(jobs: list[Job], workers: int) -> Iterator[list[dict[str, Any]]]:
+    """Rows of each job as it finishes, as Ray tasks: on the cluster named by
+    ``RAY_ADDRESS``, else on a local Ray instance of ``workers`` CPUs."""
+    import ray
+
+    started = not ray.is_initialized()
+    if started and os.environ.get("RAY_ADDRESS"):
+        ray.init()
+    elif started:
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                 logging_level="warning")
+    try:
+        task = ray.remote(num_cpus=1)(_run_job)
+        pending = [task.remote(job) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+#: ``engine``: how runs are simulated; ``executor``: where jobs run.
+ENGINES = ("batch", "single")
+EXECUTORS = {"local": _local, "ray": _ray}
+
+
+def check_options(engine: str, executor: str) -> None:
+    """A `UserError` for an unknown engine or executor, or Ray missing for ``ray``."""
+    if engine not in ENGINES:
+        raise UserError(f"unknown engine {engine!r} (expected {' or '.join(ENGINES)})")
+    if executor not in EXECUTORS:
+        raise UserError(f"unknown executor {executor!r} (expected {' or '.join(EXECUTORS)})")
+    if executor == "ray" and importlib.util.find_spec("ray") is None:
+        raise UserError("--executor ray needs Ray: pip install 'fsmc-mj[ray]'")
 
 
 def _columns(axis_keys: list[str], rows: Iterable[dict[str, Any]]) -> list[str]:
@@ -485,6 +609,8 @@ def run_sweep(
     out_dir: str | Path,
     logs: bool = False,
     progress: Callable[[Iterable[dict[str, Any]], int], Iterable[dict[str, Any]]] | None = None,
+    engine: str = "batch",
+    executor: str = "local",
 ) -> Path:
     """Run every point of a sweep not yet in its table, in parallel.
 
@@ -493,13 +619,20 @@ def run_sweep(
     path : str or Path
         The sweep file.
     workers : int, optional
-        Processes (default: all cores). The table does not depend on it.
+        Processes, or CPUs of a local Ray instance (default: all cores). The table
+        does not depend on it.
     out_dir : str or Path
         Where ``sweep.csv``, ``sweep.parquet`` and ``mcap/`` go; created if missing.
     logs : bool
-        Also write each run's MCAP log into ``out_dir/mcap``.
+        Also write each run's MCAP log into ``out_dir/mcap`` (runs each run alone).
     progress : callable, optional
         ``progress(rows, total)`` wraps the iterator of finished rows (e.g. tqdm).
+    engine : {"batch", "single"}
+        ``batch``: runs that share a lockstep group step together
+        (`fsmc_mj.batch`); ``single``: each run alone. The table is byte-identical.
+    executor : {"local", "ray"}
+        ``local``: a fork pool of ``workers`` processes; ``ray``: Ray tasks on the
+        cluster of ``RAY_ADDRESS``, or on a local Ray instance (docs/scale.md).
 
     Returns
     -------
@@ -509,37 +642,33 @@ def run_sweep(
     Raises
     ------
     UserError
-        A bad sweep file or run (nothing is written), or an ``out_dir`` table of
-        another sweep.
+        A bad sweep file or run (nothing is written), an ``out_dir`` table of
+        another sweep, an unknown engine or executor, or Ray not installed.
     KeyboardInterrupt
         After saving every finished run, if a run was interrupted (it is not recorded).
     """
+    check_options(engine, executor)
     sweep = load_sweep(path)
     out_dir = Path(out_dir)
     table = out_dir / TABLE_NAME
     rows = _done_rows(sweep, table)
     done = {r[ID_COLUMN] for r in rows}
     pending = [p for p in sweep.points if p.run_id not in done]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
+    log_dir = str(out_dir / "mcap") if logs else None
+    jobs = _jobs(pending, engine, workers, log_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     parquet = _has_pyarrow()
-    log_dir = str(out_dir / "mcap") if logs else None
-    jobs = [(str(sweep.base), p, log_dir) for p in pending]
-    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
     interrupted = False
 
     def save() -> None:
         _write_table(out_dir, _columns(sweep.axis_keys, rows), rows, parquet)
 
-    with contextlib.ExitStack() as stack:
-        if workers > 1:
-            context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-            pool = stack.enter_context(ProcessPoolExecutor(workers, mp_context=context))
-            finished: Iterable[dict[str, Any]] = pool.map(_run_point, jobs)
-        else:
-            finished = map(_run_point, jobs)
+    with contextlib.closing(EXECUTORS[executor](jobs, workers)) as batches:
+        finished = (row for batch in batches for row in batch)
         last = time.monotonic()
         try:
-            for row in progress(finished, len(jobs)) if progress else finished:
+            for row in progress(finished, len(pending)) if progress else finished:
                 if row["status"] == "interrupted":  # not a result: rerun it next time
                     interrupted = True
                     continue

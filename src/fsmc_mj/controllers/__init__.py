@@ -1,4 +1,5 @@
-"""Controllers: SMC (eq. 10), FSMC (eq. 11–16), computed-torque PD, and the interface.
+"""Controllers: SMC (eq. 10), FSMC (eq. 11–16), computed-torque PD, the textbook
+template's bound-based laws (`template`), and the interface.
 
 `make_controller` builds one from a scenario's ``controller:`` section; a user's
 own controller subclasses `Controller`.
@@ -11,9 +12,11 @@ from fsmc_mj.controllers.base import Command, Controller
 from fsmc_mj.controllers.fsmc import FSMC
 from fsmc_mj.controllers.pd import PD
 from fsmc_mj.controllers.smc import SMC
+from fsmc_mj.controllers.template import TemplateFSMC, TemplateSMC
 from fsmc_mj.model import ModelParams
 
-__all__ = ["FSMC", "PD", "SMC", "Command", "Controller", "make_controller"]
+__all__ = ["FSMC", "PD", "SMC", "Command", "Controller", "TemplateFSMC", "TemplateSMC",
+           "make_controller"]
 
 
 def make_controller(cfg: sc.Controller, period: float) -> Controller:
@@ -37,4 +40,15 @@ def make_controller(cfg: sc.Controller, period: float) -> Controller:
             )
         case sc.PdConfig():
             return PD(period, kp=cfg.kp, kd=cfg.kd, params=params)
+        case sc.TemplateFsmcConfig():
+            return TemplateFSMC(
+                period, alpha=cfg.alpha, C=cfg.C, K=cfg.K, eta=cfg.eta, phi=cfg.phi,
+                method=cfg.fractional.method, derivative=cfg.fractional.derivative,
+                options=cfg.fractional.options, nominal_scale=cfg.nominal_scale,
+                params=params, true_params=ModelParams(**cfg.true_model.model_dump()),
+            )
+        case sc.TemplateSmcConfig():
+            return TemplateSMC(period, C=cfg.C, eta=cfg.eta, nominal_scale=cfg.nominal_scale,
+                               params=params,
+                               true_params=ModelParams(**cfg.true_model.model_dump()))
     raise TypeError(f"unknown controller config {cfg!r}")

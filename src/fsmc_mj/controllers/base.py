@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
-from typing import NamedTuple
+from collections.abc import Hashable, Sequence
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -14,8 +16,9 @@ from fsmc_mj.references import ReferenceSample
 class Command(NamedTuple):
     """What a controller returns each control period.
 
-    ``tau``: commanded joint torques, shape (2,). ``s``: the sliding variable
-    (zeros for controllers without one), shape (2,).
+    ``tau``: commanded joint torques, shape ``controller.shape`` ((2,), or
+    (batch, 2) for a stacked controller). ``s``: the sliding variable (zeros for
+    controllers without one), same shape.
     """
 
     tau: np.ndarray
@@ -31,6 +34,13 @@ class Controller(ABC):
     model `params` (the paper's eq. 8 with its own coefficients), never the
     simulator's internals.
 
+    The laws of fsmc-mj are also vectorised over a leading batch axis: their
+    per-joint gains (`gains`) may have shape (batch, 2), and `compute` then takes
+    ``q`` and ``qdot`` of shape (batch, 2) and returns torques of that shape. Row
+    ``b`` is the controller built with row ``b`` of each gain, computed with the
+    same floating-point operations; `stack` builds one from single controllers
+    (the batched engine, `fsmc_mj.batch`).
+
     Parameters
     ----------
     period : float
@@ -39,11 +49,18 @@ class Controller(ABC):
         The controller's nominal model.
     """
 
+    #: Whether `stack` can combine this controller with others (user controllers: no).
+    batchable: bool = False
+    #: Names of the per-joint gain attributes, shape (2,) or (batch, 2).
+    gains: ClassVar[tuple[str, ...]] = ()
+
     def __init__(self, period: float, params: ModelParams = PAPER) -> None:
         if not period > 0:
             raise ValueError(f"period must be > 0, got {period}")
         self.period = float(period)
         self.params = params
+        #: Shape of q, qdot and of the torque: (2,), or (batch, 2) when stacked.
+        self.shape: tuple[int, ...] = (2,)
 
     @abstractmethod
     def compute(
@@ -57,3 +74,67 @@ class Controller(ABC):
     def torque_for(self, q: np.ndarray, qdot: np.ndarray, accel: np.ndarray) -> np.ndarray:
         """τ = M(q) a + B(q, q̇) q̇ + G(q) from the nominal model (eq. 7)."""
         return computed_torque(q, qdot, accel, self.params)
+
+    # ------------------------------------------------------------------ batching
+
+    def _set_gains(self, **values: Any) -> None:
+        """Store the per-joint gains and derive `shape` from them.
+
+        A gain of one value per joint (shape (2,)) is shared by every row; a gain of
+        shape (batch, 2) gives each row its own. Then `_allocate` sizes the state.
+        """
+        arrays = {}
+        for name, value in values.items():
+            array = np.asarray(value, dtype=float)
+            arrays[name] = array.reshape(2) if array.ndim <= 1 else array
+        shape = np.broadcast_shapes(*(a.shape for a in arrays.values()))
+        if len(shape) > 2 or shape[-1:] != (2,):
+            raise ValueError(f"gains must have shape (2,) or (batch, 2), got {shape}")
+        self.shape = shape
+        for name, array in arrays.items():
+            setattr(self, name, np.broadcast_to(array, shape).copy())
+        self._allocate()
+
+    def _allocate(self) -> None:  # noqa: B027 - stateless controllers hold no state
+        """Size the state that persists between periods for `shape`."""
+
+    def _structure(self) -> tuple[Hashable, ...]:
+        """What, besides `gains`, must be equal for controllers to be stacked."""
+        return ()
+
+    def batch_key(self) -> tuple[Hashable, ...]:
+        """Controllers with equal keys can be combined by `stack`."""
+        return (type(self), self.period, self.params, *self._structure())
+
+    @classmethod
+    def stack(cls, controllers: Sequence[Controller]) -> Controller:
+        """One controller whose row ``b`` is ``controllers[b]``.
+
+        Parameters
+        ----------
+        controllers : sequence of Controller
+            Single (shape (2,)) controllers of one `batchable` class with equal
+            `batch_key`.
+
+        Returns
+        -------
+        Controller
+            Of shape (len(controllers), 2), freshly reset.
+
+        Raises
+        ------
+        ValueError
+            If the controllers cannot be stacked.
+        """
+        first = controllers[0]
+        key = first.batch_key()
+        if not first.batchable or any(
+            c.shape != (2,) or c.batch_key() != key for c in controllers
+        ):
+            raise ValueError("only single controllers of one batchable kind and structure "
+                             "can be stacked")
+        stacked = copy.copy(first)
+        stacked._set_gains(**{name: np.stack([getattr(c, name) for c in controllers])
+                              for name in first.gains})
+        stacked.reset()
+        return stacked

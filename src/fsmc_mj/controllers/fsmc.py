@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Hashable
 from typing import Any, Literal
 
 import numpy as np
@@ -51,8 +52,10 @@ class FSMC(Controller):
         Control period, s (the fractional operators' step).
     alpha : float
         Fractional order, 0 < α < 1.
-    C, K, epsilon, phi : array_like, shape (2,)
-        Surface gain, linear reaching gain, tanh gain and tanh width per joint.
+    C, K, epsilon, phi : array_like, shape (2,) or (batch, 2)
+        Surface gain, linear reaching gain, tanh gain and tanh width per joint (per
+        row of a batch: the fractional operators then have one channel per row and
+        joint).
     method : str
         Fractional operator (``soe``, ``l1``, ``gl``, ``gl_short``, ``oustaloup``).
     derivative : {"caputo", "difference"}
@@ -62,6 +65,14 @@ class FSMC(Controller):
     params : ModelParams
         Nominal model.
     """
+
+    gains = ("C", "K", "epsilon", "phi")
+
+    @property
+    def batchable(self) -> bool:  # type: ignore[override]
+        """Only ``soe`` computes each row of a stack exactly as alone: the other
+        methods' history sums are BLAS products whose rounding depends on the width."""
+        return self.method == "soe"
 
     def __init__(
         self,
@@ -82,25 +93,31 @@ class FSMC(Controller):
         if derivative not in ("caputo", "difference"):
             raise ValueError(f"derivative must be 'caputo' or 'difference', got {derivative!r}")
         self.alpha = float(alpha)
-        self.C = np.asarray(C, dtype=float).reshape(2)
-        self.K = np.asarray(K, dtype=float).reshape(2)
-        self.epsilon = np.asarray(epsilon, dtype=float).reshape(2)
-        self.phi = np.asarray(phi, dtype=float).reshape(2)
         self.derivative = derivative
-        options = dict(options or {})
-        self._d_alpha = Caputo(alpha, period, method=method, channels=2, **options)
+        self.method = method
+        self.options = dict(options or {})
+        self._set_gains(C=C, K=K, epsilon=epsilon, phi=phi)
+
+    def _allocate(self) -> None:
+        """The fractional operators, one channel per joint and row (``self.shape``)."""
+        self._d_alpha = Caputo(self.alpha, self.period, method=self.method,
+                               channels=self.shape, **self.options)
         self._d_one_alpha = (
-            Caputo(1.0 + alpha, period, method=method, channels=2, **options)
-            if derivative == "caputo"
+            Caputo(1.0 + self.alpha, self.period, method=self.method, channels=self.shape,
+                   **self.options)
+            if self.derivative == "caputo"
             else None
         )
-        self._previous = np.zeros(2)
+        self._previous = np.zeros(self.shape)
+
+    def _structure(self) -> tuple[Hashable, ...]:
+        return (self.alpha, self.derivative, self.method, repr(sorted(self.options.items())))
 
     def reset(self) -> None:
         self._d_alpha.reset()
         if self._d_one_alpha is not None:
             self._d_one_alpha.reset()
-        self._previous = np.zeros(2)
+        self._previous = np.zeros(self.shape)
 
     def compute(self, t, q, qdot, ref: ReferenceSample) -> Command:
         e = ref.q - q

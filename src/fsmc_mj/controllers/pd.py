@@ -24,18 +24,22 @@ class PD(Controller):
     ----------
     period : float
         Control period, s.
-    kp, kd : array_like, shape (2,)
-        Gains per joint.
+    kp, kd : array_like, shape (2,) or (batch, 2)
+        Gains per joint (per row of a batch).
     params : ModelParams
         Nominal model.
     """
 
+    batchable = True
+    gains = ("kp", "kd")
+
     def __init__(self, period: float, kp=(400.0, 400.0), kd=(40.0, 40.0),
                  params: ModelParams = PAPER) -> None:
         super().__init__(period, params)
-        self.kp = np.asarray(kp, dtype=float).reshape(2)
-        self.kd = np.asarray(kd, dtype=float).reshape(2)
-        self._zero = np.zeros(2)
+        self._set_gains(kp=kp, kd=kd)
+
+    def _allocate(self) -> None:
+        self._zero = np.zeros(self.shape)
 
     def compute(self, t, q, qdot, ref: ReferenceSample) -> Command:
         e = ref.q - q

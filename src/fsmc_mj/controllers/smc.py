@@ -26,17 +26,19 @@ class SMC(Controller):
     ----------
     period : float
         Control period, s.
-    lam, k : array_like, shape (2,)
-        Surface slope λ and switching gain k per joint.
+    lam, k : array_like, shape (2,) or (batch, 2)
+        Surface slope λ and switching gain k per joint (per row of a batch).
     params : ModelParams
         Nominal model.
     """
 
+    batchable = True
+    gains = ("lam", "k")
+
     def __init__(self, period: float, lam=(1.0, 1.0), k=(1.0, 1.0),
                  params: ModelParams = PAPER) -> None:
         super().__init__(period, params)
-        self.lam = np.asarray(lam, dtype=float).reshape(2)
-        self.k = np.asarray(k, dtype=float).reshape(2)
+        self._set_gains(lam=lam, k=k)
 
     def compute(self, t, q, qdot, ref: ReferenceSample) -> Command:
         e = ref.q - q
