@@ -412,7 +412,8 @@ UNSAFE_CALLS = {
     ("yaml", "unsafe_load_all"), ("yaml", "full_load_all"), ("pickle", "load"),
     ("pickle", "loads"), ("marshal", "load"), ("marshal", "loads"),
 }
-SAFE_LOADERS = {"SafeLoader", "CSafeLoader", "BaseLoader"}
+#: fsmc_mj.scenario.YamlLoader is a SafeLoader with one more float rule (tested below).
+SAFE_LOADERS = {"SafeLoader", "CSafeLoader", "BaseLoader", "YamlLoader"}
 UNSAFE_NAMES = {"FullLoader", "UnsafeLoader", "CFullLoader", "CUnsafeLoader"}
 
 
@@ -460,6 +461,16 @@ def unsafe_uses(source: str) -> list[str]:
 ])
 def test_the_scanner_finds_what_it_should(snippet: str, flagged: bool) -> None:
     assert bool(unsafe_uses(snippet)) is flagged
+
+
+def test_the_project_yaml_loader_is_a_safe_loader() -> None:
+    import yaml
+
+    from fsmc_mj.scenario import YamlLoader, load_yaml
+
+    assert issubclass(YamlLoader, yaml.SafeLoader)
+    with pytest.raises(yaml.constructor.ConstructorError):
+        load_yaml("!!python/object/apply:os.system ['true']")
 
 
 def test_no_source_file_evaluates_or_unpickles_input() -> None:

@@ -215,6 +215,17 @@ def test_overrides(tmp_path):
         load_scenario(path, ["faults.5.value=1"])
 
 
+def test_exponent_numbers_without_a_dot_are_floats(tmp_path):
+    # YAML 1.1 (PyYAML's default) reads `1e-3` as a string; a scenario must not.
+    path = tmp_path / "good.yaml"
+    path.write_text(GOOD.replace("timestep: 0.001", "timestep: 1e-3"))
+    assert "timestep: 1e-3" in path.read_text()
+    sc = load_scenario(path, ["duration=2E0", "controller.alpha=5e-1"])
+    assert sc.timestep == 0.001 and sc.duration == 2.0 and sc.controller.alpha == 0.5
+    with pytest.raises(UserError, match="duration: must be a valid number, got '1e'"):
+        load_scenario(path, ["duration=1e"])
+
+
 def test_paper_scenarios_validate_under_every_controller():
     paths = sorted(p for pattern in ("cgf_*", "cdf_*", "hw_*")
                    for p in (SCENARIOS / "paper").glob(f"{pattern}.yaml"))

@@ -41,7 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from fsmc_mj.errors import UserError
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
-from fsmc_mj.scenario import OffsetOn, RhoOn
+from fsmc_mj.scenario import OffsetOn, RhoOn, load_yaml
 
 CONTROLLERS: tuple[str, ...] = ("smc", "fsmc", "pd")
 LABELS = {"smc": "SMC", "fsmc": "FSMC", "pd": "PD"}
@@ -174,7 +174,7 @@ class Profile(_Strict):
 
 def _read_yaml(path: Path) -> Any:
     try:
-        return yaml.safe_load(path.read_text())
+        return load_yaml(path.read_text())
     except FileNotFoundError:
         raise UserError("no such file", file=str(path)) from None
     except yaml.YAMLError as exc:

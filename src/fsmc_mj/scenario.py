@@ -5,13 +5,15 @@ overrides, validates every key with pydantic and returns a `Scenario` with every
 default filled in. Any mistake raises `UserError` naming the file, the key path
 and the line, e.g. ``cgf.yaml:7: controller.alpha: must be in (0, 1), got 1.5``.
 
-Only ``yaml.safe_load``-level YAML is accepted (no Python object tags).
+Only ``yaml.safe_load``-level YAML is accepted (no Python object tags), with one
+YAML 1.2 rule: ``1e-3`` is a float (`YamlLoader`).
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import re
 import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -725,6 +727,33 @@ class Scenario(ScenarioSpec):
 # --------------------------------------------------------------------- loading
 
 _MAX_NODES = 100_000
+
+
+class YamlLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that reads ``1e-3`` and ``2E6`` as floats, as YAML 1.2 does.
+
+    PyYAML follows YAML 1.1, whose float needs a dot (``1.0e-3``): ``timestep: 1e-3``
+    would be the string ``"1e-3"``. Every YAML file and ``--set`` value of fsmc-mj is
+    read with this loader.
+    """
+
+
+# YAML 1.1's float pattern with the dot made optional before an exponent.
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                    |[-+]?(?:[0-9][0-9_]*)[eE][-+]?[0-9]+
+                    |\.[0-9][0-9_]*(?:[eE][-+]?[0-9]+)?
+                    |[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\.[0-9_]*
+                    |[-+]?\.(?:inf|Inf|INF)
+                    |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."),
+)
+
+
+def load_yaml(text: str) -> Any:
+    """Parse one YAML document with `YamlLoader`."""
+    return yaml.load(text, Loader=YamlLoader)
 # Far deeper than any scenario key; bounds the key paths of a self-referencing alias.
 _MAX_DEPTH = 64
 
@@ -732,7 +761,7 @@ _MAX_DEPTH = 64
 def line_index(text: str, file: str) -> dict[tuple[Any, ...], int]:
     """Map each key path of the YAML document to its 1-based line; reject duplicate keys."""
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        root = yaml.compose(text, Loader=YamlLoader)
     except RecursionError:
         raise UserError("YAML nesting is too deep", file=file) from None
     except yaml.YAMLError as exc:
@@ -758,7 +787,7 @@ def line_index(text: str, file: str) -> dict[tuple[Any, ...], int]:
                     raise UserError(
                         "duplicate key",
                         file=file,
-                        key=_dotted((*path, key)),
+                        key=dotted((*path, key)),
                         line=key_node.start_mark.line + 1,
                     )
                 seen.add(key)
@@ -778,14 +807,17 @@ def _yaml_error(exc: yaml.YAMLError, file: str) -> UserError:
     return UserError(f"invalid YAML: {problem}", file=file, line=line)
 
 
-def _dotted(path: Iterable[Any]) -> str:
+def dotted(path: Iterable[Any]) -> str:
+    """A key path as written in messages and ``--set``: ``faults.0.value``."""
     return ".".join(str(p) for p in path)
 
 
-def _parse_text(text: str, file: str) -> tuple[Any, dict[tuple[Any, ...], int]]:
+def parse_yaml(text: str, file: str) -> tuple[Any, dict[tuple[Any, ...], int]]:
+    """The document in ``text`` and its `line_index`; bad YAML is a `UserError` in
+    ``file``. Sweep and profile files are read the same way."""
     index = line_index(text, file)
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(text)
     except RecursionError:
         raise UserError("YAML nesting is too deep", file=file) from None
     except yaml.YAMLError as exc:
@@ -797,7 +829,8 @@ def _parse_text(text: str, file: str) -> tuple[Any, dict[tuple[Any, ...], int]]:
     return data, index
 
 
-def _read(path: Path) -> str:
+def read_text(path: Path) -> str:
+    """A scenario (or sweep) file's UTF-8 text; an unreadable file is a `UserError`."""
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
@@ -818,9 +851,9 @@ def parse_override(text: str) -> tuple[list[Any], Any]:
     if not sep or not key.strip():
         raise UserError(f"--set {text!r}: expected KEY=VALUE, e.g. controller.alpha=0.7")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = load_yaml(raw) if raw.strip() else None
     except (yaml.YAMLError, ValueError, LookupError, AttributeError, TypeError, RecursionError):
-        # Not only YAMLError: see _parse_text (`!!int x`, huge ints, deep nesting).
+        # Not only YAMLError: see parse_yaml (`!!int x`, huge ints, deep nesting).
         raise UserError(f"--set {key}: value {raw[:80]!r} is not valid YAML") from None
     path: list[Any] = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
     return path, value
@@ -837,18 +870,18 @@ def _apply_override(data: dict[str, Any], text: str) -> None:
     path, value = parse_override(text)
     node: Any = data
     for depth, part in enumerate(path[:-1]):
-        where = _dotted(path[: depth + 1])
+        where = dotted(path[: depth + 1])
         if isinstance(node, dict):
             node = node.setdefault(part, {})
         elif _has(node, part):
             node = node[part]
         else:
-            raise UserError(f"--set {_dotted(path)}: {where} does not exist")
+            raise UserError(f"--set {dotted(path)}: {where} does not exist")
     last = path[-1]
     if isinstance(node, dict) or _has(node, last):
         node[last] = value
     else:
-        raise UserError(f"--set {_dotted(path)}: cannot set {_dotted(path)}")
+        raise UserError(f"--set {dotted(path)}: cannot set {dotted(path)}")
 
 
 def _field_names(model: type[BaseModel], out: set[str],
@@ -911,22 +944,27 @@ def _describe(err: dict[str, Any]) -> str:
     return msg
 
 
-def _user_error(exc: ValidationError, data: Any, index: dict, file: str) -> UserError:
+def error_at(message: str, file: str, index: dict, loc: tuple[Any, ...]) -> UserError:
+    """A `UserError` at key path ``loc``, on the line of its deepest part the file has
+    (``index`` from `parse_yaml`)."""
+    line = next((index[loc[:n]] for n in range(len(loc), -1, -1) if loc[:n] in index), None)
+    return UserError(message, file=file, key=dotted(loc) or None, line=line)
+
+
+def validation_error(exc: ValidationError, data: Any, index: dict, file: str,
+                     known_keys: Iterable[str]) -> UserError:
+    """The first error of a pydantic validation of ``data`` (parsed from ``file``) as one
+    line; an unknown key gets the closest of ``known_keys`` as a suggestion."""
     err = exc.errors(include_url=False)[0]
     loc = _clean_loc(tuple(err["loc"]), data)
     message = _describe(err)
     if err["type"] == "union_tag_invalid":
         loc = (*loc, "kind")
     if err["type"] == "extra_forbidden" and loc:
-        close = difflib.get_close_matches(str(loc[-1]), sorted(KNOWN_KEYS), n=1)
+        close = difflib.get_close_matches(str(loc[-1]), sorted(known_keys), n=1)
         if close:
             message += f" (did you mean {close[0]!r}?)"
-    line = None
-    for n in range(len(loc), -1, -1):
-        if loc[:n] in index:
-            line = index[loc[:n]]
-            break
-    return UserError(message, file=file, key=_dotted(loc) or None, line=line)
+    return error_at(message, file, index, loc)
 
 
 def load_scenario(
@@ -960,8 +998,8 @@ def load_scenario(
     else:
         path = Path(source)
         file = str(path)
-        text = _read(path)
-        data, index = _parse_text(text, file)
+        text = read_text(path)
+        data, index = parse_yaml(text, file)
         if data is None:
             raise UserError("empty scenario file", file=file)
     if not isinstance(data, dict):
@@ -974,7 +1012,7 @@ def load_scenario(
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
-        raise _user_error(exc, data, index, file) from None
+        raise validation_error(exc, data, index, file, KNOWN_KEYS) from None
     except RecursionError:
         raise UserError("scenario nesting is too deep", file=file) from None
     scenario._source_path = path.resolve() if path is not None else None

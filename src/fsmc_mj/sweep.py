@@ -46,12 +46,11 @@ from fsmc_mj.scenario import (
     Real,
     Scenario,
     Strict,
-    _clean_loc,
-    _describe,
-    _dotted,
-    _parse_text,
-    _read,
+    error_at,
     load_scenario,
+    parse_yaml,
+    read_text,
+    validation_error,
 )
 
 #: Columns before the axis values, and between them and the metrics.
@@ -238,23 +237,6 @@ def _digest(value: Any) -> str:
     return hashlib.sha256(json.dumps(value, sort_keys=True).encode()).hexdigest()[:12]
 
 
-def _spec_error(exc: ValidationError, data: Any, index: dict, file: str) -> UserError:
-    err = exc.errors(include_url=False)[0]
-    loc = _clean_loc(tuple(err["loc"]), data)
-    message = _describe(err)
-    if err["type"] == "extra_forbidden" and loc:
-        close = difflib.get_close_matches(str(loc[-1]), _KNOWN_KEYS, n=1)
-        if close:
-            message += f" (did you mean {close[0]!r}?)"
-    return _located(message, file, index, loc)
-
-
-def _located(message: str, file: str, index: dict, loc: tuple[Any, ...]) -> UserError:
-    """A `UserError` at ``loc``, on the line of its deepest part the file has."""
-    line = next((index[loc[:n]] for n in range(len(loc), -1, -1) if loc[:n] in index), None)
-    return UserError(message, file=file, key=_dotted(loc) or None, line=line)
-
-
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file and every run it expands to.
 
@@ -275,25 +257,25 @@ def load_sweep(path: str | Path) -> Sweep:
     """
     path = Path(path)
     file = str(path)
-    data, index = _parse_text(_read(path), file)
+    data, index = parse_yaml(read_text(path), file)
     if not isinstance(data, dict):
         raise UserError("a sweep must be a mapping of keys", file=file)
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as exc:
-        raise _spec_error(exc, data, index, file) from None
+        raise validation_error(exc, data, index, file, _KNOWN_KEYS) from None
     keys = [axis.key for axis in spec.axes]
     for i, key in enumerate(keys):
         if key in keys[:i]:
-            raise _located(f"{key!r} is already an axis", file, index, ("axes", i, "key"))
+            raise error_at(f"{key!r} is already an axis", file, index, ("axes", i, "key"))
     random_at = [i for i, axis in enumerate(spec.axes) if axis.is_random]
     if random_at and spec.samples is None:
-        raise _located("a random axis needs `samples: N`", file, index, ("axes", random_at[0]))
+        raise error_at("a random axis needs `samples: N`", file, index, ("axes", random_at[0]))
     if spec.samples is not None and not random_at:
-        raise _located("samples is only for random axes", file, index, ("samples",))
+        raise error_at("samples is only for random axes", file, index, ("samples",))
     base = (path.parent / spec.base).resolve()
     if not base.is_file():
-        raise _located(f"no such scenario file {str(base)!r}", file, index, ("base",))
+        raise error_at(f"no such scenario file {str(base)!r}", file, index, ("base",))
 
     fixed = [_override(k, v) for k, v in spec.overrides.items()]
     _check(base, fixed, file, index, ("overrides",))
@@ -310,7 +292,7 @@ def load_sweep(path: str | Path) -> Sweep:
     random = [c for a, c in zip(spec.axes, columns, strict=True) if a.is_random]
     count = math.prod(len(c) for c in grid) * (spec.samples or 1)
     if count > MAX_POINTS:
-        raise _located(f"{count} points, more than {MAX_POINTS}", file, index, ("axes",))
+        raise error_at(f"{count} points, more than {MAX_POINTS}", file, index, ("axes",))
     draws = list(zip(*random, strict=True)) if random else [()]
     points: dict[str, Point] = {}
     for grid_values, drawn in itertools.product(itertools.product(*grid), draws):
@@ -335,7 +317,7 @@ def _check(base: Path, overrides: list[str], file: str, index: dict,
             culprit = next((o for o in overrides if _same_key(o, exc.key)), "")
             loc = ("overrides", culprit.partition("=")[0]) if culprit else loc
         where = f"{culprit}: " if culprit else ""
-        raise _located(f"{where}{key}{exc.message}", file, index, loc) from None
+        raise error_at(f"{where}{key}{exc.message}", file, index, loc) from None
 
 
 def _same_key(override: str, key: str | None) -> bool:
