@@ -472,3 +472,15 @@ def test_rerun_converts_the_log(tmp_path: Path, log: Path) -> None:
     assert printed.returncode == 0, printed.stderr
     for entity in ("/joint_states/position", "/tf", "/two_link/visual_geometries/link2"):
         assert entity in printed.stdout, entity
+
+
+def test_a_block_with_the_wrong_number_of_fault_columns_is_refused(
+    tmp_path: Path, info: RunInfo, result: RunResult
+) -> None:
+    rec = McapRecorder(tmp_path)
+    rec.start(info)
+    block = result.window(0, 10)
+    block.fault_active = block.fault_active[:, :1]  # the run has three entries
+    with pytest.raises(ValueError, match="fault_active has 1 columns, the run has 3 faults"):
+        rec.write(block)
+    rec.abort()

@@ -27,7 +27,7 @@ import json
 import os
 import re
 import struct
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
@@ -67,7 +67,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from fsmc_mj.provenance import version as package_version
-from fsmc_mj.recorders import RunInfo
+from fsmc_mj.recorders import Pending, RunInfo
 from fsmc_mj.recorders.mcap_writer import BlockWriter
 from fsmc_mj.recorders.wire import (
     Rows,
@@ -237,11 +237,6 @@ def _joint_states(stamps: np.ndarray, q: np.ndarray, qdot: np.ndarray,
         constant(n, raw[_VELOCITY + 16 : _EFFORT]),
         little_endian(effort, "<f8"),
     )
-
-
-def _flat(columns: np.ndarray) -> Rows:
-    """A flat message per row of ``columns``: ``t``, then its fields, all doubles."""
-    return pb_doubles(columns)
 
 
 def _stamps(t: np.ndarray) -> np.ndarray:
@@ -431,7 +426,6 @@ class McapRecorder:
         self.path: Path | None = None
         self._file: IO[bytes] | None = None
         self._writer: BlockWriter | None = None
-        self._pending: list[RunResult] = []  # samples not yet in a chunk
 
     def start(self, info: RunInfo) -> None:
         """Create ``NAME.mcap.part``; write schemas, channels, run metadata, attachments
@@ -488,7 +482,7 @@ class McapRecorder:
                 for topic, (message, _) in FLAT_TOPICS.items()
             },
         }
-        self._n_faults = len(info.fault_labels)
+        self._pending = Pending(len(info.fault_labels))  # samples not yet in a chunk
 
         self._run = {
             **info.metadata,
@@ -526,29 +520,17 @@ class McapRecorder:
         """Take the samples of ``chunk``; each time `flush_every` samples have come, write
         them as one chunk (every channel's messages, sample by sample) and flush it."""
         self._require_writer()
-        if len(chunk) and chunk.fault_active.shape[1] != self._n_faults:
-            raise ValueError(
-                f"fault_active has {chunk.fault_active.shape[1]} columns, "
-                f"the run has {self._n_faults} faults"
-            )
-        self._pending.append(chunk)
-        held = sum(len(c) for c in self._pending)
-        while held >= self.flush_every:
+        self._pending.add(chunk)
+        while self._pending.count >= self.flush_every:
             self._write_block(self.flush_every)
-            held -= self.flush_every
 
     def _write_block(self, count: int | None = None) -> None:
         """Write the first ``count`` pending samples (all when None) as one chunk, flush."""
         writer = self._require_writer()
-        pending = self._pending
-        if not pending:
+        block = self._pending.take(count)
+        if block is None:
             return
-        merged = pending[0] if len(pending) == 1 else RunResult.concatenate(pending)
-        n = len(merged) if count is None else count
-        block, rest = merged.window(0, n), merged.window(n, len(merged))
-        self._pending = [rest] if len(rest) else []
-        if n == 0:
-            return
+        n = len(block)
         stamps = _stamps(block.t)
         payloads = [
             _joint_states(stamps, block.q, block.qdot, block.tau_applied),
@@ -556,7 +538,7 @@ class McapRecorder:
         ]
         sources = {**block.arrays(), "lyapunov": self._lyapunov(block.t, block.s)}
         for topic, (_, arrays) in FLAT_TOPICS.items():
-            flat = _flat(np.column_stack([block.t, *(sources[a] for a in arrays)]))
+            flat = pb_doubles(np.column_stack([block.t, *(sources[a] for a in arrays)]))
             if topic == FAULT_TOPIC:
                 flat = concat(flat, pb_packed_bools(_FAULT_ACTIVE_NUMBER, block.fault_active))
             payloads.append(flat)
@@ -573,9 +555,7 @@ class McapRecorder:
         """Write samples of ``result`` not yet written, the final run and metrics
         metadata and the summary; fsync and rename ``.part`` to `path`."""
         writer = self._require_writer()
-        held = self._written + sum(len(c) for c in self._pending)
-        if len(result) > held:
-            self._pending.append(result.window(held, len(result)))
+        self._pending.add_rest(result, self._written)
         self._write_block()
         run = _with_status(
             self._run,
@@ -598,8 +578,7 @@ class McapRecorder:
         if self._writer is None or self._file is None:
             return
         try:
-            if self._pending:
-                self._write_block()
+            self._write_block()
             self._flush()
             os.fsync(self._file.fileno())
         finally:
@@ -630,6 +609,14 @@ class McapRecorder:
             v_dot = np.divide(dv, dt, out=np.zeros_like(dv), where=dt != 0)
         self._last_v_t = (float(v[-1]), float(t[-1]))
         return np.column_stack((v, v_dot))
+
+
+def _fault_labels(channels: Iterable[Channel]) -> list[str]:
+    """The label of each ``faults:`` entry, from the ``/fault`` channel's metadata."""
+    for channel in channels:
+        if channel.topic == FAULT_TOPIC:
+            return json.loads(channel.metadata.get("faults", "[]"))
+    return []
 
 
 def _read_metadata(reader: McapReader) -> tuple[dict[str, str], dict[str, Any]]:
@@ -663,15 +650,13 @@ def load_log(path: Path) -> RunResult:
     """
     topics = (JOINT_STATES, *FLAT_TOPICS)
     rows: dict[str, list[Any]] = {topic: [] for topic in topics}
-    labels: list[str] = []
     with open(path, "rb") as f:
         # Fresh factories per file: the protobuf one caches classes by schema id.
         reader = make_reader(f, decoder_factories=[Ros2DecoderFactory(), ProtobufDecoderFactory()])
         run, metrics = _read_metadata(reader)
+        labels = _fault_labels(reader.get_summary().channels.values())
         for _, channel, _, decoded in reader.iter_decoded_messages(topics, log_time_order=False):
             rows[channel.topic].append(decoded)
-            if channel.topic == FAULT_TOPIC and not labels:
-                labels = json.loads(channel.metadata.get("faults", "[]"))
     n = min(len(msgs) for msgs in rows.values())
     states = rows[JOINT_STATES][:n]
     arrays: dict[str, np.ndarray] = {
@@ -872,11 +857,7 @@ def log_summary(path: Path) -> dict[str, Any]:
         channels = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
         run, metrics = _read_metadata(reader)
         attachments = [index.name for index in summary.attachment_indexes]
-        faults = [
-            json.loads(ch.metadata.get("faults", "[]"))
-            for ch in summary.channels.values()
-            if ch.topic == FAULT_TOPIC
-        ]
+        faults = _fault_labels(summary.channels.values())
     status_time = run.get("status_time")
     return {
         "scenario": run.get("scenario_name", ""),
@@ -888,6 +869,6 @@ def log_summary(path: Path) -> dict[str, Any]:
         "duration": float(run.get("duration_s", "0")),
         "metrics": metrics,
         "attachments": attachments,
-        "faults": faults[0] if faults else [],
+        "faults": faults,
         "run": run,
     }

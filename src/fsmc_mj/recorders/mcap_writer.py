@@ -91,10 +91,8 @@ class BlockWriter:
         self._write_record(schema)
         return schema.id
 
-    def register_channel(
-        self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str] | None
-        = None
-    ) -> int:
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str] | None = None) -> int:
         """Write a Channel record; returns its id (1, 2, …)."""
         channel = Channel(
             id=len(self._channels) + 1,

@@ -65,7 +65,7 @@ import rerun_bindings
 from mcap.reader import make_reader
 
 from fsmc_mj.plant import JOINT_NAMES
-from fsmc_mj.recorders import RunInfo
+from fsmc_mj.recorders import Pending, RunInfo
 from fsmc_mj.recorders.mcap_log import commit_part, flatten_metrics, load_log, log_summary
 from fsmc_mj.result import RunResult
 from fsmc_mj.sim import CHUNK
@@ -391,7 +391,6 @@ class RerunRecorder:
         self.serve_uri: str | None = None
         self._rec: rr.RecordingStream | None = None
         self._written = 0
-        self._pending: list[RunResult] = []
 
     @property
     def part_path(self) -> Path | None:
@@ -416,7 +415,7 @@ class RerunRecorder:
         if not rec.is_enabled():
             raise RuntimeError("Rerun logging is disabled (environment variable RERUN=off)")
         self._rec, self._written, self._metadata = rec, 0, dict(info.metadata)
-        self._pending, self._faults = [], info.fault_labels
+        self._pending, self._faults = Pending(len(info.fault_labels)), info.fault_labels
         self._last_active = np.zeros(len(info.fault_labels), dtype=bool)
         try:
             rec.set_sinks(*self._sinks(), default_blueprint=default_blueprint())
@@ -458,19 +457,16 @@ class RerunRecorder:
     def write(self, chunk: RunResult) -> None:
         """Take the samples of ``chunk``; send them once `batch` samples have come."""
         self._require_stream()
-        self._pending.append(chunk)
-        if sum(len(c) for c in self._pending) >= self.batch:
+        self._pending.add(chunk)
+        if self._pending.count >= self.batch:
             self._send()
 
     def _send(self) -> None:
         """Send every series, fault window and frame pose of the samples taken: one
         ``send_columns`` each; a fault's onset and end also as ``run/events``."""
         rec = self._require_stream()
-        pending, self._pending = self._pending, []
-        if not pending:
-            return
-        chunk = pending[0] if len(pending) == 1 else RunResult.concatenate(pending)
-        if len(chunk) == 0:
+        chunk = self._pending.take()
+        if chunk is None:
             return
         times = [_sim_time(chunk.t)]
         # A diverging run may overflow to inf: that is the honest value of V.
@@ -494,9 +490,6 @@ class RerunRecorder:
 
     def _send_faults(self, rec: rr.RecordingStream, chunk: RunResult) -> None:
         active = chunk.fault_active
-        if active.shape[1] != len(self._faults):
-            raise ValueError(f"fault_active has {active.shape[1]} columns, the run has "
-                             f"{len(self._faults)} faults")
         times = [_sim_time(chunk.t)]
         for i in range(active.shape[1]):
             rec.send_columns(f"{FAULT_ACTIVE}/{i}", indexes=times,
@@ -519,9 +512,7 @@ class RerunRecorder:
         that did not end ``ok``) an event; flush, rename the ``.part`` to `rrd_path` and
         close the stream, unless serving."""
         rec = self._require_stream()
-        held = self._written + sum(len(c) for c in self._pending)
-        if len(result) > held:
-            self._pending.append(result.window(held, len(result)))
+        self._pending.add_rest(result, self._written)
         self._send()
         self._log_outcome(rec, result)
         try:
