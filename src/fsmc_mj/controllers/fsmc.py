@@ -13,6 +13,63 @@ from fsmc_mj.model import PAPER, ModelParams
 from fsmc_mj.references import ReferenceSample
 
 
+class FractionalTerms:
+    """The fractional parts of eq. (11)–(13): :math:`D^\alpha e` and
+    :math:`D^{1+\alpha} e`, one online operator per channel.
+
+    ``derivative`` says how :math:`D^{1+\alpha} e` is formed (`FSMC` explains the two
+    ways): ``"caputo"``, a Caputo operator of order 1 + α, or ``"difference"``, the
+    backward difference of :math:`D^\alpha e` over one step.
+
+    Parameters
+    ----------
+    alpha : float
+        Fractional order, 0 < α < 1.
+    period : float
+        Step of the operators (the control period), s.
+    shape : tuple of int
+        Shape of e: (2,), or (batch, 2).
+    method : str
+        Operator of `fsmc_mj.fractional.Caputo`.
+    derivative : {"caputo", "difference"}
+    options : dict, optional
+        Options of the operator.
+    """
+
+    def __init__(self, alpha: float, period: float, shape: tuple[int, ...], method: str,
+                 derivative: str, options: dict[str, Any] | None = None) -> None:
+        if not 0.0 < alpha < 1.0:
+            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+        if derivative not in ("caputo", "difference"):
+            raise ValueError(f"derivative must be 'caputo' or 'difference', got {derivative!r}")
+        options = dict(options or {})
+        self.period, self.shape = period, shape
+        self._d_alpha = Caputo(alpha, period, method=method, channels=shape, **options)
+        self._d_one_alpha = (
+            Caputo(1.0 + alpha, period, method=method, channels=shape, **options)
+            if derivative == "caputo"
+            else None
+        )
+        self._previous = np.zeros(shape)
+
+    def reset(self) -> None:
+        """Forget the history (start of a new run)."""
+        self._d_alpha.reset()
+        if self._d_one_alpha is not None:
+            self._d_one_alpha.reset()
+        self._previous = np.zeros(self.shape)
+
+    def step(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:math:`(D^\alpha e, D^{1+\alpha} e)` at this step, e of shape `shape`."""
+        d_alpha = self._d_alpha.step(e)
+        if self._d_one_alpha is not None:
+            return d_alpha, self._d_one_alpha.step(e)
+        # The Caputo D^α e is 0 at t = 0, so starting from zero history is exact.
+        d_one_alpha = (d_alpha - self._previous) / self.period
+        self._previous = d_alpha.copy()
+        return d_alpha, d_one_alpha
+
+
 class FSMC(Controller):
     """Fractional-order sliding-mode controller.
 
@@ -88,10 +145,6 @@ class FSMC(Controller):
         params: ModelParams = PAPER,
     ) -> None:
         super().__init__(period, params)
-        if not 0.0 < alpha < 1.0:
-            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
-        if derivative not in ("caputo", "difference"):
-            raise ValueError(f"derivative must be 'caputo' or 'difference', got {derivative!r}")
         self.alpha = float(alpha)
         self.derivative = derivative
         self.method = method
@@ -100,35 +153,19 @@ class FSMC(Controller):
 
     def _allocate(self) -> None:
         """The fractional operators, one channel per joint and row (``self.shape``)."""
-        self._d_alpha = Caputo(self.alpha, self.period, method=self.method,
-                               channels=self.shape, **self.options)
-        self._d_one_alpha = (
-            Caputo(1.0 + self.alpha, self.period, method=self.method, channels=self.shape,
-                   **self.options)
-            if self.derivative == "caputo"
-            else None
-        )
-        self._previous = np.zeros(self.shape)
+        self._fractional = FractionalTerms(self.alpha, self.period, self.shape, self.method,
+                                           self.derivative, self.options)
 
     def _structure(self) -> tuple[Hashable, ...]:
         return (self.alpha, self.derivative, self.method, repr(sorted(self.options.items())))
 
     def reset(self) -> None:
-        self._d_alpha.reset()
-        if self._d_one_alpha is not None:
-            self._d_one_alpha.reset()
-        self._previous = np.zeros(self.shape)
+        self._fractional.reset()
 
     def compute(self, t, q, qdot, ref: ReferenceSample) -> Command:
         e = ref.q - q
         edot = ref.qdot - qdot
-        d_alpha = self._d_alpha.step(e)
-        if self._d_one_alpha is not None:
-            d_one_alpha = self._d_one_alpha.step(e)
-        else:
-            # The Caputo D^α e is 0 at t = 0, so starting from zero history is exact.
-            d_one_alpha = (d_alpha - self._previous) / self.period
-            self._previous = d_alpha.copy()
+        d_alpha, d_one_alpha = self._fractional.step(e)
         s = edot + self.C * e + d_alpha
         reach = self.K * s + self.epsilon * np.tanh(s / self.phi)
         accel = ref.qddot + self.C * edot + d_one_alpha + reach

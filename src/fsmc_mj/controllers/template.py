@@ -20,7 +20,7 @@ from typing import Any, Literal
 import numpy as np
 
 from fsmc_mj.controllers.base import Command, Controller
-from fsmc_mj.fractional import Caputo
+from fsmc_mj.controllers.fsmc import FractionalTerms
 from fsmc_mj.model import PAPER, ModelParams, coriolis_matrix, gravity, mass_matrix
 from fsmc_mj.references import ReferenceSample
 
@@ -166,32 +166,16 @@ class TemplateFSMC(TemplateSMC):
                  params: ModelParams = PAPER, true_params: ModelParams = PAPER) -> None:
         super().__init__(period, C=C, eta=eta, nominal_scale=nominal_scale, params=params,
                          true_params=true_params)
-        if not 0.0 < alpha < 1.0:
-            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
-        if derivative not in ("caputo", "difference"):
-            raise ValueError(f"derivative must be 'caputo' or 'difference', got {derivative!r}")
         self.alpha = float(alpha)
         self.K = np.asarray(K, dtype=float).reshape(2)
         self.phi = np.asarray(phi, dtype=float).reshape(2)
-        options = dict(options or {})
-        self._d_alpha = Caputo(alpha, period, method=method, channels=2, **options)
-        self._d_one_alpha = (Caputo(1.0 + alpha, period, method=method, channels=2, **options)
-                             if derivative == "caputo" else None)
-        self._previous = np.zeros(2)
+        self._terms = FractionalTerms(alpha, period, (2,), method, derivative, options)
 
     def reset(self) -> None:
-        self._d_alpha.reset()
-        if self._d_one_alpha is not None:
-            self._d_one_alpha.reset()
-        self._previous = np.zeros(2)
+        self._terms.reset()
 
     def _fractional(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d_alpha = self._d_alpha.step(e)
-        if self._d_one_alpha is not None:
-            return d_alpha, self._d_one_alpha.step(e)
-        d_one_alpha = (d_alpha - self._previous) / self.period
-        self._previous = d_alpha.copy()
-        return d_alpha, d_one_alpha
+        return self._terms.step(e)
 
     def _switch(self, s: np.ndarray) -> np.ndarray:
         return np.tanh(s / self.phi)
