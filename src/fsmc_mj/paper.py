@@ -41,7 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from fsmc_mj.errors import UserError
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
-from fsmc_mj.scenario import OffsetOn, RhoOn, load_yaml
+from fsmc_mj.scenario import OffsetOn, RhoOn, error_at, line_index, load_yaml
 
 CONTROLLERS: tuple[str, ...] = ("smc", "fsmc", "pd")
 LABELS = {"smc": "SMC", "fsmc": "FSMC", "pd": "PD"}
@@ -186,13 +186,8 @@ def _validated(model: type[BaseModel], data: Any, path: Path) -> Any:
         return model.model_validate(data)
     except ValidationError as exc:
         err = exc.errors(include_url=False)[0]
-        loc = tuple(err["loc"])
-        key = ".".join(str(p) for p in loc)
-        from fsmc_mj.scenario import line_index
-
         index = line_index(path.read_text(), str(path))
-        line = next((index[loc[:n]] for n in range(len(loc), 0, -1) if loc[:n] in index), None)
-        raise UserError(err["msg"], file=str(path), key=key or None, line=line) from None
+        raise error_at(err["msg"], str(path), index, tuple(err["loc"])) from None
 
 
 def load_expected(path: Path | None = None) -> Expected:

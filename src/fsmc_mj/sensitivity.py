@@ -89,8 +89,7 @@ SAME = 1e-6
 
 def fine_step(dt: float) -> list[str]:
     """Overrides of ``--study finestep``: physics step and control period ``dt``, RK4."""
-    fixed = f"{dt:.12f}".rstrip("0")  # fixed-point text: YAML 1.1 reads "1e-05" as a string
-    return [f"timestep={fixed}", f"control_period={fixed}", "integrator=rk4"]
+    return [f"timestep={dt!r}", f"control_period={dt!r}", "integrator=rk4"]
 
 
 def _cells() -> list[paper.Cell]:
