@@ -268,3 +268,22 @@ def test_frame_poses_are_mujocos_kinematics(model: mujoco.MjModel) -> None:
             mat = np.empty(9)
             mujoco.mju_quat2Mat(mat, quats[k, nb + s])
             np.testing.assert_allclose(mat, data.site_xmat[s], atol=1e-12)
+
+
+@pytest.mark.parametrize(("joint", "message"), [
+    ('<joint name="joint2" type="hinge" pos="0.1 0 0"/>', "anchor must be at the body origin"),
+    ('<joint name="joint2" type="hinge" ref="10"/>', "anchor must be at the body origin"),
+    ('<joint name="joint2" type="ball"/>', "only one hinge or slide joint"),
+])
+def test_frame_poses_refuse_a_tree_they_cannot_describe(joint: str, message: str) -> None:
+    # mj_kinematics handles these; the vectorised kinematics would be silently wrong.
+    model = mujoco.MjModel.from_xml_string(f"""
+<mujoco>
+  <worldbody>
+    <body name="a"><joint name="joint1" type="hinge"/><geom size="0.1" mass="1"/>
+      <body name="b" pos="0 0 0.5">{joint}<geom size="0.1" mass="1"/></body>
+    </body>
+  </worldbody>
+</mujoco>""")
+    with pytest.raises(ValueError, match=message):
+        FramePoses(model)

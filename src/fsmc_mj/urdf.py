@@ -157,13 +157,36 @@ def urdf_from_model(model: mujoco.MjModel) -> str:
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
 
 
+def body_joint(model: mujoco.MjModel, b: int) -> int | None:
+    """The joint that moves body ``b`` against its parent (None: attached fixed).
+
+    The URDF and `FramePoses` describe only this tree: at most one hinge or slide
+    joint per body, anchored at the body origin with ``ref = 0``.
+
+    Raises
+    ------
+    ValueError
+        For a body the tree cannot describe.
+    """
+    if model.body_jntnum[b] == 0:
+        return None
+    j = int(model.body_jntadr[b])
+    if model.body_jntnum[b] > 1 or int(model.jnt_type[j]) not in _URDF_JOINT_TYPES:
+        raise ValueError(f"body {link_name(model, b)!r}: only one hinge or slide joint per "
+                         "body is supported")
+    if np.any(model.jnt_pos[j] != 0) or model.qpos0[model.jnt_qposadr[j]] != 0:
+        jname = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}"
+        raise ValueError(f"joint {jname!r}: anchor must be at the body origin with ref=0")
+    return j
+
+
 def _add_body_joint(
     robot: ET.Element, model: mujoco.MjModel, b: int, parent: str, child: str
 ) -> None:
     """The URDF joint that attaches body ``b`` to its parent."""
     pos, quat = model.body_pos[b], model.body_quat[b]
-    njnt = model.body_jntnum[b]
-    if njnt == 0:
+    j = body_joint(model, b)
+    if j is None:
         _add_frame(
             ET.SubElement(robot, "joint", name=f"{child}_fixed", type="fixed"),
             parent,
@@ -172,14 +195,9 @@ def _add_body_joint(
             quat,
         )
         return
-    j = model.body_jntadr[b]
-    jtype = int(model.jnt_type[j])
     jname = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}"
-    if njnt > 1 or jtype not in _URDF_JOINT_TYPES:
-        raise ValueError(f"body {child!r}: only one hinge or slide joint per body is supported")
-    if np.any(model.jnt_pos[j] != 0) or model.qpos0[model.jnt_qposadr[j]] != 0:
-        raise ValueError(f"joint {jname!r}: anchor must be at the body origin with ref=0")
-    joint = ET.SubElement(robot, "joint", name=jname, type=_URDF_JOINT_TYPES[jtype])
+    joint = ET.SubElement(robot, "joint", name=jname,
+                          type=_URDF_JOINT_TYPES[int(model.jnt_type[j])])
     _add_frame(joint, parent, child, pos, quat)
     ET.SubElement(joint, "axis", xyz=_fmt(model.jnt_axis[j]))
     # URDF requires limits on revolute/prismatic joints; unlimited hinges get ±π.
@@ -275,10 +293,8 @@ class FramePoses:
         self._chain: list[tuple[int, np.ndarray, np.ndarray, _Joint | None]] = []
         for b in range(1, model.nbody):
             joint = None
-            if model.body_jntnum[b] > 1:
-                raise ValueError(f"body {link_name(model, b)!r}: more than one joint")
-            if model.body_jntnum[b] == 1:
-                j = int(model.body_jntadr[b])
+            j = body_joint(model, b)
+            if j is not None:
                 adr = int(model.jnt_qposadr[j])
                 if adr not in columns:
                     raise ValueError(f"body {link_name(model, b)!r}: its joint is not joint1/2")
