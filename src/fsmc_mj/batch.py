@@ -126,29 +126,22 @@ def _stacked(setups: Sequence[Setup]) -> list[tuple[np.ndarray | slice, Controll
             for rows in by_key.values()]
 
 
-#: Fault kinds whose effect can change between their start and end times
-#: (`ActuatorFaults.update`): their runs update the fault layer every period.
-_VARYING = (sc.DriftFault, sc.NoiseFault, sc.DelayFault, sc.IntermittentFault)
-
-
 def _update_periods(faults: Sequence[ActuatorFaults], n: int,
                     period: float) -> Callable[[int], list[int]]:
     """``due(k)``: the runs whose fault layer is updated in period k.
 
-    A run with varying or state-triggered faults: every period. A run whose faults
-    are constant within their windows (`ActuatorFaults.update` recomputes them only
-    when t passes a start or end time, and records nothing): the periods within two
-    of each start and end time, which include the one where t passes it; between,
-    the update would return the same values. A run without faults: never.
+    A run whose fault layer is not `ActuatorFaults.steady`: every period. A steady
+    one (`ActuatorFaults.update` recomputes it only when t passes one of its
+    `ActuatorFaults.events`, and records nothing): the periods within two of t = 0
+    and of each event, which include the one where t passes it; between, the update
+    would return the same values. A run without faults: never.
     """
-    always = [i for i, f in enumerate(faults)
-              if f.needs_state or any(isinstance(c, _VARYING) for c in f.faults)]
+    always = [i for i, f in enumerate(faults) if not f.steady]
     at: dict[int, list[int]] = {}
     for i, layer in enumerate(faults):
         if i in always or not layer.faults:
             continue
-        times = {0.0} | {c.start for c in layer.faults} | {
-            c.end for c in layer.faults if c.end is not None}
+        times = {0.0, *layer.events}
         periods = set()
         for time_ in times:
             centre = round(time_ / period)

@@ -38,6 +38,7 @@ import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 import mujoco
 import numpy as np
@@ -96,6 +97,10 @@ class Actuator:
 class _Hook:
     """The effect of one ``faults:`` entry on its joint's `Actuator` (a wrapper, as a
     Gymnasium ``ActionWrapper`` wraps the action): one subclass per kind."""
+
+    #: Whether the effect is constant inside the window and `record` keeps nothing
+    #: (False for kinds that override `varying` or `record`).
+    steady: ClassVar[bool] = True
 
     def __init__(self, cfg: sc.Fault) -> None:
         self.cfg = cfg
@@ -173,6 +178,8 @@ class _Saturation(_Hook):
 class _Drift(_Hook):
     """:math:`b \\leftarrow b + \\mathrm{clip}(r\\,(t - t_s), -c, c)`."""
 
+    steady = False
+
     def varying(self, t: float) -> bool:
         return is_active(self.cfg, t)  # its offset changes every period while active
 
@@ -184,6 +191,8 @@ class _Drift(_Hook):
 
 class _Noise(_Hook):
     """:math:`b \\leftarrow b + \\sigma\\,n_k`, :math:`n_k \\sim \\mathcal N(0, 1)` per period."""
+
+    steady = False
 
     def varying(self, t: float) -> bool:
         return is_active(self.cfg, t)  # a new draw every period while active
@@ -198,6 +207,8 @@ class _Noise(_Hook):
 
 class _Delay(_Hook):
     """:math:`u \\leftarrow u(t - d)`, the latest command issued at or before t − d."""
+
+    steady = False
 
     def varying(self, t: float) -> bool:
         return is_active(self.cfg, t)  # the delayed command changes every period
@@ -219,6 +230,8 @@ class _Delay(_Hook):
 
 class _Intermittent(_Hook):
     """The wrapped fault, gated by the on-phases of the schedule."""
+
+    steady = False
 
     def __init__(self, cfg: sc.IntermittentFault, inner: _Hook) -> None:
         super().__init__(cfg)
@@ -328,8 +341,13 @@ class ActuatorFaults:
         # A motor's bias type is NONE, which ignores biasprm: make it affine. Its
         # length and velocity coefficients stay 0 (plant.check_arm requires motors).
         model.actuator_biastype[:2] = mujoco.mjtBias.mjBIAS_AFFINE
-        self._events = sorted({f.start for f in self.faults} |
-                              {f.end for f in self.faults if f.end is not None})
+        #: The start and end times of the faults: between two, `update` changes the
+        #: actuators only if the layer is not `steady`.
+        self.events = sorted({f.start for f in self.faults} |
+                             {f.end for f in self.faults if f.end is not None})
+        #: Whether every fault's effect is constant inside its window (none varies,
+        #: tests the state or remembers commands).
+        self.steady = not self.needs_state and all(h.steady for h in self._hooks)
         self._next_event = -np.inf
         self._varying = False
         self.gain = np.ones(2)
@@ -381,7 +399,7 @@ class ActuatorFaults:
             self.offset = np.array([bias for _, bias in written])
             self.limit = np.array([a.limit for a in acts])
             self._write()
-            later = [x for x in self._events if x > t + _TIME_EPS]
+            later = [x for x in self.events if x > t + _TIME_EPS]
             self._next_event = min(later, default=np.inf)
         return self.gain, self.offset
 
