@@ -32,7 +32,7 @@ from fsmc_mj.recorders.mcap_log import (
     recover,
 )
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
-from fsmc_mj.urdf import urdf_from_model
+from fsmc_mj.urdf import FramePoses, urdf_from_model
 from tests.conftest import make_run_info
 
 # Stand-in with the same names, used until models/two_link.xml exists.
@@ -340,15 +340,67 @@ def test_joint_states_and_tf_match_mujoco(log: Path, info: RunInfo, result: RunR
         for j, name in enumerate(("joint1", "joint2")):
             data.qpos[model.joint(name).qposadr[0]] = result.q[k, j]
         mujoco.mj_forward(model, data)
-        poses = {tr.child_frame_id: tr for tr in decoded["/tf"][k].transforms}
-        assert {"link1", "link2", "tip"} <= set(poses)
-        assert {tr.parent_frame_id for tr in poses.values()} == {"world"}
-        tip = poses["tip"].translation
-        np.testing.assert_allclose([tip.x, tip.y, tip.z], data.site("tip").xpos, atol=1e-12)
-        rot = poses["link2"].rotation
+        transforms = {tr.child_frame_id: tr for tr in decoded["/tf"][k].transforms}
+        assert {"link1", "link2", "tip"} <= set(transforms)
+        # The world pose of a frame is its chain of parent → child transforms.
+        tip_pos, tip_mat = _world_pose(transforms, "tip")
+        np.testing.assert_allclose(tip_pos, data.site("tip").xpos, atol=1e-12)
+        np.testing.assert_allclose(tip_mat.ravel(), data.site("tip").xmat, atol=1e-12)
+        link2_pos, link2_mat = _world_pose(transforms, "link2")
+        np.testing.assert_allclose(link2_pos, data.body("link2").xpos, atol=1e-12)
+        np.testing.assert_allclose(link2_mat.ravel(), data.body("link2").xmat, atol=1e-12)
+
+
+def _world_pose(transforms: dict, frame: str) -> tuple[np.ndarray, np.ndarray]:
+    """Position and rotation matrix of ``frame`` in ``world``, following its parents."""
+    pos, mat = np.zeros(3), np.eye(3)
+    while frame != "world":
+        tr = transforms[frame]
+        r = tr.rotation
+        quat, local = np.array([r.w, r.x, r.y, r.z]), np.empty(9)
+        mujoco.mju_quat2Mat(local, quat)
+        offset = np.array([tr.translation.x, tr.translation.y, tr.translation.z])
+        pos, mat = local.reshape(3, 3) @ pos + offset, local.reshape(3, 3) @ mat
+        frame = tr.parent_frame_id
+    return pos, mat
+
+
+def test_tf_moves_the_urdf_joints_and_reparents_no_frame(log: Path, info: RunInfo) -> None:
+    # Foxglove's URDF layer adds a parent → child transform per URDF joint (at zero),
+    # and its transform tree re-parents a frame to the parent its latest transform
+    # names: /tf must name the URDF's own parents, and equal its origins at q = 0.
+    joints = {
+        j.find("child").get("link"): j for j in ET.fromstring(urdf_from_model(info.model))
+        .iter("joint")
+    }
+    with open(log, "rb") as f:
+        reader = make_reader(f, decoder_factories=[ProtobufDecoderFactory()])
+        first = next(msg for *_, msg in reader.iter_decoded_messages(["/tf"]))
+    assert {tr.child_frame_id for tr in first.transforms} == set(joints)
+    for tr in first.transforms:
+        assert tr.parent_frame_id == joints[tr.child_frame_id].find("parent").get("link")
+    poses = FramePoses(info.model)
+    zero = poses.local(np.zeros((1, 2)))
+    for i, frame in enumerate(poses.frames):
+        origin = joints[frame].find("origin")
+        xyz = [float(v) for v in origin.get("xyz").split()]
+        np.testing.assert_allclose(zero[0][0, i], xyz, atol=1e-15)
+        roll, pitch, yaw = (float(v) for v in origin.get("rpy").split())
         np.testing.assert_allclose(
-            [rot.w, rot.x, rot.y, rot.z], data.body("link2").xquat, atol=1e-12
+            _rpy_matrix(roll, pitch, yaw).ravel(), _quat_matrix(zero[1][0, i]), atol=1e-12
         )
+
+
+def _quat_matrix(quat: np.ndarray) -> np.ndarray:
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
+    return mat
+
+
+def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """URDF's fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    x, y, z = np.eye(3)
+    return _rotation(z, yaw) @ _rotation(y, pitch) @ _rotation(x, roll)
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -472,6 +524,10 @@ def test_rerun_converts_the_log(tmp_path: Path, log: Path) -> None:
     assert printed.returncode == 0, printed.stderr
     for entity in ("/joint_states/position", "/tf", "/two_link/visual_geometries/link2"):
         assert entity in printed.stdout, entity
+    # Rerun takes /tf as a tree of named frames: link2 hangs from link1, not the world.
+    table = run("rrd", "print", "-vvv", str(rrd)).stdout
+    pairs = set(re.findall(r"\[(link1|link2|tip)\]\s*┆\s*\[(\w+)\]", table))
+    assert pairs == {("link1", "world"), ("link2", "link1"), ("tip", "link2")}
 
 
 def test_a_block_with_the_wrong_number_of_fault_columns_is_refused(

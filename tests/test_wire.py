@@ -110,12 +110,12 @@ def test_frame_transforms_parse_to_the_poses() -> None:
     stamps = np.concatenate(([0, 5, 1_000_000_000], RNG.integers(0, 10**11, N - 3)))
     encoded = mcap_log._Poses(model).payloads(q, stamps).strings()
     poses = FramePoses(model)
-    positions, quats = poses(q)
+    positions, quats = poses.local(q)
     for k, raw in enumerate(encoded):
         expected = FrameTransforms()
         seconds, nanos = divmod(int(stamps[k]), 1_000_000_000)
-        for i, name in enumerate(poses.frames):
-            tr = expected.transforms.add(parent_frame_id="world", child_frame_id=name)
+        for i, (parent, name) in enumerate(zip(poses.parents, poses.frames, strict=True)):
+            tr = expected.transforms.add(parent_frame_id=parent, child_frame_id=name)
             tr.timestamp.seconds, tr.timestamp.nanos = seconds, nanos
             x, y, z = positions[k, i]
             tr.translation.x, tr.translation.y, tr.translation.z = x, y, z

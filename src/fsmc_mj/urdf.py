@@ -2,8 +2,8 @@
 
 Viewers that know nothing of MJCF (Rerun's MCAP ``urdf`` decoder, Foxglove's URDF
 layer) draw the arm from the URDF that `urdf_from_model` builds; the MCAP ``/scene``
-channel draws the same `Primitive` shapes. Link frames are MuJoCo body frames, so
-the world poses logged on ``/tf`` place the geometry directly.
+channel draws the same `Primitive` shapes. Link frames are MuJoCo body frames, and
+``/tf`` moves them the way ROS does: each link in its URDF parent's frame.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-#: Name of the URDF root link and of the parent frame of every logged transform.
+#: Name of the URDF root link: the world body, parent of ``link1``.
 WORLD_FRAME = "world"
 
 # Plain ints: MuJoCo's enums do not compare equal to numpy ints inside `in` or dict keys.
@@ -274,22 +274,25 @@ _Joint = tuple[int, np.ndarray, int]
 
 
 class FramePoses:
-    """World poses of every body (but the world) and every site, for a batch of q.
+    """Poses of every body (but the world) and every site, for a batch of q.
 
     Both recorders draw the arm from these: `frames` lists body links first, then
-    sites, named as in the URDF. The poses are the forward kinematics of the tree
-    that `urdf_from_model` describes (each body attached by its offset and at most one
-    hinge or slide joint at its origin), evaluated over the whole batch at once: a
-    recorder pays a few NumPy operations per body for a block of samples instead of
-    one ``mj_kinematics`` call per sample. They equal MuJoCo's ``xpos``/``xquat`` and
-    ``site_xpos`` to rounding (test: 1e-12).
+    sites, named as in the URDF, and `parents` names the URDF parent link of each.
+    `local` gives each frame's pose in its parent's frame: the URDF joint origin
+    moved by the joint, what ROS's ``robot_state_publisher`` puts on ``/tf``. Calling
+    the object composes them into world poses. Both are evaluated over the whole
+    batch at once: a recorder pays a few NumPy operations per body for a block of
+    samples instead of one ``mj_kinematics`` call per sample. The tree is the one
+    `urdf_from_model` describes (each body attached by its offset and at most one
+    hinge or slide joint at its origin); the world poses equal MuJoCo's
+    ``xpos``/``xquat`` and ``site_xpos`` to rounding (test: 1e-12).
     """
 
     def __init__(self, model: mujoco.MjModel) -> None:
         columns = {
             int(model.joint(name).qposadr[0]): c for c, name in enumerate(("joint1", "joint2"))
         }
-        # Per body (but the world): parent, offset, and (kind, axis, q column) of its joint.
+        # Per frame: parent body, offset, rotation and (kind, axis, q column) of its joint.
         self._chain: list[tuple[int, np.ndarray, np.ndarray, _Joint | None]] = []
         for b in range(1, model.nbody):
             joint = None
@@ -301,37 +304,47 @@ class FramePoses:
                 joint = (int(model.jnt_type[j]), model.jnt_axis[j].copy(), columns[adr])
             offset, rotation = model.body_pos[b].copy(), model.body_quat[b].copy()
             self._chain.append((int(model.body_parentid[b]), offset, rotation, joint))
-        self._sites = [
-            (int(model.site_bodyid[s]), model.site_pos[s].copy(), model.site_quat[s].copy())
-            for s in range(model.nsite)
-        ]
+        for s in range(model.nsite):
+            self._chain.append(
+                (int(model.site_bodyid[s]), model.site_pos[s].copy(), model.site_quat[s].copy(),
+                 None)
+            )
         self.bodies = [link_name(model, b) for b in range(1, model.nbody)]
         self.sites = [site_name(model, s) for s in range(model.nsite)]
         self.frames = self.bodies + self.sites
+        self.parents = [link_name(model, parent) for parent, *_ in self._chain]
 
-    def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Positions, shape (N, frames, 3), and w, x, y, z quaternions, (N, frames, 4)."""
+    def local(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of each frame in its parent's frame: positions, shape (N, frames, 3),
+        and w, x, y, z quaternions, (N, frames, 4)."""
         q = np.asarray(q, dtype=float)
         n = len(q)
-        pos = [np.zeros((n, 3))]  # the world frame, then each body in MuJoCo's order
-        quat = [np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (n, 4))]
-        for parent, offset, rotation, joint in self._chain:
-            # MuJoCo orders bodies parents first, so the parent's pose is known.
-            p = pos[parent] + _rotate(quat[parent], offset)
-            r = _quat_mul(quat[parent], rotation)
+        pos, quat = [], []
+        for _, offset, rotation, joint in self._chain:
+            p, r = np.broadcast_to(offset, (n, 3)), np.broadcast_to(rotation, (n, 4))
             if joint is not None:
                 kind, axis, column = joint
                 if kind == _HINGE:
                     half = 0.5 * q[:, column]
-                    spin = np.column_stack((np.cos(half), np.sin(half)[:, None] * axis))
-                    r = _quat_mul(r, spin)
+                    r = _quat_mul(r, np.column_stack((np.cos(half), np.sin(half)[:, None] * axis)))
                 else:  # slide: along the axis in the body frame
                     p = p + _rotate(r, q[:, column, None] * axis)
             pos.append(p)
             quat.append(r)
-        for body, offset, rotation in self._sites:
-            pos.append(pos[body] + _rotate(quat[body], offset))
-            quat.append(_quat_mul(quat[body], rotation))
+        return np.stack(pos, axis=1), np.stack(quat, axis=1)
+
+    def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World poses: positions, shape (N, frames, 3), and w, x, y, z quaternions,
+        (N, frames, 4)."""
+        local_pos, local_quat = self.local(q)
+        n = len(local_pos)
+        pos = [np.zeros((n, 3))]  # the world body, then each body in MuJoCo's order
+        quat = [np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (n, 4))]
+        for i, (parent, *_) in enumerate(self._chain):
+            # MuJoCo orders bodies parents first, so the parent's pose is known; sites
+            # come after every body, so a body's id is its place in these lists.
+            pos.append(pos[parent] + _rotate(quat[parent], local_pos[:, i]))
+            quat.append(_quat_mul(quat[parent], local_quat[:, i]))
         return np.stack(pos[1:], axis=1), np.stack(quat[1:], axis=1)
 
 

@@ -81,7 +81,6 @@ from fsmc_mj.recorders.wire import (
 )
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import (
-    WORLD_FRAME,
     FramePoses,
     Primitive,
     body_primitives,
@@ -358,18 +357,25 @@ def _scene(model: mujoco.MjModel) -> SceneUpdate:
 
 
 class _Poses:
-    """World poses of every body (but the world) and every site of a model, encoded as
-    ``foxglove.FrameTransforms`` (field numbers of its .proto)."""
+    """The pose of every body (but the world) and every site of a model in its URDF
+    parent's frame, encoded as ``foxglove.FrameTransforms`` (field numbers of its
+    .proto).
+
+    Parent and child are the URDF joint's, as ROS's ``robot_state_publisher`` logs
+    them: Foxglove's URDF layer adds these same parent → child transforms (at the
+    joint's zero), and its transform tree re-parents a frame to whatever parent the
+    latest transform names, so world-parented poses would fight with the URDF's.
+    """
 
     def __init__(self, model: mujoco.MjModel) -> None:
         self._poses = FramePoses(model)
         self._names = [
-            (_protobuf_string(2, WORLD_FRAME), _protobuf_string(3, name))
-            for name in self._poses.frames
+            (_protobuf_string(2, parent), _protobuf_string(3, child))
+            for parent, child in zip(self._poses.parents, self._poses.frames, strict=True)
         ]
 
     def payloads(self, q: np.ndarray, stamps: np.ndarray) -> Rows:
-        positions, quats = self._poses(q)
+        positions, quats = self._poses.local(q)
         seconds, nanos = np.divmod(stamps, 1_000_000_000)
         timestamp = pb_message(1, concat(pb_varint(1, seconds), pb_varint(2, nanos)))
         n = len(stamps)
