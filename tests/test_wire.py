@@ -59,6 +59,21 @@ def test_rows_concatenate_row_by_row() -> None:
         Rows(3, ((np.zeros((2, 4), np.uint8), None),))
 
 
+@pytest.mark.parametrize("stamps", ["1 kHz", "random"])
+def test_rows_gather_run_by_run_or_by_mask_alike(stamps: str) -> None:
+    # At 1 kHz a timestamp's varints change width a few times a block: copied run by
+    # run. Random stamps change it every row: gathered through a byte mask.
+    n = 3000
+    ns = (np.arange(n) * 1_000_000 if stamps == "1 kHz"
+          else RNG.integers(0, 10**11, n))
+    seconds, nanos = np.divmod(ns, 1_000_000_000)
+    rows = concat(constant(n, b"ab"), pb_varint(1, seconds), little_endian(ns, "<u8"),
+                  pb_message(2, pb_varint(2, nanos)), constant(n, b"z"))
+    runs = np.count_nonzero(np.diff(rows.lengths)) + 1
+    assert (runs < n // 16) == (stamps == "1 kHz")
+    assert rows.joined() == b"".join(rows.strings())
+
+
 def test_flat_messages_parse_to_the_values_and_match_protobuf_without_zeros() -> None:
     cls = mcap_log.FLAT_TYPES["Reference"]
     fields = ("t", *mcap_log.FLAT_MESSAGES["Reference"])

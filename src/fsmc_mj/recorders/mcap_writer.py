@@ -145,7 +145,7 @@ class BlockWriter:
             return
         log_time = np.asarray(log_time, dtype=np.uint64)
         records, lengths = mcap_message_records(channel_ids, sequence, log_time, payloads)
-        uncompressed = records.joined()
+        uncompressed = records.array()
         # Offset of each record in the chunk: records run sample by sample.
         ends = np.cumsum(lengths.ravel()).reshape(lengths.shape)
         starts = ends - lengths

@@ -17,6 +17,8 @@ message indexes read back through ``mcap``'s readers.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 __all__ = [
@@ -31,6 +33,10 @@ __all__ = [
     "pb_varint",
     "varint",
 ]
+
+#: Fewest rows per run of equal layout, on average, for `Rows.array` to copy run by run.
+_ROWS_PER_RUN = 16
+
 
 class Rows:
     """N byte strings, kept as the list of fields they are made of.
@@ -75,10 +81,41 @@ class Rows:
             column += width
         return data, mask
 
+    def array(self) -> np.ndarray:
+        """Every string, in order, as one contiguous uint8 array (a buffer for zstd and
+        the CRC, without the copy into a ``bytes``).
+
+        Consecutive rows whose varying parts have the same sizes are one dense
+        matrix: each such run is copied straight into the result. At a fixed sample
+        rate the only varying parts, a timestamp's varints, change width a few times a
+        block, so most blocks need no byte mask (a mask costs as much as the copy).
+        """
+        varying = [size for _, size in self.parts if size is not None]
+        if not varying:
+            data, _ = self._gathered()
+            return data.reshape(-1)
+        sizes = np.column_stack(varying)
+        starts = np.flatnonzero(np.any(sizes[1:] != sizes[:-1], axis=1)) + 1
+        if len(starts) > self.n // _ROWS_PER_RUN:
+            data, mask = self._gathered()
+            return data[mask]
+        lengths = self.lengths
+        out = np.empty(int(lengths.sum()), dtype=np.uint8)
+        bounds = [0, *starts.tolist(), self.n]
+        offset = 0
+        for a, b in itertools.pairwise(bounds):
+            width = int(lengths[a])
+            run = out[offset : offset + (b - a) * width].reshape(b - a, width)
+            np.concatenate(
+                [d[a:b] if size is None else d[a:b, : size[a]] for d, size in self.parts],
+                axis=1, out=run,
+            )
+            offset += (b - a) * width
+        return out
+
     def joined(self) -> bytes:
         """Every string, in order, as one byte string."""
-        data, mask = self._gathered()
-        return data.tobytes() if mask is None else data[mask].tobytes()
+        return self.array().tobytes()
 
     def strings(self) -> list[bytes]:
         """The N strings (for tests and small blocks)."""
