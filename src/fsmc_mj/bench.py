@@ -1,8 +1,8 @@
 """``fsmc-mj bench``: the numbers the issues ask for, measured (never in unit tests).
 
 - ``fractional``: µs per step of each online Caputo operator (`bench_fractional`).
-- ``recording``: a 10 s, 1 kHz FSMC run alone, with the MCAP log, and with MCAP + RRD;
-  the overhead is the ratio of wall times (best of three).
+- ``recording``: a 10 s, 1 kHz FSMC run alone, with the MCAP log, and with MCAP + RRD,
+  in turn over five rounds; the overhead is the ratio of the fastest wall times.
 - ``paper``: wall time of the whole ``fsmc-mj paper`` suite (27 runs, MCAP logs
   included) on all cores, and µs per control period of each law.
 - ``closed_loop``: a bare ``mj_step`` loop of the paper's plant and integrator (RK4,
@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import os
+import statistics
 import tempfile
 import time
 from collections.abc import Callable
@@ -53,15 +54,20 @@ def _cgf_60(duration: float, *overrides: str):
 
 
 def recording(quick: bool = False) -> dict[str, Any]:
-    """Wall time of one FSMC run without and with recorders."""
+    """Wall time of one FSMC run without and with recorders.
+
+    The three variants run in turn, round after round, so that a slow spell of the
+    machine (this VM drifts by ±20 %) falls on all of them; each ratio is of the
+    fastest round of each (the run's cost without the machine's noise), and
+    ``ratio_mcap_rrd_median`` is the median of the ratios within one round.
+    """
     from fsmc_mj.recorders.mcap_log import McapRecorder
     from fsmc_mj.recorders.rerun_rec import RerunRecorder
 
-    duration = 2.0 if quick else 10.0
+    duration, rounds = (2.0, 3) if quick else (10.0, 5)
     scenario = _cgf_60(duration)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        bare = _best_of(lambda: simulate(scenario))
 
         def with_mcap() -> None:
             simulate(scenario, recorders=[McapRecorder(out)])
@@ -71,15 +77,24 @@ def recording(quick: bool = False) -> dict[str, Any]:
             rrd = RerunRecorder(rrd_path=lambda: mcap.path.with_suffix(".rrd"))
             simulate(scenario, recorders=[mcap, rrd])
 
-        mcap_s, both_s = _best_of(with_mcap), _best_of(with_both)
+        variants = {"bare": lambda: simulate(scenario), "mcap": with_mcap, "both": with_both}
+        times: dict[str, list[float]] = {name: [] for name in variants}
+        for _ in range(rounds):
+            for name, fn in variants.items():
+                times[name].append(_best_of(fn, repeats=1))
+    bare, mcap_s, both_s = (min(times[name]) for name in variants)
     samples = scenario.n_samples
     return {
         "scenario": f"cgf_60 FSMC, {duration:g} s at 1 kHz ({samples} samples)",
+        "rounds": rounds,
         "bare_s": bare,
         "mcap_s": mcap_s,
         "mcap_rrd_s": both_s,
         "ratio_mcap": mcap_s / bare,
         "ratio_mcap_rrd": both_s / bare,
+        "ratio_mcap_rrd_median": statistics.median(
+            b / a for a, b in zip(times["bare"], times["both"], strict=True)
+        ),
         "target_ratio": 1.25,
         "us_per_sample_bare": 1e6 * bare / samples,
         "us_per_sample_recording": 1e6 * (both_s - bare) / samples,
@@ -276,6 +291,8 @@ def format_results(results: dict[str, Any]) -> str:
                   f"  bare {r['bare_s']:.3f} s, +MCAP {r['mcap_s']:.3f} s "
                   f"(x{r['ratio_mcap']:.2f}), +MCAP+RRD {r['mcap_rrd_s']:.3f} s "
                   f"(x{r['ratio_mcap_rrd']:.2f}; target x{r['target_ratio']})",
+                  f"  median of the {r['rounds']} rounds' ratios, MCAP+RRD: "
+                  f"x{r['ratio_mcap_rrd_median']:.2f}",
                   f"  {r['us_per_sample_bare']:.1f} µs per sample simulated, "
                   f"{r['us_per_sample_recording']:.1f} µs per sample recorded", ""]
     if "paper" in results:
