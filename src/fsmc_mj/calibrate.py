@@ -102,10 +102,10 @@ def objective(runs: Sequence[paper.CellRun], expected: paper.Expected) -> float:
     for run in runs:
         metric = expected.metric[run.cell.table]
         for joint in JOINT_NAMES:
-            target = expected.paper(run.cell.table, run.cell.column, run.cell.label, joint)
             ours = _ours(run, metric, joint)
-            ok = target and math.isfinite(ours) and ours > 0
-            terms.append(math.log(ours / target) ** 2 if ok else PENALTY)
+            ratio = expected.log_ratio(ours, run.cell.table, run.cell.column, run.cell.label,
+                                       joint)
+            terms.append(PENALTY if ratio is None else ratio**2)
             smc = by_cell.get((run.cell.table, run.cell.column, "smc"))
             # NaN compares False: a missing value counts as a broken claim.
             if run.cell.controller == "fsmc" and smc is not None and not (

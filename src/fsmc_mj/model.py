@@ -23,6 +23,7 @@ All functions accept a leading batch shape: ``q`` of shape ``(..., 2)``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -61,7 +62,7 @@ class ModelParams:
     gc1: float = 15.0
     gc2: float = 8.75
     g: float = 9.8
-    gravity: str = "eq7"
+    gravity: GravityConvention = "eq7"
     actuator_gain: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self) -> None:
@@ -69,8 +70,11 @@ class ModelParams:
             raise ValueError(f"gravity must be one of {GRAVITY_CONVENTIONS}, got {self.gravity!r}")
 
 
-#: The gravity sign conventions (`ModelParams.gravity`, ``plant.gravity``).
-GRAVITY_CONVENTIONS: tuple[str, str] = ("eq7", "template")
+#: The gravity sign conventions (`ModelParams.gravity`, ``plant.gravity``): ``eq7``,
+#: M q̈ + B q̇ + G = T + ω as printed; ``template``, the textbook template's
+#: M q̈ + B q̇ − G = T + ω (../shared/notes/paper-origin.md, docs/model.md).
+GravityConvention = Literal["eq7", "template"]
+GRAVITY_CONVENTIONS: tuple[str, ...] = get_args(GravityConvention)
 _HEALTHY = (1.0, 1.0)
 
 

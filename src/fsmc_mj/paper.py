@@ -106,6 +106,15 @@ class Expected(_Strict):
         values = getattr(self, table, {}) if table in ("table1", "table2") else {}
         return values.get(column, {}).get(label, {}).get(joint)
 
+    def log_ratio(self, ours: float, table: str, column: str, label: str,
+                  joint: str) -> float | None:
+        """ln(ours / paper) of one cell and joint; None when the two cannot be compared
+        (no paper value, or ours missing, not finite or not positive)."""
+        target = self.paper(table, column, label, joint)
+        if not target or not math.isfinite(ours) or ours <= 0:
+            return None
+        return math.log(ours / target)
+
     def tolerance_of(self, cell: str) -> float:
         return next((x.tolerance for x in self.exceptions if x.cell == cell), self.tolerance)
 

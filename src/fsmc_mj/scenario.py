@@ -33,7 +33,7 @@ from pydantic import (
 )
 
 from fsmc_mj.errors import UserError
-from fsmc_mj.model import PAPER
+from fsmc_mj.model import PAPER, GravityConvention
 
 JOINTS: tuple[str, str] = ("joint1", "joint2")
 
@@ -141,11 +141,6 @@ Reference = Annotated[
 ]
 
 # -------------------------------------------------------------------- controllers
-
-
-#: ``eq7``: M q̈ + B q̇ + G = T + ω as printed; ``template``: the textbook template's
-#: M q̈ + B q̇ − G = T + ω (../shared/notes/paper-origin.md, docs/model.md).
-GravityConvention = Literal["eq7", "template"]
 
 
 class NominalModel(Strict):

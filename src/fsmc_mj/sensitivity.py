@@ -178,10 +178,8 @@ def distance(values: dict[str, float], expected: paper.Expected) -> float:
     """
     logs = []
     for key, ours in values.items():
-        table, column, label, joint = key.split(".")
-        target = expected.paper(table, column, label, joint)
-        ok = target and math.isfinite(ours) and ours > 0
-        logs.append(abs(math.log(ours / target)) if ok else math.log(MISSING_RATIO))
+        ratio = expected.log_ratio(ours, *key.split("."))
+        logs.append(math.log(MISSING_RATIO) if ratio is None else abs(ratio))
     return math.exp(sum(logs) / len(logs)) if logs else math.nan
 
 
