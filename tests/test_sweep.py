@@ -160,7 +160,7 @@ DIVERGING = "axes:\n  - {key: divergence.max_velocity, values: [1000.0, 0.5]}\n"
 def test_table_is_the_same_for_any_worker_count_and_diverged_runs_are_rows(tmp_path):
     path = write(tmp_path, DIVERGING)
     one = run_sweep(path, workers=1, out_dir=tmp_path / "w1")
-    two = run_sweep(path, workers=2, out_dir=tmp_path / "w2")
+    two = run_sweep(load_sweep(path), workers=2, out_dir=tmp_path / "w2")  # read once, as the CLI
     assert one.read_bytes() == two.read_bytes()
     columns, rows = read_table(one)
     assert columns[:4] == ["run_id", "divergence.max_velocity", "faults.0.value", "status"]

@@ -389,9 +389,9 @@ def sweep(
     from fsmc_mj import sweep as sweep_mod
 
     sweep_mod.check_options(engine, executor)
-    sweep_mod.load_sweep(sweep_file)  # validate before creating anything
+    loaded = sweep_mod.load_sweep(sweep_file)  # validate before creating anything
     out = _output_dir(out, DEFAULT_OUT / f"sweep-{sweep_file.stem}")
-    table = sweep_mod.run_sweep(sweep_file, workers=workers, out_dir=out, logs=logs,
+    table = sweep_mod.run_sweep(loaded, workers=workers, out_dir=out, logs=logs,
                                 progress=_progress("sweep"), engine=engine,
                                 executor=executor)
     console.print(f"table: {table}")

@@ -585,7 +585,7 @@ def _done_rows(sweep: Sweep, table: Path) -> list[dict[str, Any]]:
 
 
 def run_sweep(
-    path: str | Path,
+    sweep: Sweep | str | Path,
     *,
     workers: int | None = None,
     out_dir: str | Path,
@@ -598,8 +598,8 @@ def run_sweep(
 
     Parameters
     ----------
-    path : str or Path
-        The sweep file.
+    sweep : Sweep, str or Path
+        The sweep file, or the `Sweep` `load_sweep` read from it.
     workers : int, optional
         Processes, or CPUs of a local Ray instance (default: all cores). The table
         does not depend on it.
@@ -630,7 +630,8 @@ def run_sweep(
         After saving every finished run, if a run was interrupted (it is not recorded).
     """
     check_options(engine, executor)
-    sweep = load_sweep(path)
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(sweep)
     out_dir = Path(out_dir)
     table = out_dir / TABLE_NAME
     rows = _done_rows(sweep, table)
