@@ -16,10 +16,11 @@ import mujoco
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import Writer
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
-from fsmc_mj.recorders import RunInfo
+from fsmc_mj.recorders import RunInfo, mcap_log
 from fsmc_mj.recorders.mcap_log import (
     FLAT_TOPICS,
     METRICS_METADATA,
@@ -111,7 +112,16 @@ def metadata_records(path: Path) -> dict[str, dict[str, str]]:
         return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
 
 
-def test_round_trip_is_exact(log: Path, result: RunResult) -> None:
+@pytest.mark.parametrize("reader", ["message indexes", "mcap's decoders"])
+def test_round_trip_is_exact(log: Path, result: RunResult, reader: str,
+                             monkeypatch: pytest.MonkeyPatch) -> None:
+    def unused(*args: object) -> None:
+        raise AssertionError("the log was not read through its message indexes")
+
+    if reader == "mcap's decoders":
+        monkeypatch.setattr(mcap_log, "channel_payloads", lambda *args: None)
+    else:  # a log of McapRecorder's never needs the decoders
+        monkeypatch.setattr(mcap_log, "_arrays_from_messages", unused)
     loaded = load_log(log)
     assert len(loaded) == N
     assert bit_identical(loaded, result)
@@ -122,6 +132,42 @@ def test_round_trip_is_exact(log: Path, result: RunResult) -> None:
     )
     assert loaded.metrics == result.metrics
     assert loaded.scenario_name == result.scenario_name
+
+
+def test_a_log_written_message_by_message_loads_through_mcaps_decoders(
+    tmp_path: Path, log: Path, result: RunResult
+) -> None:
+    # The same messages through mcap.Writer, the flat ones re-serialised by protobuf
+    # (which leaves zero doubles out): the channels' messages differ in length, so the
+    # array reader declines and load_log decodes message by message.
+    other = tmp_path / "other.mcap"
+    with open(log, "rb") as src, open(other, "wb") as dst:
+        reader = make_reader(src)
+        writer = Writer(dst)
+        writer.start()
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                if schema.id not in schemas:
+                    schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                                schema.data)
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id],
+                    dict(channel.metadata))
+            data = message.data
+            if channel.topic in FLAT_TOPICS:
+                cls = mcap_log.FLAT_TYPES[FLAT_TOPICS[channel.topic][0]]
+                data = cls.FromString(data).SerializeToString()
+            writer.add_message(channels[channel.id], message.log_time, data,
+                               message.publish_time, message.sequence)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, dict(record.metadata))
+        writer.finish()
+    with open(other, "rb") as f:
+        summary = make_reader(f).get_summary()
+        assert mcap_log.channel_payloads(f, summary, list(FLAT_TOPICS)) is None
+    assert bit_identical(load_log(other), result)
 
 
 def test_final_file_appears_only_after_finish(

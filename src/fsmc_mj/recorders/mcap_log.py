@@ -68,6 +68,7 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from fsmc_mj.provenance import version as package_version
 from fsmc_mj.recorders import Pending, RunInfo
+from fsmc_mj.recorders.mcap_reader import channel_payloads
 from fsmc_mj.recorders.mcap_writer import BlockWriter
 from fsmc_mj.recorders.wire import (
     Rows,
@@ -654,34 +655,19 @@ def load_log(path: Path) -> RunResult:
     RunResult
         Arrays, status, metrics and scenario name of the run.
     """
-    topics = (JOINT_STATES, *FLAT_TOPICS)
-    rows: dict[str, list[Any]] = {topic: [] for topic in topics}
+    topics = [JOINT_STATES, *FLAT_TOPICS]
     with open(path, "rb") as f:
         # Fresh factories per file: the protobuf one caches classes by schema id.
         reader = make_reader(f, decoder_factories=[Ros2DecoderFactory(), ProtobufDecoderFactory()])
         run, metrics = _read_metadata(reader)
-        labels = _fault_labels(reader.get_summary().channels.values())
-        for _, channel, _, decoded in reader.iter_decoded_messages(topics, log_time_order=False):
-            rows[channel.topic].append(decoded)
-    n = min(len(msgs) for msgs in rows.values())
-    states = rows[JOINT_STATES][:n]
-    arrays: dict[str, np.ndarray] = {
-        "q": np.array([m.position for m in states], dtype=float).reshape(n, 2),
-        "qdot": np.array([m.velocity for m in states], dtype=float).reshape(n, 2),
-    }
-    for topic, (message, sources) in FLAT_TOPICS.items():
-        fields = ("t", *FLAT_MESSAGES[message])
-        values = np.array([[getattr(m, f) for f in fields] for m in rows[topic][:n]], dtype=float)
-        values = values.reshape(n, len(fields))
-        if topic == TIME_TOPIC:
-            arrays["t"] = values[:, 0].copy()
-        for i, name in enumerate(sources):
-            arrays[name] = values[:, 1 + 2 * i : 3 + 2 * i].copy()
-    active = [list(getattr(m, FAULT_ACTIVE_FIELD)) for m in rows[FAULT_TOPIC][:n]]
-    arrays["fault_active"] = np.array(active, dtype=bool).reshape(n, len(labels))
+        summary = reader.get_summary()
+        labels = _fault_labels(summary.channels.values() if summary else [])
+        arrays = _arrays_from_payloads(channel_payloads(f, summary, topics), len(labels))
+        if arrays is None:  # not a file of `BlockWriter`'s shape: mcap's decoders
+            arrays = _arrays_from_messages(reader, topics, len(labels))
     if run.get("status") == RECOVERED:
         status, reason = "interrupted", RECOVERED_REASON
-        status_time = float(arrays["t"][-1]) if n else None
+        status_time = float(arrays["t"][-1]) if len(arrays["t"]) else None
     else:
         status, reason = run.get("status", "ok"), run.get("status_reason", "")
         status_time = float(run["status_time"]) if run.get("status_time") else None
@@ -695,6 +681,79 @@ def load_log(path: Path) -> RunResult:
         metrics=metrics,
         scenario_name=run.get("scenario_name", ""),
     )
+
+
+def _split_flat(arrays: dict[str, np.ndarray], topic: str, values: np.ndarray) -> None:
+    """Put the ``t`` and double columns of a flat channel's (N, fields) values where
+    `RunResult` has them."""
+    if topic == TIME_TOPIC:
+        arrays["t"] = values[:, 0].copy()
+    for i, name in enumerate(FLAT_TOPICS[topic][1]):
+        arrays[name] = values[:, 1 + 2 * i : 3 + 2 * i].copy()
+
+
+def _arrays_from_payloads(payloads: dict[str, tuple[np.ndarray, np.ndarray]] | None,
+                          n_faults: int) -> dict[str, np.ndarray] | None:
+    """`RunResult` arrays from each channel's payload matrix (`channel_payloads`), or
+    None if a payload is not what `McapRecorder` writes.
+
+    The values are read at their fixed places, then encoded again with the writer's
+    own encoders: only if that gives back every byte are they taken, so the result is
+    the one mcap's decoders give, bit for bit.
+    """
+    if payloads is None:
+        return None
+    n = min(len(times) for times, _ in payloads.values())
+    stamps, states = payloads[JOINT_STATES][0][:n].astype(np.int64), payloads[JOINT_STATES][1][:n]
+    if states.shape[1] != len(_JOINT_STATE_TEMPLATE):
+        return None
+
+    def doubles(matrix: np.ndarray, at: int, k: int) -> np.ndarray:
+        return matrix[:, at : at + 8 * k].copy().view("<f8")
+
+    q, qdot, effort = (doubles(states, at, 2) for at in (_POSITION, _VELOCITY, _EFFORT))
+    if not np.array_equal(_joint_states(stamps, q, qdot, effort).array(), states.ravel()):
+        return None
+    arrays = {"q": q, "qdot": qdot}
+    for topic, (message, _) in FLAT_TOPICS.items():
+        matrix = payloads[topic][1][:n]
+        k = 1 + len(FLAT_MESSAGES[message])
+        if matrix.shape[1] < 9 * k:
+            return None
+        values = matrix[:, : 9 * k].reshape(n, k, 9)[:, :, 1:].copy().view("<f8").reshape(n, k)
+        encoded = pb_doubles(values)
+        if topic == FAULT_TOPIC:
+            head = 9 * k + (0 if n_faults == 0 else 2)  # the packed field's tag and length
+            active = matrix[:, head:].astype(bool)
+            if active.shape[1] != n_faults:
+                return None
+            arrays["fault_active"] = active
+            encoded = concat(encoded, pb_packed_bools(_FAULT_ACTIVE_NUMBER, active))
+        if not np.array_equal(encoded.array(), matrix.ravel()):
+            return None
+        _split_flat(arrays, topic, values)
+    return arrays
+
+
+def _arrays_from_messages(reader: McapReader, topics: list[str],
+                          n_faults: int) -> dict[str, np.ndarray]:
+    """`RunResult` arrays from messages decoded one by one by mcap's decoders."""
+    rows: dict[str, list[Any]] = {topic: [] for topic in topics}
+    for _, channel, _, decoded in reader.iter_decoded_messages(topics, log_time_order=False):
+        rows[channel.topic].append(decoded)
+    n = min(len(msgs) for msgs in rows.values())
+    states = rows[JOINT_STATES][:n]
+    arrays: dict[str, np.ndarray] = {
+        "q": np.array([m.position for m in states], dtype=float).reshape(n, 2),
+        "qdot": np.array([m.velocity for m in states], dtype=float).reshape(n, 2),
+    }
+    for topic, (message, _) in FLAT_TOPICS.items():
+        fields = ("t", *FLAT_MESSAGES[message])
+        values = np.array([[getattr(m, f) for f in fields] for m in rows[topic][:n]], dtype=float)
+        _split_flat(arrays, topic, values.reshape(n, len(fields)))
+    active = [list(getattr(m, FAULT_ACTIVE_FIELD)) for m in rows[FAULT_TOPIC][:n]]
+    arrays["fault_active"] = np.array(active, dtype=bool).reshape(n, n_faults)
+    return arrays
 
 
 def _complete_records(stream: IO[bytes]) -> Iterator[McapRecord]:
