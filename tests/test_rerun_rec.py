@@ -39,14 +39,16 @@ STATIC_PATHS = {
     "/world",
     "/world/base/base",
     "/world/arm/link1/link1_geom",
-    "/world/arm/link2/link2_geom",
-    "/world/arm/tip",
+    "/world/arm/link1/link2/link2_geom",
+    "/world/arm/link1/link2/tip",
     "/run/scenario",
     "/run/scenario_file",
     "/run/status",
     "/run/metrics",
 } | {f"/{s.path}" for s in SERIES}
-FRAME_PATHS = {"/world/arm/link1", "/world/arm/link2", "/world/arm/tip"}
+#: The link frames, each nested under its parent as in the URDF.
+FRAME_CHAIN = ("/world/arm/link1", "/world/arm/link1/link2", "/world/arm/link1/link2/tip")
+FRAME_PATHS = set(FRAME_CHAIN)
 TEMPORAL_PATHS = FRAME_PATHS | {f"/{s.path}" for s in SERIES}
 #: Origins of the time-series views of the default blueprint.
 PLOT_ORIGINS = {
@@ -194,7 +196,7 @@ def test_rrd_holds_the_entity_contract(
     assert store.recording_id == recording_id("unit test", 42)
     assert STATIC_PATHS.issubset(rrd.static)
     assert "Capsules3D:lengths" in rrd.static["/world/arm/link1/link1_geom"]
-    assert "Points3D:positions" in rrd.static["/world/arm/tip"]
+    assert "Points3D:positions" in rrd.static["/world/arm/link1/link2/tip"]
     assert {p: rrd.rows[p] for p in TEMPORAL_PATHS} == dict.fromkeys(TEMPORAL_PATHS, N)
     # The divergence, and each fault's onset and end (an entry active to the end has none).
     assert rrd.rows["/run/events"] == 4
@@ -222,19 +224,32 @@ def test_rrd_holds_the_entity_contract(
     _, tau = rrd.column("/plots/torque/joint2/applied", "Scalars:scalars")
     np.testing.assert_array_equal(tau, result.tau_applied[:, 1])
 
-    # Frame poses: world poses from MuJoCo, quaternions reordered to x, y, z, w.
-    _, tip = rrd.column("/world/arm/tip", "Transform3D:translation")
-    _, quat = rrd.column("/world/arm/link2", "Transform3D:quaternion")
+    # Frame poses: each in its parent entity's frame, quaternions x, y, z, w; composed
+    # down the entity tree (as the viewer does) they are MuJoCo's world poses.
+    columns = [(rrd.column(path, "Transform3D:translation")[1],
+                rrd.column(path, "Transform3D:quaternion")[1]) for path in FRAME_CHAIN]
     data = mujoco.MjData(info.model)
     for k in (0, 1234, N - 1):
         data.qpos[:] = result.q[k]
         mujoco.mj_kinematics(info.model, data)
-        np.testing.assert_allclose(tip[k], data.site_xpos[0], atol=1e-6)
-        np.testing.assert_allclose(quat[k], data.xquat[2][[1, 2, 3, 0]], atol=1e-6)
+        at, turned = np.zeros(3), np.eye(3)
+        world = []
+        for translation, quat in columns:
+            at, turned = at + turned @ translation[k], turned @ _matrix(quat[k])
+            world.append((at, turned))
+        np.testing.assert_allclose(world[1][1].ravel(), data.body("link2").xmat, atol=1e-6)
+        np.testing.assert_allclose(world[2][0], data.site("tip").xpos, atol=1e-6)
 
     assert rrd.text("/run/scenario") == info.resolved_yaml
     assert "diverged" in rrd.text("/run/status")
     assert "joint1.rmse" in rrd.text("/run/metrics")
+
+
+def _matrix(quat_xyzw: np.ndarray) -> np.ndarray:
+    x, y, z, w = (float(v) for v in quat_xyzw)
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, np.array([w, x, y, z]))
+    return mat.reshape(3, 3)
 
 
 def test_blueprint_has_the_arm_and_every_plot(recorded: tuple[Path, list]) -> None:

@@ -268,21 +268,30 @@ def _chain_model() -> mujoco.MjModel:
     mujoco.MjModel.from_xml_path(str(MODEL_PATH)), _chain_model()
 ], ids=["two_link", "chain"])
 def test_frame_poses_are_mujocos_kinematics(model: mujoco.MjModel) -> None:
+    # Composed along the URDF parents, as the viewers do, the local poses are MuJoCo's.
     poses = FramePoses(model)
     q = RNG.uniform(-4, 4, (64, 2))
-    positions, quats = poses(q)
+    positions, quats = poses.local(q)
     data = mujoco.MjData(model)
-    nb = model.nbody - 1
     for k in range(len(q)):
         data.qpos[:] = q[k]
         mujoco.mj_kinematics(model, data)
-        np.testing.assert_allclose(positions[k, :nb], data.xpos[1:], atol=1e-12)
-        np.testing.assert_allclose(quats[k, :nb], data.xquat[1:], atol=1e-12)
-        np.testing.assert_allclose(positions[k, nb:], data.site_xpos, atol=1e-12)
-        for s in range(model.nsite):
-            mat = np.empty(9)
-            mujoco.mju_quat2Mat(mat, quats[k, nb + s])
-            np.testing.assert_allclose(mat, data.site_xmat[s], atol=1e-12)
+        world = {"world": (np.zeros(3), np.eye(3))}
+        for i, (parent, frame) in enumerate(zip(poses.parents, poses.frames, strict=True)):
+            at, turned = world[parent]  # parents come first: MuJoCo's body order
+            world[frame] = (at + turned @ positions[k, i], turned @ _matrix(quats[k, i]))
+        for b, name in enumerate(poses.bodies, start=1):
+            np.testing.assert_allclose(world[name][0], data.xpos[b], atol=1e-12)
+            np.testing.assert_allclose(world[name][1].ravel(), data.xmat[b], atol=1e-12)
+        for s, name in enumerate(poses.sites):
+            np.testing.assert_allclose(world[name][0], data.site_xpos[s], atol=1e-12)
+            np.testing.assert_allclose(world[name][1].ravel(), data.site_xmat[s], atol=1e-12)
+
+
+def _matrix(quat: np.ndarray) -> np.ndarray:
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
+    return mat.reshape(3, 3)
 
 
 @pytest.mark.parametrize(("joint", "message"), [

@@ -279,13 +279,14 @@ class FramePoses:
     Both recorders draw the arm from these: `frames` lists body links first, then
     sites, named as in the URDF, and `parents` names the URDF parent link of each.
     `local` gives each frame's pose in its parent's frame: the URDF joint origin
-    moved by the joint, what ROS's ``robot_state_publisher`` puts on ``/tf``. Calling
-    the object composes them into world poses. Both are evaluated over the whole
-    batch at once: a recorder pays a few NumPy operations per body for a block of
-    samples instead of one ``mj_kinematics`` call per sample. The tree is the one
-    `urdf_from_model` describes (each body attached by its offset and at most one
-    hinge or slide joint at its origin); the world poses equal MuJoCo's
-    ``xpos``/``xquat`` and ``site_xpos`` to rounding (test: 1e-12).
+    moved by the joint, what ROS's ``robot_state_publisher`` puts on ``/tf``; the
+    viewers compose them along the tree (the MCAP ``/tf`` chain, Rerun's nested
+    entities). It is evaluated over the whole batch at once: a recorder pays a few
+    NumPy operations per frame for a block of samples instead of one
+    ``mj_kinematics`` call per sample. The tree is the one `urdf_from_model`
+    describes (each body attached by its offset and at most one hinge or slide joint
+    at its origin); composed, the poses equal MuJoCo's ``xpos``/``xquat`` and
+    ``site_xpos`` to rounding (test: 1e-12).
     """
 
     def __init__(self, model: mujoco.MjModel) -> None:
@@ -332,20 +333,6 @@ class FramePoses:
             pos.append(p)
             quat.append(r)
         return np.stack(pos, axis=1), np.stack(quat, axis=1)
-
-    def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World poses: positions, shape (N, frames, 3), and w, x, y, z quaternions,
-        (N, frames, 4)."""
-        local_pos, local_quat = self.local(q)
-        n = len(local_pos)
-        pos = [np.zeros((n, 3))]  # the world body, then each body in MuJoCo's order
-        quat = [np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (n, 4))]
-        for i, (parent, *_) in enumerate(self._chain):
-            # MuJoCo orders bodies parents first, so the parent's pose is known; sites
-            # come after every body, so a body's id is its place in these lists.
-            pos.append(pos[parent] + _rotate(quat[parent], local_pos[:, i]))
-            quat.append(_quat_mul(quat[parent], local_quat[:, i]))
-        return np.stack(pos[1:], axis=1), np.stack(quat[1:], axis=1)
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

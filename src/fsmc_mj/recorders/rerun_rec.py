@@ -5,18 +5,21 @@ sent with ``send_columns`` (one call per series, never ``rr.log`` per sample). `
 feeds an MCAP log written by `McapRecorder` through the same recorder, so a replay
 and a live run give the same entities and blueprint.
 
-Entity paths (a contract; ``{joint}`` is ``joint1``/``joint2``, ``{link}`` a body
-name, ``{site}`` a site name, ``{geom}`` a geom name or ``geom{id}``):
+Entity paths (a contract; ``{joint}`` is ``joint1``/``joint2``, ``{frame}`` the path
+of a body: ``world/arm/link1``, ``world/arm/link1/link2``, each body under its parent
+as in the URDF; ``{site}`` a site name, ``{geom}`` a geom name or ``geom{id}``):
 
 ==================================  =========  ===============================================
 path                                when       content
 ==================================  =========  ===============================================
 ``world``                           static     ``ViewCoordinates`` right-handed, z up
 ``world/base/{geom}``               static     geoms of the world body (the base cylinder)
-``world/arm/{link}``                sim_time   ``Transform3D``: world pose of the body frame
-``world/arm/{link}/{geom}``         static     ``Capsules3D``/``Cylinders3D``/``Boxes3D``/
+``{frame}``                         sim_time   ``Transform3D``: pose of the body frame in its
+                                               parent's (the URDF joint moved by the joint)
+``{frame}/{geom}``                  static     ``Capsules3D``/``Cylinders3D``/``Boxes3D``/
                                                ``Ellipsoids3D`` in the body frame
-``world/arm/{site}``                sim_time   ``Transform3D``: world pose of the site (``tip``)
+``{frame}/{site}``                  sim_time   ``Transform3D``: pose of the site in its body
+                                               frame (``world/arm/link1/link2/tip``)
                                     static     ``Points3D`` marker at the site origin
 ``plots/angle/{joint}/q``           sim_time   ``Scalars``: measured angle, rad
 ``plots/angle/{joint}/q_ref``       sim_time   ``Scalars``: reference angle, rad
@@ -265,8 +268,19 @@ def _part(name: str) -> str:
 
 
 def _frame_path(model: mujoco.MjModel, body_id: int) -> str:
-    """Entity of a body frame: ``world/base`` for the world body, else ``world/arm/{link}``."""
-    return "world/base" if body_id == 0 else f"world/arm/{_part(link_name(model, body_id))}"
+    """Entity of a body frame: ``world/base`` for the world body; a body under its
+    parent's entity, the world's children under ``world/arm`` (``world/arm/link1/link2``)."""
+    if body_id == 0:
+        return "world/base"
+    parent = int(model.body_parentid[body_id])
+    above = "world/arm" if parent == 0 else _frame_path(model, parent)
+    return f"{above}/{_part(link_name(model, body_id))}"
+
+
+def _site_path(model: mujoco.MjModel, site_id: int) -> str:
+    """Entity of a site frame: under its body's entity."""
+    body = _frame_path(model, int(model.site_bodyid[site_id]))
+    return f"{body}/{_part(site_name(model, site_id))}"
 
 
 def _geometry(model: mujoco.MjModel) -> dict[str, Any]:
@@ -289,7 +303,7 @@ def _geometry(model: mujoco.MjModel) -> dict[str, Any]:
             fill_mode=rr.components.FillMode.Solid,
         )
     for s in range(model.nsite):
-        out[f"world/arm/{_part(site_name(model, s))}"] = rr.Points3D(
+        out[_site_path(model, s)] = rr.Points3D(
             [[0.0, 0.0, 0.0]], radii=[model.site_size[s][0]], colors=[model.site_rgba[s]]
         )
     return out
@@ -301,10 +315,12 @@ class _FramePoses(FramePoses):
     def __init__(self, model: mujoco.MjModel) -> None:
         super().__init__(model)
         self.paths = [_frame_path(model, b) for b in range(1, model.nbody)]
-        self.paths += [f"world/arm/{_part(site_name(model, s))}" for s in range(model.nsite)]
+        self.paths += [_site_path(model, s) for s in range(model.nsite)]
 
     def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        pos, quat = super().__call__(q)
+        """Each frame's pose in its parent entity's: the entities nest as the URDF's
+        links, so Rerun composes them (no forward kinematics here)."""
+        pos, quat = self.local(q)
         return pos, _xyzw(quat)
 
 
