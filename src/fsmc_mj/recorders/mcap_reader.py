@@ -12,25 +12,22 @@ back to ``mcap``'s readers.
 
 from __future__ import annotations
 
-import struct
-import zlib
 from typing import IO
 
 import numpy as np
 import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import ChunkIndex
+from mcap.records import Chunk, ChunkIndex
+from mcap.stream_reader import get_chunk_data_stream
 from mcap.summary import Summary
+
+from fsmc_mj.recorders.wire import MESSAGE_INDEX_HEAD, MESSAGE_PAYLOAD_AT
 
 __all__ = ["channel_payloads"]
 
-_U64 = struct.Struct("<Q")
-# A Chunk record: opcode, length, then start and end time, uncompressed size and CRC.
-_CHUNK_HEAD = struct.Struct("<BQQQQI")
-_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel id, bytes
-# A Message record's payload follows opcode u8, length u64, channel u16, sequence u32,
-# log_time u64 and publish_time u64.
-_PAYLOAD_AT = 1 + 8 + 2 + 4 + 8 + 8
+_RECORD_HEAD = 1 + 8  # every record starts with its opcode and its length
 
 
 def channel_payloads(
@@ -88,34 +85,27 @@ def channel_payloads(
 
 
 def _chunk_records(stream: IO[bytes], index: ChunkIndex) -> np.ndarray | None:
-    """The uncompressed records of one chunk, CRC checked; None if unreadable here."""
+    """The uncompressed records of one chunk, CRC checked (by ``mcap``); None if the
+    chunk cannot be read."""
     stream.seek(index.chunk_start_offset)
-    raw = stream.read(index.chunk_length)
-    if len(raw) < _CHUNK_HEAD.size or raw[0] != Opcode.CHUNK:
+    data = ReadDataStream(stream)
+    try:
+        if data.read1() != Opcode.CHUNK:
+            return None
+        data.read8()  # the record's length
+        records, size = get_chunk_data_stream(Chunk.read(data), validate_crc=True)
+        return np.frombuffer(records.read(size), dtype=np.uint8)
+    except (McapError, zstandard.ZstdError):
         return None
-    _, _, _, _, size, crc = _CHUNK_HEAD.unpack_from(raw)
-    at = _CHUNK_HEAD.size
-    name_length = int.from_bytes(raw[at : at + 4], "little")
-    compression = raw[at + 4 : at + 4 + name_length].decode()
-    at += 4 + name_length
-    (length,) = _U64.unpack_from(raw, at)
-    data = raw[at + 8 : at + 8 + length]
-    if compression == "zstd":
-        data = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    elif compression != "":
-        return None
-    if len(data) != size or (crc != 0 and zlib.crc32(data) != crc):
-        return None
-    return np.frombuffer(data, dtype=np.uint8)
 
 
 def _message_index(stream: IO[bytes], offset: int, channel: int) -> np.ndarray | None:
     """A MessageIndex record's (log_time, offset in the chunk) pairs, (N, 2) uint64."""
     stream.seek(offset)
-    head = stream.read(_MESSAGE_INDEX_HEAD.size)
-    if len(head) < _MESSAGE_INDEX_HEAD.size:
+    head = stream.read(MESSAGE_INDEX_HEAD.size)
+    if len(head) < MESSAGE_INDEX_HEAD.size:
         return None
-    opcode, _, record_channel, length = _MESSAGE_INDEX_HEAD.unpack(head)
+    opcode, _, record_channel, length = MESSAGE_INDEX_HEAD.unpack(head)
     if opcode != Opcode.MESSAGE_INDEX or record_channel != channel or length % 16:
         return None
     pairs = np.frombuffer(stream.read(length), dtype="<u8")
@@ -125,15 +115,17 @@ def _message_index(stream: IO[bytes], offset: int, channel: int) -> np.ndarray |
 def _payloads(records: np.ndarray, starts: np.ndarray) -> np.ndarray | None:
     """The payloads of the Message records at ``starts``, if all have one length."""
     starts = starts.astype(np.int64)
-    if len(starts) == 0 or starts.max() + _PAYLOAD_AT > len(records):
+    if len(starts) == 0 or starts.max() + MESSAGE_PAYLOAD_AT > len(records):
         return None
-    heads = records[starts[:, None] + np.arange(9)]
+    heads = records[starts[:, None] + np.arange(_RECORD_HEAD)]
     if np.any(heads[:, 0] != Opcode.MESSAGE):
         return None
+    # A Message record's length counts the fields after it, then the payload.
     lengths = heads[:, 1:].copy().view("<u8").ravel()
-    if np.any(lengths != lengths[0]) or lengths[0] < _PAYLOAD_AT - 9:
+    fields = MESSAGE_PAYLOAD_AT - _RECORD_HEAD
+    if np.any(lengths != lengths[0]) or lengths[0] < fields:
         return None
-    width = int(lengths[0]) - (_PAYLOAD_AT - 9)
-    if starts.max() + _PAYLOAD_AT + width > len(records):
+    width = int(lengths[0]) - fields
+    if starts.max() + MESSAGE_PAYLOAD_AT + width > len(records):
         return None
-    return records[starts[:, None] + _PAYLOAD_AT + np.arange(width)]
+    return records[starts[:, None] + MESSAGE_PAYLOAD_AT + np.arange(width)]

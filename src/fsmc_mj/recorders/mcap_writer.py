@@ -39,11 +39,10 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC
 
-from fsmc_mj.recorders.wire import Rows, mcap_message_records
+from fsmc_mj.recorders.wire import MESSAGE_INDEX_HEAD, Rows, mcap_message_records
 
 __all__ = ["BlockWriter"]
 
-_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel id, bytes
 
 
 class BlockWriter:
@@ -167,7 +166,7 @@ class BlockWriter:
             # MessageIndex: (log_time, offset in the chunk) pairs, as little-endian u64.
             pairs = np.column_stack((log_time, starts[:, column])).astype("<u8").tobytes()
             index_offsets[channel] = self._offset
-            head = _MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 2 + 4 + len(pairs), channel,
+            head = MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 2 + 4 + len(pairs), channel,
                                             len(pairs))
             self._emit(head + pairs)
             self._stats.channel_message_counts[channel] += n

@@ -18,10 +18,13 @@ message indexes read back through ``mcap``'s readers.
 from __future__ import annotations
 
 import itertools
+import struct
 
 import numpy as np
 
 __all__ = [
+    "MESSAGE_INDEX_HEAD",
+    "MESSAGE_PAYLOAD_AT",
     "Rows",
     "concat",
     "constant",
@@ -210,6 +213,10 @@ def pb_packed_bools(field: int, values: np.ndarray) -> Rows:
 #: MCAP Message record: opcode, record length, then the fields before the payload.
 _MESSAGE_OPCODE = 0x05
 _MESSAGE_FIXED = 2 + 4 + 8 + 8  # channel_id u16, sequence u32, log_time u64, publish_time u64
+#: Where a Message record's payload starts: after the opcode, the length and those fields.
+MESSAGE_PAYLOAD_AT = 1 + 8 + _MESSAGE_FIXED
+#: A MessageIndex record's head: opcode, record length, channel id, bytes of its pairs.
+MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")
 
 
 def mcap_message_records(
@@ -242,5 +249,5 @@ def mcap_message_records(
             stamps,
             payload,
         ]
-        lengths.append(1 + 8 + _MESSAGE_FIXED + size)
+        lengths.append(MESSAGE_PAYLOAD_AT + size)
     return concat(*parts), np.column_stack(lengths)
