@@ -293,8 +293,8 @@ class FramePoses:
         columns = {
             int(model.joint(name).qposadr[0]): c for c, name in enumerate(("joint1", "joint2"))
         }
-        # Per frame: parent body, offset, rotation and (kind, axis, q column) of its joint.
-        self._chain: list[tuple[int, np.ndarray, np.ndarray, _Joint | None]] = []
+        # Per frame: offset, rotation and (kind, axis, q column) of its joint.
+        self._chain: list[tuple[np.ndarray, np.ndarray, _Joint | None]] = []
         for b in range(1, model.nbody):
             joint = None
             j = body_joint(model, b)
@@ -303,17 +303,16 @@ class FramePoses:
                 if adr not in columns:
                     raise ValueError(f"body {link_name(model, b)!r}: its joint is not joint1/2")
                 joint = (int(model.jnt_type[j]), model.jnt_axis[j].copy(), columns[adr])
-            offset, rotation = model.body_pos[b].copy(), model.body_quat[b].copy()
-            self._chain.append((int(model.body_parentid[b]), offset, rotation, joint))
+            self._chain.append((model.body_pos[b].copy(), model.body_quat[b].copy(), joint))
         for s in range(model.nsite):
-            self._chain.append(
-                (int(model.site_bodyid[s]), model.site_pos[s].copy(), model.site_quat[s].copy(),
-                 None)
-            )
+            self._chain.append((model.site_pos[s].copy(), model.site_quat[s].copy(), None))
         self.bodies = [link_name(model, b) for b in range(1, model.nbody)]
         self.sites = [site_name(model, s) for s in range(model.nsite)]
         self.frames = self.bodies + self.sites
-        self.parents = [link_name(model, parent) for parent, *_ in self._chain]
+        # URDF parent link of each frame: a body's parent body, a site's body.
+        self.parents = [link_name(model, int(model.body_parentid[b]))
+                        for b in range(1, model.nbody)]
+        self.parents += [link_name(model, int(model.site_bodyid[s])) for s in range(model.nsite)]
 
     def local(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pose of each frame in its parent's frame: positions, shape (N, frames, 3),
@@ -321,7 +320,7 @@ class FramePoses:
         q = np.asarray(q, dtype=float)
         n = len(q)
         pos, quat = [], []
-        for _, offset, rotation, joint in self._chain:
+        for offset, rotation, joint in self._chain:
             p, r = np.broadcast_to(offset, (n, 3)), np.broadcast_to(rotation, (n, 4))
             if joint is not None:
                 kind, axis, column = joint
