@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import mujoco
+import numpy as np
 import pytest
 
 from fsmc_mj.recorders import RunInfo
@@ -12,6 +13,13 @@ from fsmc_mj.recorders import RunInfo
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 MODEL_PATH = ROOT / "models" / "two_link.xml"
+
+
+def quat_matrix(quat_wxyz) -> np.ndarray:
+    """The 3x3 rotation matrix of a w, x, y, z quaternion (MuJoCo's convention)."""
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat_wxyz, dtype=float))
+    return mat.reshape(3, 3)
 
 
 def make_run_info(fault_labels: tuple[str, ...] = (), **metadata: str) -> RunInfo:

@@ -34,7 +34,7 @@ from fsmc_mj.recorders.mcap_log import (
 )
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import FramePoses, urdf_from_model
-from tests.conftest import make_run_info
+from tests.conftest import make_run_info, quat_matrix
 
 # Stand-in with the same names, used until models/two_link.xml exists.
 N = 3000
@@ -403,10 +403,9 @@ def _world_pose(transforms: dict, frame: str) -> tuple[np.ndarray, np.ndarray]:
     while frame != "world":
         tr = transforms[frame]
         r = tr.rotation
-        quat, local = np.array([r.w, r.x, r.y, r.z]), np.empty(9)
-        mujoco.mju_quat2Mat(local, quat)
+        local = quat_matrix([r.w, r.x, r.y, r.z])
         offset = np.array([tr.translation.x, tr.translation.y, tr.translation.z])
-        pos, mat = local.reshape(3, 3) @ pos + offset, local.reshape(3, 3) @ mat
+        pos, mat = local @ pos + offset, local @ mat
         frame = tr.parent_frame_id
     return pos, mat
 
@@ -433,14 +432,8 @@ def test_tf_moves_the_urdf_joints_and_reparents_no_frame(log: Path, info: RunInf
         np.testing.assert_allclose(zero[0][0, i], xyz, atol=1e-15)
         roll, pitch, yaw = (float(v) for v in origin.get("rpy").split())
         np.testing.assert_allclose(
-            _rpy_matrix(roll, pitch, yaw).ravel(), _quat_matrix(zero[1][0, i]), atol=1e-12
+            _rpy_matrix(roll, pitch, yaw), quat_matrix(zero[1][0, i]), atol=1e-12
         )
-
-
-def _quat_matrix(quat: np.ndarray) -> np.ndarray:
-    mat = np.empty(9)
-    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
-    return mat
 
 
 def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -450,10 +443,9 @@ def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    quat, mat = np.empty(4), np.empty(9)
+    quat = np.empty(4)
     mujoco.mju_axisAngle2Quat(quat, axis, angle)
-    mujoco.mju_quat2Mat(mat, quat)
-    return mat.reshape(3, 3)
+    return quat_matrix(quat)
 
 
 def _origin(element: ET.Element) -> np.ndarray:

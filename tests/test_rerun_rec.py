@@ -25,7 +25,7 @@ from fsmc_mj.recorders import RunInfo
 from fsmc_mj.recorders.mcap_log import McapRecorder
 from fsmc_mj.recorders.rerun_rec import SERIES, RerunRecorder, recording_id, replay
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
-from tests.conftest import make_run_info
+from tests.conftest import make_run_info, quat_matrix
 
 # The binary itself: the `rerun` wrapper script runs it as a child that outlives a kill.
 RERUN_BIN = Path(rerun_cli.__file__).with_name("rerun")
@@ -235,7 +235,8 @@ def test_rrd_holds_the_entity_contract(
         at, turned = np.zeros(3), np.eye(3)
         world = []
         for translation, quat in columns:
-            at, turned = at + turned @ translation[k], turned @ _matrix(quat[k])
+            local = quat_matrix(quat[k][[3, 0, 1, 2]])  # Rerun's x, y, z, w to w, x, y, z
+            at, turned = at + turned @ translation[k], turned @ local
             world.append((at, turned))
         np.testing.assert_allclose(world[1][1].ravel(), data.body("link2").xmat, atol=1e-6)
         np.testing.assert_allclose(world[2][0], data.site("tip").xpos, atol=1e-6)
@@ -243,13 +244,6 @@ def test_rrd_holds_the_entity_contract(
     assert rrd.text("/run/scenario") == info.resolved_yaml
     assert "diverged" in rrd.text("/run/status")
     assert "joint1.rmse" in rrd.text("/run/metrics")
-
-
-def _matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    x, y, z, w = (float(v) for v in quat_xyzw)
-    mat = np.empty(9)
-    mujoco.mju_quat2Mat(mat, np.array([w, x, y, z]))
-    return mat.reshape(3, 3)
 
 
 def test_blueprint_has_the_arm_and_every_plot(recorded: tuple[Path, list]) -> None:

@@ -32,7 +32,7 @@ from fsmc_mj.recorders.wire import (
     varint,
 )
 from fsmc_mj.urdf import FramePoses
-from tests.conftest import MODEL_PATH
+from tests.conftest import MODEL_PATH, quat_matrix
 
 RNG = np.random.default_rng(11)
 N = 257
@@ -279,19 +279,13 @@ def test_frame_poses_are_mujocos_kinematics(model: mujoco.MjModel) -> None:
         world = {"world": (np.zeros(3), np.eye(3))}
         for i, (parent, frame) in enumerate(zip(poses.parents, poses.frames, strict=True)):
             at, turned = world[parent]  # parents come first: MuJoCo's body order
-            world[frame] = (at + turned @ positions[k, i], turned @ _matrix(quats[k, i]))
+            world[frame] = (at + turned @ positions[k, i], turned @ quat_matrix(quats[k, i]))
         for b, name in enumerate(poses.bodies, start=1):
             np.testing.assert_allclose(world[name][0], data.xpos[b], atol=1e-12)
             np.testing.assert_allclose(world[name][1].ravel(), data.xmat[b], atol=1e-12)
         for s, name in enumerate(poses.sites):
             np.testing.assert_allclose(world[name][0], data.site_xpos[s], atol=1e-12)
             np.testing.assert_allclose(world[name][1].ravel(), data.site_xmat[s], atol=1e-12)
-
-
-def _matrix(quat: np.ndarray) -> np.ndarray:
-    mat = np.empty(9)
-    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
-    return mat.reshape(3, 3)
 
 
 @pytest.mark.parametrize(("joint", "message"), [
