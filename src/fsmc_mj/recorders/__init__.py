@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import mujoco
+import numpy as np
 
 from fsmc_mj.result import RunResult
 
@@ -32,6 +33,12 @@ class RunInfo:
     #: One label per entry of the scenario's ``faults:`` list (columns of
     #: ``RunResult.fault_active``).
     fault_labels: tuple[str, ...] = ()
+
+
+def log_time_ns(t: np.ndarray) -> np.ndarray:
+    """``round(t * 1e9)`` for each sample time: the MCAP log time and the Rerun
+    ``sim_time`` of the sample, ns (int64)."""
+    return np.rint(np.asarray(t) * 1e9).astype(np.int64)
 
 
 class Recorder(Protocol):

@@ -67,7 +67,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from fsmc_mj.provenance import version as package_version
-from fsmc_mj.recorders import Pending, RunInfo
+from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
 from fsmc_mj.recorders.mcap_reader import channel_payloads
 from fsmc_mj.recorders.mcap_writer import BlockWriter
 from fsmc_mj.recorders.wire import (
@@ -237,11 +237,6 @@ def _joint_states(stamps: np.ndarray, q: np.ndarray, qdot: np.ndarray,
         constant(n, raw[_VELOCITY + 16 : _EFFORT]),
         little_endian(effort, "<f8"),
     )
-
-
-def _stamps(t: np.ndarray) -> np.ndarray:
-    """``round(t * 1e9)`` for each sample: the log time, ns."""
-    return np.rint(np.asarray(t) * 1e9).astype(np.int64)
 
 
 def flatten_metrics(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
@@ -538,7 +533,7 @@ class McapRecorder:
         if block is None:
             return
         n = len(block)
-        stamps = _stamps(block.t)
+        stamps = log_time_ns(block.t)
         payloads = [
             _joint_states(stamps, block.q, block.qdot, block.tau_applied),
             self._poses.payloads(block.q, stamps),

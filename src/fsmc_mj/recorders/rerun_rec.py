@@ -68,7 +68,7 @@ import rerun_bindings
 from mcap.reader import make_reader
 
 from fsmc_mj.plant import JOINT_NAMES
-from fsmc_mj.recorders import Pending, RunInfo
+from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
 from fsmc_mj.recorders.mcap_log import commit_part, flatten_metrics, load_log, log_summary
 from fsmc_mj.result import RunResult
 from fsmc_mj.sim import CHUNK
@@ -210,7 +210,7 @@ def recording_id(scenario_name: str, seed: int) -> str:
 
 def _sim_time(t: np.ndarray) -> rr.TimeColumn:
     # Rounded like the MCAP log_time; TimeColumn itself would truncate float seconds.
-    return rr.TimeColumn(TIMELINE, duration=np.rint(t * 1e9).astype("timedelta64[ns]"))
+    return rr.TimeColumn(TIMELINE, duration=log_time_ns(t).astype("timedelta64[ns]"))
 
 
 def _xyzw(quat_wxyz: np.ndarray) -> np.ndarray:
