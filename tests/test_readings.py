@@ -128,9 +128,10 @@ def test_every_named_reading_is_a_valid_scenario_in_every_profile():
 
 
 @pytest.mark.parametrize(("overrides", "message"), [
-    (["faults.0.rho_on=mod"], "cgf_60.yaml:12: faults.0.rho_on: must be 'applied', 'model' "
+    (["faults.0.rho_on=mod"], "--set faults.0.rho_on=mod: must be 'applied', 'model' "
                               "or 'both'"),
-    (["faults.0.offset_on=command"], "faults.0.offset_on: unknown key"),
+    (["faults.0.offset_on=command"], "--set faults.0.offset_on=command: unknown key: "
+                                     "'offset_on' is a key of kind 'offset' or 'mixed'"),
     (["faults.0.rho_on=model", "faults.0.when=e1 > 0"], "needs a time window"),
 ])
 def test_bad_reading_values_are_one_line_errors(overrides, message):

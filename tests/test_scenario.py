@@ -209,10 +209,69 @@ def test_overrides(tmp_path):
     assert sc.controller.kind == "smc" and sc.controller.k == (30.0, 30.0)
     with pytest.raises(UserError, match="expected KEY=VALUE"):
         load_scenario(path, ["controller.alpha"])
-    with pytest.raises(UserError, match=r"controller.alpha: must be in \(0, 1\), got 1.5"):
+    with pytest.raises(UserError) as err:
         load_scenario(path, ["controller.alpha=1.5"])
+    assert str(err.value) == "--set controller.alpha=1.5: must be in (0, 1), got 1.5"
     with pytest.raises(UserError, match=r"faults\.5\.value"):
         load_scenario(path, ["faults.5.value=1"])
+
+
+def test_a_bad_override_is_blamed_on_its_argument_not_on_a_line_of_the_file(tmp_path):
+    path = tmp_path / "good.yaml"
+    path.write_text(GOOD)
+    cases = {
+        "controller.alpha=7": "--set controller.alpha=7: must be in (0, 1), got 7.0",
+        "faults.0.value=abc": "--set faults.0.value=abc: must be a valid number, got 'abc'",
+        "controller={kind: pd, kp: x}": "--set controller={kind: pd, kp: x}: must be a number "
+                                        "or a list of 2 numbers (one per joint), got 'x'",
+    }
+    for override, message in cases.items():
+        with pytest.raises(UserError) as err:
+            load_scenario(path, [override])
+        assert str(err.value) == message and err.value.key is not None
+    # A mistake in the file stays on its line, whatever else is overridden.
+    path.write_text(GOOD.replace("alpha: 0.5", "alpha: 5.0"))
+    with pytest.raises(UserError) as err:
+        load_scenario(path, ["seed=3"])
+    assert str(err.value).startswith(f"{path}:") and "controller.alpha" in str(err.value)
+
+
+def test_an_override_that_creates_a_section_is_blamed_for_it(tmp_path):
+    path = tmp_path / "bare.yaml"
+    path.write_text("duration: 1.0\n")
+    with pytest.raises(UserError) as err:
+        load_scenario(path, ["faults.0.kind=gain"])
+    assert str(err.value).startswith("--set faults.0.kind=gain: ")
+
+
+def test_a_key_of_another_kind_names_that_kind(tmp_path):
+    path = tmp_path / "good.yaml"
+    path.write_text(GOOD)  # controller.kind: fsmc
+    with pytest.raises(UserError) as err:
+        load_scenario(path, ["controller.k=30"])
+    assert str(err.value) == ("--set controller.k=30: unknown key: 'k' is a key of kind "
+                              "'smc', and controller.kind is 'fsmc'")
+    with pytest.raises(UserError) as err:
+        load_scenario(path, ["controller={kind: pd}", "controller.K=3"])
+    assert "'K' is a key of kind 'fsmc' or 'template_fsmc', and controller.kind is 'pd'" in (
+        str(err.value))
+    # A typo is matched against the keys of its own section only.
+    with pytest.raises(UserError) as err:
+        load_scenario(path, ["controller.fractional.methd=soe"])
+    assert str(err.value).endswith("unknown key (did you mean 'method'?)")
+    with pytest.raises(UserError) as err:
+        load_scenario(path, ["faults.0.valeu=1"])
+    assert str(err.value).endswith("unknown key (did you mean 'value'?)")
+
+
+def test_a_scenario_without_a_name_is_named_after_its_file(tmp_path):
+    path = tmp_path / "my run é.yaml"
+    path.write_text(GOOD.replace("name: good\n", ""))
+    assert "name:" not in path.read_text()
+    assert load_scenario(path).name == "my_run_e"
+    symbols = tmp_path / "€€.yaml"
+    symbols.write_text(path.read_text())
+    assert load_scenario(symbols).name == "scenario"
 
 
 def test_exponent_numbers_without_a_dot_are_floats(tmp_path):
@@ -222,7 +281,7 @@ def test_exponent_numbers_without_a_dot_are_floats(tmp_path):
     assert "timestep: 1e-3" in path.read_text()
     sc = load_scenario(path, ["duration=2E0", "controller.alpha=5e-1"])
     assert sc.timestep == 0.001 and sc.duration == 2.0 and sc.controller.alpha == 0.5
-    with pytest.raises(UserError, match="duration: must be a valid number, got '1e'"):
+    with pytest.raises(UserError, match="duration=1e: must be a valid number, got '1e'"):
         load_scenario(path, ["duration=1e"])
 
 

@@ -69,3 +69,15 @@ def test_metrics_mark_an_incomplete_run():
     assert diverged.metrics["run"]["samples"] == len(diverged) < 3000
     ok = simulate(load_scenario(base_scenario(duration=0.2)))
     assert ok.metrics["run"] == {**ok.metrics["run"], "complete": True, "samples": 200}
+
+
+def test_top_level_api_runs_logs_and_reads_back(tmp_path):
+    """``fsmc_mj.load_log`` is public beside ``load_scenario`` and ``simulate``."""
+    import fsmc_mj
+    from fsmc_mj.recorders.mcap_log import McapRecorder
+
+    assert {"load_scenario", "simulate", "load_log", "RunResult"} <= set(fsmc_mj.__all__)
+    recorder = McapRecorder(tmp_path)
+    result = fsmc_mj.simulate(load_scenario(base_scenario(duration=0.2)), recorders=[recorder])
+    loaded = fsmc_mj.load_log(recorder.path)
+    assert isinstance(loaded, fsmc_mj.RunResult) and loaded.equal_arrays(result)

@@ -1,7 +1,7 @@
 # The `template` reading of the paper (docs/reproduction.md "The template profile"):
 # the paper's plant (eq. 8), references and C = 20 are those of the two-link example
 # "SMC based on the model's upper bound" of J. Liu's textbook *Sliding Mode Control
-# Design and MATLAB Simulation* (../shared/notes/paper-origin.md). This profile runs
+# Design and MATLAB Simulation* (docs/paper-origin.md). This profile runs
 # the paper's experiments with that example's details. Hand-written, not fitted:
 # every value below is stated by the paper or by the example, except the FSMC's α and φ
 # (see `sources`).

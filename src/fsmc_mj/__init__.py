@@ -1,12 +1,16 @@
 """fsmc-mj: a MuJoCo testbench for actuator fault-tolerant control of a two-link arm.
 
-The contract: ``load_scenario`` → ``simulate`` → `RunResult` (arrays, status, metrics).
+The contract: ``load_scenario`` → ``simulate`` → `RunResult` (arrays, status, metrics);
+``load_log`` rebuilds the `RunResult` of a run from its MCAP log.
 """
 
 from fsmc_mj.errors import UserError
 from fsmc_mj.plant import build_model
+from fsmc_mj.recorders.mcap_log import load_log
 from fsmc_mj.result import RunResult
 from fsmc_mj.scenario import Scenario, load_scenario
 from fsmc_mj.sim import simulate
 
-__all__ = ["RunResult", "Scenario", "UserError", "build_model", "load_scenario", "simulate"]
+__all__ = [
+    "RunResult", "Scenario", "UserError", "build_model", "load_log", "load_scenario", "simulate",
+]

@@ -1,4 +1,4 @@
-"""``fsmc-mj bench``: the numbers the issues ask for, measured (never in unit tests).
+"""``fsmc-mj bench``: the project's speed figures, measured (never in unit tests).
 
 - ``fractional``: µs per step of each online Caputo operator (`bench_fractional`).
 - ``recording``: a 10 s, 1 kHz FSMC run alone, with the MCAP log, and with MCAP + RRD,
@@ -14,7 +14,7 @@
   as a fraction of cores × the bare ``mj_step`` rate; and the single-run engine on
   the first 100 (quick: 40) of them.
 
-`contract` picks the numbers the issue names (``--json`` keys).
+`contract` picks the summary numbers (top-level ``--json`` keys).
 """
 
 from __future__ import annotations
@@ -249,7 +249,7 @@ def _cpu_seconds() -> float:
 
 
 def contract(results: dict[str, Any]) -> dict[str, Any]:
-    """The keys the issue fixes for ``--json``, from the sections that were run."""
+    """The top-level ``--json`` summary keys, from the sections that were run."""
     out: dict[str, Any] = {}
     if "closed_loop" in results:
         out["closed_loop_ratio"] = results["closed_loop"]["ratio"]

@@ -292,8 +292,9 @@ def paper(
                                                 "docs/reproduction.md).")] = None,
     compare_readings: Annotated[bool, typer.Option(
         "--compare-readings", help="Instead of the tables: every Table 1/2 cell under each "
-        "fault-model reading, ranked by distance to the paper (written to "
-        "docs/reproduction.md).")] = False,
+        "fault-model reading, ranked by distance to the paper (written to readings-PROFILE.md "
+        "in --out, default logs/; in a source checkout also into docs/reproduction.md).")
+    ] = False,
 ) -> None:
     """Run the paper's experiments and print them beside the paper's numbers."""
     from fsmc_mj import paper as paper_mod

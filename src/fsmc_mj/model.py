@@ -7,7 +7,7 @@ Plant (eq. 7), with :math:`q` measured from the horizontal, positive up:
     M(q)\\ddot q + B(q, \\dot q)\\dot q + G(q) = T + \\omega
 
 With the textbook template's gravity convention (``ModelParams.gravity =
-"template"``, ../shared/notes/paper-origin.md) the gravity term enters with the
+"template"``, docs/paper-origin.md) the gravity term enters with the
 opposite sign, :math:`M\\ddot q + B\\dot q - w(q) = T`, where :math:`w` is the printed
 :math:`G`: `gravity` then returns :math:`-w`, the torque that holds the arm.
 
@@ -72,7 +72,7 @@ class ModelParams:
 
 #: The gravity sign conventions (`ModelParams.gravity`, ``plant.gravity``): ``eq7``,
 #: M q̈ + B q̇ + G = T + ω as printed; ``template``, the textbook template's
-#: M q̈ + B q̇ − G = T + ω (../shared/notes/paper-origin.md, docs/model.md).
+#: M q̈ + B q̇ − G = T + ω (docs/paper-origin.md, docs/model.md).
 GravityConvention = Literal["eq7", "template"]
 GRAVITY_CONVENTIONS: tuple[str, ...] = get_args(GravityConvention)
 _HEALTHY = (1.0, 1.0)

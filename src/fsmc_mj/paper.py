@@ -9,7 +9,7 @@ SMC, FSMC and the PD baseline, in one of three profiles:
 - ``calibrated``: the omitted values fitted to Tables 1 and 2 by
   ``fsmc-mj calibrate`` and stored in scenarios/paper/calibrated.yaml;
 - ``template``: the textbook example the paper's model comes from
-  (../shared/notes/paper-origin.md): its bound-based SMC, the same law with the
+  (docs/paper-origin.md): its bound-based SMC, the same law with the
   paper's fractional terms as the FSMC, its gravity sign, initial state and
   0.8-scaled nominal model (scenarios/paper/template.yaml).
 
@@ -126,7 +126,7 @@ class Reading(_Strict):
     —, the controller's nominal ``model``, or ``both``); ``offset_on``: where T_off
     enters (``applied``: ρ u + T_off, the paper's text; ``command``: ρ (u + T_off));
     ``cgf``: "CGF x %" read as a ``loss`` (ρ = 1 − x, the scenario files) or as the
-    ``remaining`` gain (ρ = x). Defaults: the current behaviour.
+    ``remaining`` gain (ρ = x). The defaults are the paper's text (docs/reproduction.md).
     """
 
     rho_on: RhoOn = "applied"

@@ -15,9 +15,10 @@ import difflib
 import math
 import re
 import sys
+import unicodedata
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args, get_origin
 
 import yaml
 from pydantic import (
@@ -599,11 +600,16 @@ class Divergence(Strict):
     max_velocity: Real = Field(default=1000.0, gt=0.0)
 
 
+#: A scenario name: it becomes part of log file names. At most 200 characters: the log
+#: file adds 46 and a file name holds 255.
+_NAME_PATTERN = r"^[A-Za-z0-9_.\-]+$"
+_NAME_MAX = 200
+
+
 class ScenarioSpec(Strict):
     """The validated content of a scenario file, every default filled in."""
 
-    # At most 200: the log file adds 46 characters and a file name holds 255.
-    name: str = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.\-]+$")
+    name: str = Field(min_length=1, max_length=_NAME_MAX, pattern=_NAME_PATTERN)
     description: str = ""
     duration: Real = Field(gt=0.0)
     timestep: Real = Field(default=0.001, gt=0.0)
@@ -861,7 +867,8 @@ def _has(node: Any, part: Any) -> bool:
     return isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node)
 
 
-def _apply_override(data: dict[str, Any], text: str) -> None:
+def _apply_override(data: dict[str, Any], text: str) -> tuple[Any, ...]:
+    """Set one ``KEY=VALUE`` in ``data``; returns the key path it set."""
     path, value = parse_override(text)
     node: Any = data
     for depth, part in enumerate(path[:-1]):
@@ -877,6 +884,7 @@ def _apply_override(data: dict[str, Any], text: str) -> None:
         node[last] = value
     else:
         raise UserError(f"--set {dotted(path)}: cannot set {dotted(path)}")
+    return tuple(path)
 
 
 def _field_names(model: type[BaseModel], out: set[str],
@@ -946,20 +954,108 @@ def error_at(message: str, file: str, index: dict, loc: tuple[Any, ...]) -> User
     return UserError(message, file=file, key=dotted(loc) or None, line=line)
 
 
+def _models(tp: Any) -> list[type[BaseModel]]:
+    """The section classes a field annotation admits (every member of a union)."""
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return [tp]
+    return [m for arg in getattr(tp, "__args__", ()) or () for m in _models(arg)]
+
+
+def _kind_of(model: type[BaseModel]) -> str | None:
+    """The ``kind`` a discriminated-union member stands for, if it is one."""
+    field = model.model_fields.get("kind")
+    args = getattr(field.annotation, "__args__", ()) if field is not None else ()
+    return args[0] if len(args) == 1 and isinstance(args[0], str) else None
+
+
+def _keys(model: type[BaseModel]) -> set[str]:
+    return {info.alias or name for name, info in model.model_fields.items()}
+
+
+def _pick(members: list[type[BaseModel]], node: Any) -> type[BaseModel] | None:
+    """The member describing ``node``: the only one, or the one its ``kind`` names."""
+    if len(members) == 1:
+        return members[0]
+    kind = node.get("kind") if isinstance(node, dict) else None
+    return next((m for m in members if _kind_of(m) == kind), None)
+
+
+def _sections_at(root: type[BaseModel], path: tuple[Any, ...], data: Any
+                 ) -> list[type[BaseModel]]:
+    """The classes that may describe the mapping at ``path`` of ``data``: the one that
+    does first, then the other members of the discriminated union it belongs to (empty
+    when ``path`` leads nowhere the schema knows)."""
+    annotation: Any = root
+    node = data
+    for part in path:
+        while get_origin(annotation) is Annotated:
+            annotation = get_args(annotation)[0]
+        if isinstance(part, int):
+            if get_origin(annotation) is not list:
+                return []
+            annotation = get_args(annotation)[0]
+        else:
+            model = _pick(_models(annotation), node)
+            field = next((f for n, f in model.model_fields.items() if (f.alias or n) == part),
+                         None) if model is not None else None
+            if field is None:
+                return []
+            annotation = field.annotation
+        node = node[part] if _has(node, part) else None
+    members = _models(annotation)
+    chosen = _pick(members, node)
+    return [chosen, *(m for m in members if m is not chosen)] if chosen is not None else []
+
+
+def _unknown_key(key: Any, loc: tuple[Any, ...], data: Any, root: type[BaseModel] | None,
+                 known_keys: Iterable[str]) -> str:
+    """Why ``key`` is not allowed at ``loc``: another kind's key, or a likely typo."""
+    sections = _sections_at(root, loc[:-1], data) if root is not None else []
+    if sections:
+        own = sections[0]
+        kind = _kind_of(own)
+        owners = [k for m in sections[1:] if key in _keys(m) and (k := _kind_of(m))]
+        if kind is not None and owners:
+            kinds = " or ".join(repr(k) for k in owners)
+            where = dotted((*loc[:-1], "kind"))
+            return f"unknown key: {key!r} is a key of kind {kinds}, and {where} is {kind!r}"
+        known_keys = _keys(own)
+    close = difflib.get_close_matches(str(key), sorted(known_keys), n=1)
+    return "unknown key" + (f" (did you mean {close[0]!r}?)" if close else "")
+
+
 def validation_error(exc: ValidationError, data: Any, index: dict, file: str,
-                     known_keys: Iterable[str]) -> UserError:
+                     known_keys: Iterable[str], root: type[BaseModel] | None = None,
+                     arguments: Mapping[tuple[Any, ...], str] | None = None) -> UserError:
     """The first error of a pydantic validation of ``data`` (parsed from ``file``) as one
-    line; an unknown key gets the closest of ``known_keys`` as a suggestion."""
+    line. An unknown key is explained from the section class of ``root`` it is in (a key
+    of another kind, or the closest of that section's keys; else of ``known_keys``).
+    ``arguments`` maps the key paths that command-line ``--set`` arguments gave to those
+    arguments: an error inside one of them is blamed on the argument, not the file."""
     err = exc.errors(include_url=False)[0]
     loc = _clean_loc(tuple(err["loc"]), data)
     message = _describe(err)
     if err["type"] == "union_tag_invalid":
         loc = (*loc, "kind")
     if err["type"] == "extra_forbidden" and loc:
-        close = difflib.get_close_matches(str(loc[-1]), sorted(known_keys), n=1)
-        if close:
-            message += f" (did you mean {close[0]!r}?)"
+        message = _unknown_key(loc[-1], loc, data, root, known_keys)
+    # An argument is to blame when the error is inside what it set, or in a section that
+    # only it created (`--set faults.0.kind=gain` where the file has no `faults:`).
+    given = [text for path, text in (arguments or {}).items()
+             if loc[: len(path)] == path or (loc and path[: len(loc)] == loc
+                                              and loc not in index)]
+    if given:
+        return UserError(message, key=dotted(loc) or None, argument=given[-1])
     return error_at(message, file, index, loc)
+
+
+def name_from_file(path: Path) -> str:
+    """The scenario name a file without ``name:`` gets: its stem, with accents dropped and
+    every other character outside ``A-Z a-z 0-9 _ . -`` made ``_``
+    (``my run é.yaml`` → ``my_run_e``)."""
+    ascii_stem = unicodedata.normalize("NFKD", path.stem).encode("ascii", "ignore").decode()
+    name = re.sub(r"[^A-Za-z0-9_.\-]+", "_", ascii_stem).strip("_")[:_NAME_MAX]
+    return name or "scenario"
 
 
 def load_scenario(
@@ -1000,14 +1096,14 @@ def load_scenario(
     if not isinstance(data, dict):
         kind = type(data).__name__
         raise UserError(f"a scenario must be a mapping of keys, got {kind}", file=file)
-    for text_override in overrides:
-        _apply_override(data, text_override)
+    arguments = {_apply_override(data, text): f"--set {text}" for text in overrides}
     if path is not None and "name" not in data:
-        data["name"] = path.stem
+        data["name"] = name_from_file(path)
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
-        raise validation_error(exc, data, index, file, KNOWN_KEYS) from None
+        raise validation_error(exc, data, index, file, KNOWN_KEYS, Scenario,
+                               arguments) from None
     except RecursionError:
         raise UserError("scenario nesting is too deep", file=file) from None
     scenario._source_path = path.resolve() if path is not None else None

@@ -5,7 +5,7 @@ The paper's plant (eq. 8), references and C = 20 are those of the two-link examp
 MATLAB Simulation*; that example also decodes the garbled eq. (13): its "B(…)" term
 is B0(q̇_d + C e), its "−ω" the nominal gravity vector and its "Γ(e)" a switching
 gain computed from a bound of the model error, not the gamma function
-(../shared/notes/paper-origin.md, docs/reproduction.md "The template profile").
+(docs/paper-origin.md, docs/reproduction.md "The template profile").
 
 Both laws use the controller's own nominal model only — ``nominal_scale`` times
 the coefficients ``params`` (the template: 0.8) — and, for the gain Γ, the model
