@@ -16,6 +16,7 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message, MessageIndex
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import Writer
+from mcap_ros2._dynamic import serialize_dynamic
 
 from fsmc_mj.recorders import mcap_log
 from fsmc_mj.recorders.mcap_writer import BlockWriter
@@ -107,6 +108,8 @@ def test_joint_states_are_mcap_ros2_cdr() -> None:
                              RNG.integers(0, 10**12, N)))
     q, qdot, effort = (RNG.standard_normal((len(stamps), 2)) for _ in range(3))
     encoded = mcap_log._joint_states(stamps, q, qdot, effort).strings()
+    encode = serialize_dynamic("sensor_msgs/msg/JointState", mcap_log.JOINT_STATE_MSGDEF)[
+        "sensor_msgs/msg/JointState"]
     for k, raw in enumerate(encoded):
         sec, nanosec = divmod(int(stamps[k]), 1_000_000_000)
         message = {
@@ -116,7 +119,7 @@ def test_joint_states_are_mcap_ros2_cdr() -> None:
             "velocity": qdot[k].tolist(),
             "effort": effort[k].tolist(),
         }
-        assert raw == mcap_log._ENCODE_JOINT_STATE(message)
+        assert raw == encode(message)
 
 
 def test_frame_transforms_parse_to_the_poses() -> None:

@@ -30,6 +30,8 @@ app = typer.Typer(
 console = Console(width=max(Console().width, 110))
 
 DEFAULT_OUT = Path("logs")
+ROS2_HELP = ("Write all-ROS 2 MCAP logs (profile ros2, every channel CDR) for ROS 2 tools "
+             "such as rosbags.")
 #: Metrics shown in the run table, with their column headers.
 SUMMARY_METRICS = {
     "max_steady_error": "max |e| steady (rad)",
@@ -141,6 +143,7 @@ def run(
     ] = None,
     rerun_url: Annotated[str, typer.Option(help="Viewer gRPC URL for --rerun connect.")] = (
         DEFAULT_RERUN_URL),
+    ros2: Annotated[bool, typer.Option("--ros2", help=ROS2_HELP)] = False,
 ) -> None:
     """Run scenarios, write one MCAP log each, print their metrics."""
     from fsmc_mj.recorders.mcap_log import McapRecorder
@@ -150,7 +153,7 @@ def run(
     out_dir = _output_dir(out)
     rows = []
     for scenario in loaded:
-        recorder = McapRecorder(out_dir)
+        recorder = McapRecorder(out_dir, ros2=ros2)
         sinks = [recorder, *_rerun_recorders(rerun, rerun_url, lambda r=recorder: r.path)]
         try:
             result = simulate(scenario, recorders=sinks)
@@ -294,6 +297,7 @@ def paper(
         "--compare-readings", help="Instead of the tables: every Table 1/2 cell under each "
         "fault-model reading, ranked by distance to the paper (written to "
         "docs/reproduction.md).")] = False,
+    ros2: Annotated[bool, typer.Option("--ros2", help=ROS2_HELP)] = False,
 ) -> None:
     """Run the paper's experiments and print them beside the paper's numbers."""
     from fsmc_mj import paper as paper_mod
@@ -312,7 +316,7 @@ def paper(
     log_dir = out / "mcap"
     log_dir.mkdir(exist_ok=True)
     runs = paper_mod.run_cells(paper_mod.all_cells(), prof, workers=workers, log_dir=log_dir,
-                               progress=_progress(f"paper ({prof.name})"))
+                               progress=_progress(f"paper ({prof.name})"), ros2=ros2)
     report = paper_mod.build_report(prof, runs, expected)
     failures = paper_mod.check(report, expected) if check else None
     paper_mod.write_outputs(report, out, failures)
@@ -384,16 +388,19 @@ def sweep(
                                         "run alone); same table.")] = "batch",
     executor: Annotated[str, typer.Option(help="local (process pool) | ray (RAY_ADDRESS "
                                           "or a local Ray instance).")] = "local",
+    ros2: Annotated[bool, typer.Option("--ros2", help="With --logs: " + ROS2_HELP)] = False,
 ) -> None:
     """Run a grid or Monte-Carlo sweep into one resumable table (CSV, Parquet)."""
     from fsmc_mj import sweep as sweep_mod
 
     sweep_mod.check_options(engine, executor)
+    if ros2 and not logs:
+        raise UserError("--ros2 is the flavour of the logs: it needs --logs")
     loaded = sweep_mod.load_sweep(sweep_file)  # validate before creating anything
     out = _output_dir(out, DEFAULT_OUT / f"sweep-{sweep_file.stem}")
     table = sweep_mod.run_sweep(loaded, workers=workers, out_dir=out, logs=logs,
                                 progress=_progress("sweep"), engine=engine,
-                                executor=executor)
+                                executor=executor, ros2=ros2)
     console.print(f"table: {table}")
     if plot:
         console.print(f"plot: {sweep_mod.plot_sweep(table, out / 'sweep.png', metric=metric)}")
@@ -444,17 +451,25 @@ def replay(
                                                 "URL.")] = None,
     spawn: Annotated[bool, typer.Option("--spawn", help="Start a viewer (needs a "
                                         "display).")] = False,
+    ros2: Annotated[Path | None, typer.Option(help="Also write the log again here as an "
+                                              "all-ROS 2 MCAP (for rosbags and other ROS 2 "
+                                              "tools).")] = None,
 ) -> None:
-    """Turn an MCAP log into the Rerun recording and blueprint of the live run."""
+    """Turn an MCAP log into the Rerun recording and blueprint of the live run, or into
+    an all-ROS 2 MCAP (--ros2 OUT.mcap)."""
     from fsmc_mj.recorders.rerun_rec import replay as replay_log
 
     _log_path(log)
+    if ros2 is not None:
+        _convert_to_ros2(log, ros2)
+        if save is None and connect is None and not spawn:
+            return
     if spawn and _spawn_viewer():
         connect = connect or DEFAULT_RERUN_URL
     if save is None and connect is None:
         if not spawn:
-            raise UserError("replay needs --save OUT.rrd, --connect URL or --spawn",
-                            file=str(log))
+            raise UserError("replay needs --save OUT.rrd, --connect URL, --spawn or "
+                            "--ros2 OUT.mcap", file=str(log))
         return
     try:
         replay_log(log, rrd_path=save, connect=connect)
@@ -482,6 +497,23 @@ def bench(
     console.print(bench_mod.format_results(results))
     if json_file is not None:
         json_file.write_text(json.dumps(_jsonable(results), indent=2) + "\n")
+
+
+def _convert_to_ros2(log: Path, out: Path) -> None:
+    """``replay --ros2``: write ``log`` again as an all-ROS 2 MCAP ``out``."""
+    from fsmc_mj.recorders.mcap_log import convert_log
+
+    if out.is_dir():
+        raise UserError("--ros2 needs a file name, this is a directory", file=str(out))
+    if out.exists() and out.samefile(log):
+        raise UserError("--ros2 would overwrite the log it reads", file=str(out))
+    try:
+        convert_log(log, out)
+    except ValueError as exc:
+        raise UserError(str(exc), file=str(log)) from None
+    except OSError as exc:
+        raise UserError(f"cannot write: {exc.strerror or exc}", file=str(out)) from None
+    console.print(f"ros2: {out}")
 
 
 def _log_path(path: Path) -> Path:

@@ -286,14 +286,14 @@ class CellRun:
     log: str | None
 
 
-def _run_cell(args: tuple[Cell, list[str], str, str | None]) -> CellRun:
+def _run_cell(args: tuple[Cell, list[str], str, str | None, bool]) -> CellRun:
     from fsmc_mj.recorders.mcap_log import McapRecorder
     from fsmc_mj.scenario import load_scenario
     from fsmc_mj.sim import simulate
 
-    cell, overrides, directory, log_dir = args
+    cell, overrides, directory, log_dir, ros2 = args
     scenario = load_scenario(Path(directory) / f"{cell.scenario}.yaml", overrides)
-    recorders = [McapRecorder(Path(log_dir))] if log_dir else []
+    recorders = [McapRecorder(Path(log_dir), ros2=ros2)] if log_dir else []
     result = simulate(scenario, recorders=recorders)
     return CellRun(cell, result, str(recorders[0].path) if recorders else None)
 
@@ -307,20 +307,22 @@ def run_cells(
     progress: Callable[[Iterable[CellRun], int], Iterable[CellRun]] | None = None,
     directory: Path | None = None,
     extra: Callable[[Cell], list[str]] | None = None,
+    ros2: bool = False,
 ) -> list[CellRun]:
     """Run cells in parallel over ``workers`` processes (default: all cores).
 
     ``extra(cell)`` adds overrides after the profile's (the sensitivity studies).
+    ``ros2`` writes the logs into ``log_dir`` in the all-ROS 2 flavour.
     Results do not depend on the worker count: every run is independent and
     deterministic. Returned in the order of ``cells``.
     """
     directory = directory or paper_dir()
     jobs = [(c, cell_overrides(c, profile) + (extra(c) if extra else []), str(directory),
-             str(log_dir) if log_dir else None) for c in cells]
+             str(log_dir) if log_dir else None, ros2) for c in cells]
     # Validate every cell before starting any, so bad overrides write nothing.
     from fsmc_mj.scenario import load_scenario
 
-    for cell, overrides, _, _ in jobs:
+    for cell, overrides, *_ in jobs:
         load_scenario(directory / f"{cell.scenario}.yaml", overrides)
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     if workers == 1:

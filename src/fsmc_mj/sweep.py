@@ -437,12 +437,14 @@ class Job:
 
     ``batched``: one call of `fsmc_mj.batch.simulate_batch` (runs of one lockstep
     group); otherwise each run alone with `fsmc_mj.sim.simulate`, its MCAP log into
-    ``log_dir`` if given. The points carry their loaded scenarios.
+    ``log_dir`` if given (the ROS 2 flavour if ``ros2``). The points carry their
+    loaded scenarios.
     """
 
     points: tuple[Point, ...]
     batched: bool = False
     log_dir: str | None = None
+    ros2: bool = False
 
 
 def _run_job(job: Job) -> list[dict[str, Any]]:
@@ -455,8 +457,8 @@ def _run_job(job: Job) -> list[dict[str, Any]]:
     if job.batched:
         results = simulate_batch(scenarios)
     else:
-        results = [simulate(s, recorders=[McapRecorder(Path(job.log_dir))] if job.log_dir
-                            else []) for s in scenarios]
+        results = [simulate(s, recorders=[McapRecorder(Path(job.log_dir), ros2=job.ros2)]
+                            if job.log_dir else []) for s in scenarios]
     return [_row(p, r) for p, r in zip(job.points, results, strict=True)]
 
 
@@ -471,14 +473,15 @@ def _row(point: Point, result: RunResult) -> dict[str, Any]:
     return _normal(row)
 
 
-def _jobs(points: list[Point], engine: str, workers: int, log_dir: str | None) -> list[Job]:
+def _jobs(points: list[Point], engine: str, workers: int, log_dir: str | None,
+          ros2: bool = False) -> list[Job]:
     """The jobs of ``points``: lockstep groups (engine ``batch``, no logs) cut into
     batches of at most `batch_size` runs, at least ``workers`` of them when the
     group is large enough; every other run alone."""
     from fsmc_mj.batch import physics_key
 
     if engine == "single" or log_dir is not None:
-        return [Job((p,), log_dir=log_dir) for p in points]
+        return [Job((p,), log_dir=log_dir, ros2=ros2) for p in points]
     groups: dict[str, list[Point]] = {}
     for point in points:
         groups.setdefault(physics_key(point.scenario), []).append(point)
@@ -593,6 +596,7 @@ def run_sweep(
     progress: Callable[[Iterable[dict[str, Any]], int], Iterable[dict[str, Any]]] | None = None,
     engine: str = "batch",
     executor: str = "local",
+    ros2: bool = False,
 ) -> Path:
     """Run every point of a sweep not yet in its table, in parallel.
 
@@ -615,6 +619,8 @@ def run_sweep(
     executor : {"local", "ray"}
         ``local``: a fork pool of ``workers`` processes; ``ray``: Ray tasks on the
         cluster of ``RAY_ADDRESS``, or on a local Ray instance (docs/scale.md).
+    ros2 : bool
+        Write the logs in the all-ROS 2 flavour (docs/logging.md); needs ``logs``.
 
     Returns
     -------
@@ -625,11 +631,14 @@ def run_sweep(
     ------
     UserError
         A bad sweep file or run (nothing is written), an ``out_dir`` table of
-        another sweep, an unknown engine or executor, or Ray not installed.
+        another sweep, an unknown engine or executor, Ray not installed, or ``ros2``
+        without ``logs``.
     KeyboardInterrupt
         After saving every finished run, if a run was interrupted (it is not recorded).
     """
     check_options(engine, executor)
+    if ros2 and not logs:
+        raise UserError("--ros2 is the flavour of the logs: it needs --logs")
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
     out_dir = Path(out_dir)
@@ -639,7 +648,7 @@ def run_sweep(
     pending = [p for p in sweep.points if p.run_id not in done]
     workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
     log_dir = str(out_dir / "mcap") if logs else None
-    jobs = _jobs(pending, engine, workers, log_dir)
+    jobs = _jobs(pending, engine, workers, log_dir, ros2)
     out_dir.mkdir(parents=True, exist_ok=True)
     parquet = _has_pyarrow()
     interrupted = False

@@ -13,6 +13,13 @@ round(t * 1e9)``) and no payload holds wall-clock time, so one scenario run twic
 gives byte-identical messages. The float ``t`` of each sample is stored as the
 ``t`` double of every flat message, which makes `load_log` an exact inverse.
 
+``McapRecorder(..., ros2=True)`` writes the same run as an all-ROS 2 log instead
+(profile ``ros2``, every channel CDR: ``/tf`` and ``/tf_static`` as
+``tf2_msgs/msg/TFMessage``, the flat signals as ``fsmc_mj_msgs`` types whose ``.msg``
+text is in the schemas, no ``/scene``), for ROS 2 tools such as rosbags. Both
+flavours go through one writer and one reader; `load_log`, `log_summary` and
+`recover` read either.
+
 Crash safety: the recorder writes ``NAME.mcap.part``, one complete chunk every
 ``flush_every`` samples handed to the operating system at once (a killed process loses
 none of it), and fsyncs and renames the file to ``NAME.mcap`` only in
@@ -27,6 +34,7 @@ import json
 import os
 import re
 import struct
+from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
@@ -63,18 +71,16 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, Writer
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_protobuf.schema import register_schema as register_protobuf_schema
-from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from fsmc_mj.provenance import version as package_version
-from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
+from fsmc_mj.recorders import Pending, RunInfo, log_time_ns, ros2
 from fsmc_mj.recorders.mcap_reader import channel_payloads
 from fsmc_mj.recorders.mcap_writer import BlockWriter
 from fsmc_mj.recorders.wire import (
     Rows,
     concat,
     constant,
-    little_endian,
     pb_doubles,
     pb_message,
     pb_packed_bools,
@@ -84,6 +90,7 @@ from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import (
     FramePoses,
     Primitive,
+    body_joint,
     body_primitives,
     link_name,
     urdf_from_model,
@@ -95,9 +102,11 @@ __all__ = [
     "RUN_METADATA",
     "RUN_START_METADATA",
     "McapRecorder",
+    "convert_log",
     "load_log",
     "log_summary",
     "recover",
+    "run_info",
 ]
 
 #: Metadata record describing the run and how it ended, written by `McapRecorder.finish`
@@ -108,6 +117,10 @@ RUN_METADATA = "fsmc_mj.run"
 RUN_START_METADATA = "fsmc_mj.run_start"
 #: Metadata record with the flattened metrics (dotted keys, JSON values).
 METRICS_METADATA = "fsmc_mj.metrics"
+#: Attachments: the scenario file as given, the resolved scenario and the MJCF.
+SCENARIO_ATTACHMENT = "scenario.yaml"
+RESOLVED_ATTACHMENT = "scenario.resolved.yaml"
+MJCF_ATTACHMENT = "two_link.xml"
 #: Status `recover` writes; `load_log` reports it as ``interrupted``.
 RECOVERED = "recovered"
 RECOVERED_REASON = "recovered from truncated log"
@@ -117,24 +130,11 @@ JOINT_STATES = "/joint_states"
 TF = "/tf"
 ROBOT_DESCRIPTION = "/robot_description"
 SCENE = "/scene"
+#: The fixed frames of the ROS 2 flavour, written once (its ``/tf`` holds the moving ones).
+TF_STATIC = "/tf_static"
 FAULT_TOPIC = "/fault"
 
-JOINT_STATE_MSGDEF = """\
-std_msgs/Header header
-string[] name
-float64[] position
-float64[] velocity
-float64[] effort
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-"""
-STRING_MSGDEF = "string data\n"
+JOINT_STATE_MSGDEF = ros2.JOINT_STATE_MSGDEF
 
 #: Flat protobuf messages of package ``fsmc_mj``: name -> double fields after ``t``.
 FLAT_MESSAGES: dict[str, tuple[str, ...]] = {
@@ -198,45 +198,22 @@ def _build_flat_types() -> dict[str, type]:
 
 
 FLAT_TYPES: dict[str, type] = _build_flat_types()
-_ENCODE_JOINT_STATE = serialize_dynamic("sensor_msgs/msg/JointState", JOINT_STATE_MSGDEF)[
-    "sensor_msgs/msg/JointState"
-]
-_ENCODE_STRING = serialize_dynamic("std_msgs/msg/String", STRING_MSGDEF)["std_msgs/msg/String"]
 # A cut file fails in one of these ways at its first incomplete record.
 _TRUNCATION_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError)
-
-
-#: ``sensor_msgs/msg/JointState`` in CDR with ``name = [joint1, joint2]`` and an empty
-#: ``frame_id``: every byte is fixed but the stamp and the three arrays of two doubles.
-#: Offsets (4-byte encapsulation header included; doubles 8-aligned after it).
-_JOINT_STATE_TEMPLATE = _ENCODE_JOINT_STATE(
-    {
-        "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
-        "name": list(JOINT_NAMES),
-        "position": [0.0, 0.0],
-        "velocity": [0.0, 0.0],
-        "effort": [0.0, 0.0],
-    }
-)
-_SEC, _NANOSEC, _POSITION, _VELOCITY, _EFFORT = 4, 8, 52, 76, 100
 
 
 def _joint_states(stamps: np.ndarray, q: np.ndarray, qdot: np.ndarray,
                   effort: np.ndarray) -> Rows:
     """``/joint_states`` payloads, one row per sample (the bytes of mcap_ros2's encoder)."""
-    n, raw = len(stamps), _JOINT_STATE_TEMPLATE
-    sec, nanosec = np.divmod(stamps, 1_000_000_000)
-    return concat(
-        constant(n, raw[:_SEC]),
-        little_endian(sec, "<i4"),
-        little_endian(nanosec, "<u4"),
-        constant(n, raw[_NANOSEC + 4 : _POSITION]),
-        little_endian(q, "<f8"),
-        constant(n, raw[_POSITION + 16 : _VELOCITY]),
-        little_endian(qdot, "<f8"),
-        constant(n, raw[_VELOCITY + 16 : _EFFORT]),
-        little_endian(effort, "<f8"),
-    )
+    return ros2.joint_states(stamps, JOINT_NAMES, q, qdot, effort)[0]
+
+
+#: ``/joint_states`` with ``name = [joint1, joint2]`` and an empty ``frame_id``: every
+#: byte is fixed but the stamp and the three pairs of doubles, which sit at these offsets.
+_JOINT_STATE_EMPTY, _JOINT_STATE_OFFSETS = ros2.joint_states(
+    np.zeros(1, np.int64), JOINT_NAMES, *np.zeros((3, 1, 2))
+)
+_JOINT_STATE_LENGTH = int(_JOINT_STATE_EMPTY.lengths[0])
 
 
 def flatten_metrics(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
@@ -262,6 +239,10 @@ def _unflatten(flat: Mapping[str, str]) -> dict[str, Any]:
     return tree
 
 
+#: The keys of a run record that `_with_status` sets: how the run ended, what the log holds.
+_END_KEYS = ("status", "status_time", "status_reason", "sample_count", "duration_s")
+
+
 def _with_status(
     run: Mapping[str, str],
     status: str,
@@ -272,14 +253,14 @@ def _with_status(
     last_t: float,
 ) -> dict[str, str]:
     """``run`` with the keys that describe how the run ended and what the log holds."""
-    return {
-        **run,
-        "status": status,
-        "status_time": "" if status_time is None else repr(float(status_time)),
-        "status_reason": reason,
-        "sample_count": str(count),
-        "duration_s": repr(float(last_t - first_t)) if count else "0.0",
-    }
+    values = (
+        status,
+        "" if status_time is None else repr(float(status_time)),
+        reason,
+        str(count),
+        repr(float(last_t - first_t)) if count else "0.0",
+    )
+    return {**run, **dict(zip(_END_KEYS, values, strict=True))}
 
 
 def _create_unique(directory: Path, stem: str, part_suffix: str) -> tuple[Path, IO[bytes]]:
@@ -397,6 +378,242 @@ def _protobuf_string(field: int, text: str) -> bytes:
     return bytes([field << 3 | 2, len(raw)]) + raw
 
 
+class _Flavour(ABC):
+    """The channels of one flavour of the log, written and read through the same
+    `BlockWriter`, chunk layout and `channel_payloads` reader.
+
+    The two flavours hold the same samples on the same `SAMPLE_TOPICS`; they differ in
+    the Header's profile, the static channels written at t = 0 and the encoding of
+    ``/tf`` and of the flat signals. `prepare` takes the model before any file
+    exists (what can fail on it fails there), `register` writes the schemas and
+    channels.
+    """
+
+    #: The Header record's profile.
+    profile: str
+
+    @abstractmethod
+    def prepare(self, model: mujoco.MjModel) -> None:
+        """Build the static payloads and the frame poses of ``model``."""
+
+    @abstractmethod
+    def register(self, writer: BlockWriter,
+                 fault_labels: tuple[str, ...]) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
+        """Write schemas and channels; returns the id of each `SAMPLE_TOPICS` channel and
+        the messages written once at t = 0, as (channel id, payload)."""
+
+    @abstractmethod
+    def frames(self, q: np.ndarray, stamps: np.ndarray) -> Rows:
+        """``/tf`` payloads."""
+
+    @abstractmethod
+    def signal(self, topic: str, stamps: np.ndarray, values: np.ndarray,
+               active: np.ndarray | None) -> Rows:
+        """Payloads of a flat channel: ``values`` (N, 1 + fields) are ``t`` and the
+        fields, ``active`` the ``/fault`` flags (None on other topics)."""
+
+    @abstractmethod
+    def read_signal(self, topic: str, stamps: np.ndarray, matrix: np.ndarray,
+                    n_faults: int) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """The ``values`` and ``active`` a flat channel's payload matrix (one row per
+        message) was encoded from, read at their fixed places; None unless encoding
+        them again gives back every byte."""
+
+    @abstractmethod
+    def fields(self, message: str) -> tuple[str, ...]:
+        """The field names of a flat message, ``t`` first (for mcap's decoders)."""
+
+    @abstractmethod
+    def time_of(self, payload: bytes) -> float:
+        """``t`` of one `TIME_TOPIC` payload."""
+
+
+class _ProtobufFlavour(_Flavour):
+    """The default log: ``/tf``, ``/scene`` and the flat signals in protobuf (Foxglove's
+    schemas and package ``fsmc_mj``), the rest ROS 2 CDR; profile ``""``."""
+
+    profile = ""
+
+    def prepare(self, model: mujoco.MjModel) -> None:
+        self._statics = [
+            ros2.string_message(urdf_from_model(model)),
+            _scene(model).SerializeToString(deterministic=True),
+        ]
+        self._poses = _Poses(model)
+
+    def register(self, writer: BlockWriter,
+                 fault_labels: tuple[str, ...]) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
+        def ros2_schema(name: str, msgdef: str) -> int:
+            return writer.register_schema(name, SchemaEncoding.ROS2, msgdef.encode())
+
+        string_schema = ros2_schema("std_msgs/msg/String", ros2.STRING_MSGDEF)
+        joint_state_schema = ros2_schema("sensor_msgs/msg/JointState", JOINT_STATE_MSGDEF)
+        scene_schema = register_protobuf_schema(writer, SceneUpdate)
+        tf_schema = register_protobuf_schema(writer, FrameTransforms)
+        flat_schemas = {
+            name: register_protobuf_schema(writer, cls) for name, cls in FLAT_TYPES.items()
+        }
+        cdr, protobuf = MessageEncoding.CDR, MessageEncoding.Protobuf
+        description_channel = writer.register_channel(ROBOT_DESCRIPTION, cdr, string_schema)
+        scene_channel = writer.register_channel(SCENE, protobuf, scene_schema)
+        metadata = _channel_metadata(fault_labels)
+        channels = {
+            JOINT_STATES: writer.register_channel(JOINT_STATES, cdr, joint_state_schema),
+            TF: writer.register_channel(TF, protobuf, tf_schema),
+            **{
+                topic: writer.register_channel(
+                    topic, protobuf, flat_schemas[message], metadata.get(topic)
+                )
+                for topic, (message, _) in FLAT_TOPICS.items()
+            },
+        }
+        return channels, list(zip((description_channel, scene_channel), self._statics,
+                                  strict=True))
+
+    def frames(self, q: np.ndarray, stamps: np.ndarray) -> Rows:
+        return self._poses.payloads(q, stamps)
+
+    def signal(self, topic: str, stamps: np.ndarray, values: np.ndarray,
+               active: np.ndarray | None) -> Rows:
+        flat = pb_doubles(values)
+        return flat if active is None else concat(
+            flat, pb_packed_bools(_FAULT_ACTIVE_NUMBER, active))
+
+    def read_signal(self, topic: str, stamps: np.ndarray, matrix: np.ndarray,
+                    n_faults: int) -> tuple[np.ndarray, np.ndarray | None] | None:
+        n = len(matrix)
+        k = 1 + len(FLAT_MESSAGES[FLAT_TOPICS[topic][0]])
+        if matrix.shape[1] < 9 * k:
+            return None
+        values = matrix[:, : 9 * k].reshape(n, k, 9)[:, :, 1:].copy().view("<f8").reshape(n, k)
+        active = None
+        if topic == FAULT_TOPIC:
+            head = 9 * k + (0 if n_faults == 0 else 2)  # the packed field's tag and length
+            active = matrix[:, head:].astype(bool)
+            if active.shape[1] != n_faults:
+                return None
+        encoded = self.signal(topic, stamps, values, active)
+        return (values, active) if np.array_equal(encoded.array(), matrix.ravel()) else None
+
+    def fields(self, message: str) -> tuple[str, ...]:
+        return ("t", *FLAT_MESSAGES[message])
+
+    def time_of(self, payload: bytes) -> float:
+        return FLAT_TYPES[FLAT_TOPICS[TIME_TOPIC][0]].FromString(payload).t
+
+
+class _Ros2Flavour(_Flavour):
+    """The all-ROS 2 log: profile ``ros2``, every channel a ROS 2 message in CDR.
+
+    ``/tf`` (``tf2_msgs/msg/TFMessage``) holds the frames a joint moves and
+    ``/tf_static`` the fixed ones, once, as ``robot_state_publisher`` splits them; the
+    flat signals are `SIGNALS_PACKAGE` types (`ros2.signal_msgdef`). ``/scene`` has
+    no counterpart: ROS 2 tools draw the arm from ``/robot_description``.
+    """
+
+    profile = "ros2"
+
+    def prepare(self, model: mujoco.MjModel) -> None:
+        self._poses = FramePoses(model)
+        # Frames are bodies (but the world) then sites; a site never moves in its body.
+        moving = [body_joint(model, b) is not None for b in range(1, model.nbody)]
+        self._moving = np.array(moving + [False] * model.nsite)
+        names = np.array(self._poses.parents), np.array(self._poses.frames)
+        self._tf = [list(a[self._moving]) for a in names]
+        static = [list(a[~self._moving]) for a in names]
+        positions, quats = self._poses.local(np.zeros((1, len(JOINT_NAMES))))
+        self._statics = [
+            ros2.string_message(urdf_from_model(model)),
+            ros2.tf_message(np.zeros(1, np.int64), *static, positions[:, ~self._moving],
+                            quats[:, ~self._moving]).joined(),
+        ]
+
+    def register(self, writer: BlockWriter,
+                 fault_labels: tuple[str, ...]) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
+        def channel(topic: str, type_name: str, msgdef: str,
+                    metadata: dict[str, str] | None = None) -> int:
+            schema = schemas.get(type_name)
+            if schema is None:
+                schema = schemas[type_name] = writer.register_schema(
+                    type_name, SchemaEncoding.ROS2, msgdef.encode())
+            return writer.register_channel(topic, MessageEncoding.CDR, schema, metadata)
+
+        schemas: dict[str, int] = {}
+        tf_type = "tf2_msgs/msg/TFMessage"
+        statics = [
+            channel(ROBOT_DESCRIPTION, "std_msgs/msg/String", ros2.STRING_MSGDEF, _LATCHED),
+            channel(TF_STATIC, tf_type, ros2.TF_MESSAGE_MSGDEF, _LATCHED),
+        ]
+        metadata = _channel_metadata(fault_labels)
+        channels = {
+            JOINT_STATES: channel(JOINT_STATES, "sensor_msgs/msg/JointState", JOINT_STATE_MSGDEF),
+            TF: channel(TF, tf_type, ros2.TF_MESSAGE_MSGDEF),
+            **{
+                topic: channel(topic, f"{ros2.SIGNALS_PACKAGE}/msg/{message}",
+                               _signal_msgdef(message), metadata.get(topic))
+                for topic, (message, _) in FLAT_TOPICS.items()
+            },
+        }
+        return channels, list(zip(statics, self._statics, strict=True))
+
+    def frames(self, q: np.ndarray, stamps: np.ndarray) -> Rows:
+        positions, quats = self._poses.local(q)
+        return ros2.tf_message(stamps, *self._tf, positions[:, self._moving],
+                               quats[:, self._moving])
+
+    def signal(self, topic: str, stamps: np.ndarray, values: np.ndarray,
+               active: np.ndarray | None) -> Rows:
+        return ros2.signal(stamps, values, active)[0]
+
+    def read_signal(self, topic: str, stamps: np.ndarray, matrix: np.ndarray,
+                    n_faults: int) -> tuple[np.ndarray, np.ndarray | None] | None:
+        k = 1 + len(FLAT_MESSAGES[FLAT_TOPICS[topic][0]])
+        flags = np.zeros((1, n_faults), bool) if topic == FAULT_TOPIC else None
+        empty, at = ros2.signal(np.zeros(1, np.int64), np.zeros((1, k)), flags)
+        if matrix.shape[1] != int(empty.lengths[0]):
+            return None
+        values = matrix[:, at : at + 8 * k].copy().view("<f8")
+        active = None if flags is None else matrix[:, matrix.shape[1] - n_faults :].astype(bool)
+        encoded = self.signal(topic, stamps, values, active)
+        return (values, active) if np.array_equal(encoded.array(), matrix.ravel()) else None
+
+    def fields(self, message: str) -> tuple[str, ...]:
+        return tuple(ros2.field_name(f) for f in ("t", *FLAT_MESSAGES[message]))
+
+    def time_of(self, payload: bytes) -> float:
+        return struct.unpack_from("<d", payload, _SIGNAL_T_AT)[0]
+
+
+def _signal_msgdef(message: str) -> str:
+    """The ``.msg`` schema of a flat message in the ROS 2 flavour."""
+    return ros2.signal_msgdef(FLAT_MESSAGES[message],
+                              FAULT_ACTIVE_FIELD if message == "Fault" else None)
+
+
+#: Where a signal's ``t`` sits in its CDR payload (after the header).
+_SIGNAL_T_AT = ros2.signal(np.zeros(1, np.int64), np.zeros((1, 1)))[1]
+#: The channel metadata ``ros2 bag record`` writes for a latched topic (transient local
+#: durability, so that a late subscriber of a replay gets the one message).
+_LATCHED = {"offered_qos_profiles": (
+    "- history: 1\n  depth: 1\n  reliability: 1\n  durability: 1\n"
+    "  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n"
+    "  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n"
+    "  liveliness: 1\n"
+    "  liveliness_lease_duration:\n    sec: 2147483647\n    nsec: 4294967295\n"
+    "  avoid_ros_namespace_conventions: false\n"
+)}
+
+
+def _channel_metadata(fault_labels: tuple[str, ...]) -> dict[str, dict[str, str]]:
+    """Channel metadata by topic: the ``/fault`` channel names the ``faults:`` entries."""
+    return {FAULT_TOPIC: {"faults": json.dumps(list(fault_labels))}}
+
+
+def _flavour(profile: str) -> _Flavour:
+    """The flavour of a log, from its Header's profile."""
+    return _Ros2Flavour() if profile == _Ros2Flavour.profile else _ProtobufFlavour()
+
+
 class McapRecorder:
     """`Recorder` that writes a run to one crash-safe MCAP file.
 
@@ -407,6 +624,12 @@ class McapRecorder:
     flush_every : int, default 2000
         Samples per chunk: each is written and flushed to the operating system as
         soon as it is complete, so a killed process loses at most this many samples.
+    ros2 : bool, default False
+        Write the all-ROS 2 flavour (profile ``ros2``, every channel ROS 2 CDR, see
+        docs/logging.md) instead of the default one.
+    path : Path, optional
+        Write the log to exactly this file (replacing it when it exists) instead of a
+        new name in ``out_dir``.
 
     Attributes
     ----------
@@ -420,30 +643,38 @@ class McapRecorder:
     `recover` can rescue the samples written before the failure.
     """
 
-    def __init__(self, out_dir: Path, *, flush_every: int = 2000) -> None:
+    def __init__(self, out_dir: Path, *, flush_every: int = 2000, ros2: bool = False,
+                 path: Path | None = None) -> None:
         if flush_every < 1:
             raise ValueError(f"flush_every must be >= 1, got {flush_every}")
         self.out_dir = Path(out_dir)
         self.flush_every = flush_every
+        self._flavour = _Ros2Flavour() if ros2 else _ProtobufFlavour()
+        self._target = None if path is None else Path(path)
         self.path: Path | None = None
         self._file: IO[bytes] | None = None
         self._writer: BlockWriter | None = None
 
     def start(self, info: RunInfo) -> None:
         """Create ``NAME.mcap.part``; write schemas, channels, run metadata, attachments
-        and the static ``/robot_description`` and ``/scene`` messages, then flush."""
+        and the static messages (``/robot_description``, and ``/scene`` or
+        ``/tf_static``), then flush."""
         if self._writer is not None:
             raise RuntimeError("McapRecorder.start called twice")
         # What can fail on a model the URDF cannot describe runs before any file exists.
-        urdf = _ENCODE_STRING({"data": urdf_from_model(info.model)})
-        scene = _scene(info.model).SerializeToString(deterministic=True)
-        self._poses = _Poses(info.model)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%f")
-        safe_name = re.sub(r"[^A-Za-z0-9._-]+", "_", info.scenario_name) or "run"
-        self.path, self._file = _create_unique(self.out_dir, f"{safe_name}-{stamp}", ".part")
+        self._flavour.prepare(info.model)
+        if self._target is not None:
+            self._target.parent.mkdir(parents=True, exist_ok=True)
+            self.path = self._target
+            # Open until finish or abort, like the file of _create_unique.
+            self._file = open(self._target.with_name(self._target.name + ".part"), "wb")  # noqa: SIM115
+        else:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%f")
+            safe_name = re.sub(r"[^A-Za-z0-9._-]+", "_", info.scenario_name) or "run"
+            self.path, self._file = _create_unique(self.out_dir, f"{safe_name}-{stamp}", ".part")
         try:
-            self._start_file(info, urdf, scene)
+            self._start_file(info)
         except BaseException:
             # No sample is in the file yet (a full disk, say): leave no useless .part behind.
             with contextlib.suppress(OSError):
@@ -453,64 +684,43 @@ class McapRecorder:
             self._file = self._writer = None
             raise
 
-    def _start_file(self, info: RunInfo, urdf: bytes, scene: bytes) -> None:
+    def _start_file(self, info: RunInfo) -> None:
         """The part of `start` that writes: everything before the first sample."""
         assert self._file is not None
         writer = self._writer = BlockWriter(
-            self._file, profile="", library=f"fsmc_mj/{package_version()} {LIBRARY_IDENTIFIER}"
+            self._file, profile=self._flavour.profile,
+            library=f"fsmc_mj/{package_version()} {LIBRARY_IDENTIFIER}",
         )
-
-        def ros2_schema(name: str, msgdef: str) -> int:
-            return writer.register_schema(name, SchemaEncoding.ROS2, msgdef.encode())
-
-        string_schema = ros2_schema("std_msgs/msg/String", STRING_MSGDEF)
-        joint_state_schema = ros2_schema("sensor_msgs/msg/JointState", JOINT_STATE_MSGDEF)
-        scene_schema = register_protobuf_schema(writer, SceneUpdate)
-        tf_schema = register_protobuf_schema(writer, FrameTransforms)
-        flat_schemas = {
-            name: register_protobuf_schema(writer, cls) for name, cls in FLAT_TYPES.items()
-        }
-        cdr, protobuf = MessageEncoding.CDR, MessageEncoding.Protobuf
-        description_channel = writer.register_channel(ROBOT_DESCRIPTION, cdr, string_schema)
-        scene_channel = writer.register_channel(SCENE, protobuf, scene_schema)
-        metadata = {FAULT_TOPIC: {"faults": json.dumps(list(info.fault_labels))}}
-        self._channels = {
-            JOINT_STATES: writer.register_channel(JOINT_STATES, cdr, joint_state_schema),
-            TF: writer.register_channel(TF, protobuf, tf_schema),
-            **{
-                topic: writer.register_channel(
-                    topic, protobuf, flat_schemas[message], metadata.get(topic)
-                )
-                for topic, (message, _) in FLAT_TOPICS.items()
-            },
-        }
+        self._channels, statics = self._flavour.register(writer, info.fault_labels)
         self._pending = Pending(len(info.fault_labels))  # samples not yet in a chunk
 
+        # The versions of this process unless the run says otherwise (a converted log
+        # keeps those of the run it holds).
         self._run = {
-            **info.metadata,
-            "scenario_name": info.scenario_name,
             "fsmc_mj_version": package_version(),
             "mujoco_version": mujoco.__version__,
             "numpy_version": np.__version__,
+            **info.metadata,
+            "scenario_name": info.scenario_name,
             "git_commit": info.metadata.get("git_commit", "unknown"),
             "seed": str(info.seed),
         }
         start_record = _with_status(self._run, "running", None, "", 0, 0, 0)
         writer.add_metadata(RUN_START_METADATA, start_record)
         attachments = [
-            ("scenario.yaml", "application/yaml", info.scenario_text),
-            ("scenario.resolved.yaml", "application/yaml", info.resolved_yaml),
-            ("two_link.xml", "application/xml", info.mjcf_xml),
+            (SCENARIO_ATTACHMENT, "application/yaml", info.scenario_text),
+            (RESOLVED_ATTACHMENT, "application/yaml", info.resolved_yaml),
+            (MJCF_ATTACHMENT, "application/xml", info.mjcf_xml),
         ]
         for name, media_type, text in attachments:
             if text is not None:
                 # Times are 0, not wall clock, so that reruns give identical files.
                 writer.add_attachment(name, media_type, text.encode())
         writer.add_block(
-            [description_channel, scene_channel],
+            [channel for channel, _ in statics],
             np.zeros(1, dtype=np.int64),
             np.zeros(1, dtype=np.int64),
-            [constant(1, urdf), constant(1, scene)],
+            [constant(1, payload) for _, payload in statics],
         )
 
         self._written = 0
@@ -536,14 +746,13 @@ class McapRecorder:
         stamps = log_time_ns(block.t)
         payloads = [
             _joint_states(stamps, block.q, block.qdot, block.tau_applied),
-            self._poses.payloads(block.q, stamps),
+            self._flavour.frames(block.q, stamps),
         ]
         sources = {**block.arrays(), "lyapunov": self._lyapunov(block.t, block.s)}
         for topic, (_, arrays) in FLAT_TOPICS.items():
-            flat = pb_doubles(np.column_stack([block.t, *(sources[a] for a in arrays)]))
-            if topic == FAULT_TOPIC:
-                flat = concat(flat, pb_packed_bools(_FAULT_ACTIVE_NUMBER, block.fault_active))
-            payloads.append(flat)
+            values = np.column_stack([block.t, *(sources[a] for a in arrays)])
+            active = block.fault_active if topic == FAULT_TOPIC else None
+            payloads.append(self._flavour.signal(topic, stamps, values, active))
         sequence = (self._written + np.arange(n)) & 0xFFFFFFFF
         channels = [self._channels[topic] for topic in SAMPLE_TOPICS]
         writer.add_block(channels, stamps, sequence, payloads)
@@ -654,12 +863,14 @@ def load_log(path: Path) -> RunResult:
     with open(path, "rb") as f:
         # Fresh factories per file: the protobuf one caches classes by schema id.
         reader = make_reader(f, decoder_factories=[Ros2DecoderFactory(), ProtobufDecoderFactory()])
+        flavour = _flavour(reader.get_header().profile)
         run, metrics = _read_metadata(reader)
         summary = reader.get_summary()
         labels = _fault_labels(summary.channels.values() if summary else [])
-        arrays = _arrays_from_payloads(channel_payloads(f, summary, topics), len(labels))
+        arrays = _arrays_from_payloads(channel_payloads(f, summary, topics), len(labels),
+                                       flavour)
         if arrays is None:  # not a file of `BlockWriter`'s shape: mcap's decoders
-            arrays = _arrays_from_messages(reader, topics, len(labels))
+            arrays = _arrays_from_messages(reader, topics, len(labels), flavour)
     if run.get("status") == RECOVERED:
         status, reason = "interrupted", RECOVERED_REASON
         status_time = float(arrays["t"][-1]) if len(arrays["t"]) else None
@@ -688,7 +899,7 @@ def _split_flat(arrays: dict[str, np.ndarray], topic: str, values: np.ndarray) -
 
 
 def _arrays_from_payloads(payloads: dict[str, tuple[np.ndarray, np.ndarray]] | None,
-                          n_faults: int) -> dict[str, np.ndarray] | None:
+                          n_faults: int, flavour: _Flavour) -> dict[str, np.ndarray] | None:
     """`RunResult` arrays from each channel's payload matrix (`channel_payloads`), or
     None if a payload is not what `McapRecorder` writes.
 
@@ -700,38 +911,26 @@ def _arrays_from_payloads(payloads: dict[str, tuple[np.ndarray, np.ndarray]] | N
         return None
     n = min(len(times) for times, _ in payloads.values())
     stamps, states = payloads[JOINT_STATES][0][:n].astype(np.int64), payloads[JOINT_STATES][1][:n]
-    if states.shape[1] != len(_JOINT_STATE_TEMPLATE):
+    if states.shape[1] != _JOINT_STATE_LENGTH:
         return None
-
-    def doubles(matrix: np.ndarray, at: int, k: int) -> np.ndarray:
-        return matrix[:, at : at + 8 * k].copy().view("<f8")
-
-    q, qdot, effort = (doubles(states, at, 2) for at in (_POSITION, _VELOCITY, _EFFORT))
+    q, qdot, effort = (states[:, at : at + 16].copy().view("<f8") for at in _JOINT_STATE_OFFSETS)
     if not np.array_equal(_joint_states(stamps, q, qdot, effort).array(), states.ravel()):
         return None
     arrays = {"q": q, "qdot": qdot}
-    for topic, (message, _) in FLAT_TOPICS.items():
-        matrix = payloads[topic][1][:n]
-        k = 1 + len(FLAT_MESSAGES[message])
-        if matrix.shape[1] < 9 * k:
+    for topic in FLAT_TOPICS:
+        times, matrix = payloads[topic]
+        read = flavour.read_signal(topic, times[:n].astype(np.int64), matrix[:n], n_faults)
+        if read is None:
             return None
-        values = matrix[:, : 9 * k].reshape(n, k, 9)[:, :, 1:].copy().view("<f8").reshape(n, k)
-        encoded = pb_doubles(values)
-        if topic == FAULT_TOPIC:
-            head = 9 * k + (0 if n_faults == 0 else 2)  # the packed field's tag and length
-            active = matrix[:, head:].astype(bool)
-            if active.shape[1] != n_faults:
-                return None
+        values, active = read
+        if active is not None:
             arrays["fault_active"] = active
-            encoded = concat(encoded, pb_packed_bools(_FAULT_ACTIVE_NUMBER, active))
-        if not np.array_equal(encoded.array(), matrix.ravel()):
-            return None
         _split_flat(arrays, topic, values)
     return arrays
 
 
-def _arrays_from_messages(reader: McapReader, topics: list[str],
-                          n_faults: int) -> dict[str, np.ndarray]:
+def _arrays_from_messages(reader: McapReader, topics: list[str], n_faults: int,
+                          flavour: _Flavour) -> dict[str, np.ndarray]:
     """`RunResult` arrays from messages decoded one by one by mcap's decoders."""
     rows: dict[str, list[Any]] = {topic: [] for topic in topics}
     for _, channel, _, decoded in reader.iter_decoded_messages(topics, log_time_order=False):
@@ -743,7 +942,7 @@ def _arrays_from_messages(reader: McapReader, topics: list[str],
         "qdot": np.array([m.velocity for m in states], dtype=float).reshape(n, 2),
     }
     for topic, (message, _) in FLAT_TOPICS.items():
-        fields = ("t", *FLAT_MESSAGES[message])
+        fields = flavour.fields(message)
         values = np.array([[getattr(m, f) for f in fields] for m in rows[topic][:n]], dtype=float)
         _split_flat(arrays, topic, values.reshape(n, len(fields)))
     active = [list(getattr(m, FAULT_ACTIVE_FIELD)) for m in rows[FAULT_TOPIC][:n]]
@@ -872,8 +1071,8 @@ def _copy_records(records: Iterator[McapRecord], writer: Writer, source: Path) -
     if n_messages == 0:
         raise ValueError(f"{source}: no complete message (truncated before its first chunk)")
     n = min(counts.values())
-    time_type = FLAT_TYPES[FLAT_TOPICS[TIME_TOPIC][0]]
-    first_t, last_t = (time_type.FromString(times[i]).t for i in (0, n - 1)) if n else (0.0, 0.0)
+    time_of = _flavour(header.profile).time_of
+    first_t, last_t = (time_of(times[i]) for i in (0, n - 1)) if n else (0.0, 0.0)
     writer.add_metadata(
         RUN_METADATA,
         _with_status(
@@ -932,3 +1131,64 @@ def log_summary(path: Path) -> dict[str, Any]:
         "faults": faults,
         "run": run,
     }
+
+
+def run_info(path: Path) -> tuple[RunInfo, RunResult]:
+    """The `RunInfo` a finished log describes and its `RunResult` (`load_log`).
+
+    Scenario and MJCF come from the log's attachments (the MJCF is compiled, so it
+    must be self-contained), name, seed and metadata from its `RUN_METADATA` record,
+    the fault labels from the ``/fault`` channel.
+
+    Raises
+    ------
+    ValueError
+        If ``path`` is not a finished log or has no MJCF attachment.
+    """
+    summary = log_summary(path)
+    run = summary["run"]
+    with open(path, "rb") as f:
+        texts = {a.name: a.data.decode() for a in make_reader(f).iter_attachments()}
+    if MJCF_ATTACHMENT not in texts:
+        raise ValueError(f"{path}: no {MJCF_ATTACHMENT} attachment to draw the arm from")
+    result = load_log(path)
+    info = RunInfo(
+        scenario_name=run.get("scenario_name", result.scenario_name),
+        scenario_text=texts.get(SCENARIO_ATTACHMENT),
+        resolved_yaml=texts.get(RESOLVED_ATTACHMENT, ""),
+        mjcf_xml=texts[MJCF_ATTACHMENT],
+        model=mujoco.MjModel.from_xml_string(texts[MJCF_ATTACHMENT]),
+        seed=int(run["seed"]),
+        # These keys describe the end of the run, which finish logs from the result.
+        metadata={k: v for k, v in run.items() if k not in _END_KEYS},
+        fault_labels=tuple(summary["faults"]),
+    )
+    return info, result
+
+
+def convert_log(source: Path, target: Path, *, ros2: bool = True) -> Path:
+    """Write the run of the finished log ``source`` again, as ``target``, in the ROS 2
+    flavour (``ros2=False``: the default one).
+
+    ``target`` is written as ``target.part`` and renamed (an existing file is
+    replaced); if writing fails, the ``.part`` is removed. Every array, the metadata,
+    metrics and attachments are carried over; `load_log` gives the same `RunResult`
+    from both files (a recovered log's status reads ``interrupted`` in both).
+
+    Returns
+    -------
+    Path
+        ``target``.
+    """
+    info, result = run_info(source)
+    recorder = McapRecorder(Path(target).parent, ros2=ros2, path=Path(target))
+    recorder.start(info)
+    try:
+        recorder.write(result)
+        recorder.finish(result)
+    except BaseException:
+        recorder.abort()
+        with contextlib.suppress(OSError):
+            os.unlink(f"{target}.part")
+        raise
+    return Path(target)

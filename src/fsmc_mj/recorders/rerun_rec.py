@@ -65,11 +65,10 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 import rerun_bindings
-from mcap.reader import make_reader
 
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
-from fsmc_mj.recorders.mcap_log import commit_part, flatten_metrics, load_log, log_summary
+from fsmc_mj.recorders.mcap_log import commit_part, flatten_metrics, run_info
 from fsmc_mj.result import RunResult
 from fsmc_mj.sim import CHUNK
 from fsmc_mj.urdf import FramePoses, link_name, site_name
@@ -97,10 +96,6 @@ FLUSH_TIMEOUT_S = 30.0
 FILE_BATCH = 20_000
 #: Entity of the 0/1 window of fault entry ``i`` (``plots/fault/active/{i}``).
 FAULT_ACTIVE = "plots/fault/active"
-#: Attachments of an MCAP log that `replay` reads (see docs/logging.md).
-SCENARIO_ATTACHMENT = "scenario.yaml"
-RESOLVED_ATTACHMENT = "scenario.resolved.yaml"
-MJCF_ATTACHMENT = "two_link.xml"
 
 # uuid5 namespace of recording ids: fixed, so that ids are stable across versions.
 _RECORDING_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "fsmc_mj/rerun-recording")
@@ -601,11 +596,6 @@ class RerunRecorder:
         return self._rec
 
 
-def _attachments(log_path: Path) -> dict[str, str]:
-    with open(log_path, "rb") as f:
-        return {a.name: a.data.decode() for a in make_reader(f).iter_attachments()}
-
-
 def replay(
     log_path: Path,
     *,
@@ -615,10 +605,11 @@ def replay(
 ) -> None:
     """Send an MCAP log written by `McapRecorder` to Rerun, as the live run did.
 
-    The run comes from `load_log`, scenario and MJCF from the log's attachments (the
-    MJCF is compiled for the geometry), name and seed from its run record, so the
-    recording has the live run's entities, blueprint and recording id. Samples are
-    written in blocks of `fsmc_mj.sim.CHUNK`.
+    The run and what describes it come from `fsmc_mj.recorders.mcap_log.run_info`: the
+    run from `load_log`, scenario and MJCF from the log's attachments (the MJCF is
+    compiled for the geometry), name and seed from its run record, so the recording has
+    the live run's entities, blueprint and recording id. Samples are written in blocks
+    of `fsmc_mj.sim.CHUNK`.
 
     Parameters
     ----------
@@ -634,23 +625,7 @@ def replay(
         If ``log_path`` is not a finished log or has no MJCF attachment.
     """
     log_path = Path(log_path)
-    summary = log_summary(log_path)
-    run = summary["run"]
-    texts = _attachments(log_path)
-    if MJCF_ATTACHMENT not in texts:
-        raise ValueError(f"{log_path}: no {MJCF_ATTACHMENT} attachment to draw the arm from")
-    result = load_log(log_path)
-    info = RunInfo(
-        scenario_name=run.get("scenario_name", result.scenario_name),
-        scenario_text=texts.get(SCENARIO_ATTACHMENT),
-        resolved_yaml=texts.get(RESOLVED_ATTACHMENT, ""),
-        mjcf_xml=texts[MJCF_ATTACHMENT],
-        model=mujoco.MjModel.from_xml_string(texts[MJCF_ATTACHMENT]),
-        seed=int(run["seed"]),
-        # The status keys describe the end of the run, which finish logs from the result.
-        metadata={k: v for k, v in run.items() if not k.startswith("status")},
-        fault_labels=tuple(summary["faults"]),
-    )
+    info, result = run_info(log_path)
     recorder = RerunRecorder(rrd_path=rrd_path, connect=connect, serve=serve)
     recorder.start(info)
     try:

@@ -9,7 +9,7 @@ few NumPy operations per field.
 `Rows` holds N byte strings as a list of fields, each a padded matrix with the length
 of each row's bytes; concatenating fields joins lists, and the encoded block is
 gathered once. What the encoders produce, tests hold against the libraries they stand
-in for: mcap_ros2's CDR byte for byte; protobuf messages parse to the same values
+in for: mcap_ros2's CDR byte for byte (`Cdr`); protobuf messages parse to the same values
 (and are byte-identical to protobuf's own serialization but for one thing: doubles
 equal to 0.0 are written, not left out, see `pb_doubles`); MCAP Message records and
 message indexes read back through ``mcap``'s readers.
@@ -23,8 +23,10 @@ import struct
 import numpy as np
 
 __all__ = [
+    "CDR_HEADER",
     "MESSAGE_INDEX_HEAD",
     "MESSAGE_PAYLOAD_AT",
+    "Cdr",
     "Rows",
     "concat",
     "constant",
@@ -208,6 +210,76 @@ def pb_packed_bools(field: int, values: np.ndarray) -> Rows:
         return Rows(n, ())
     head = _tag(field, 2) + varint(np.array([k])).joined()
     return concat(constant(n, head), Rows(n, ((values.view(np.uint8), None),)))
+
+
+#: CDR encapsulation header of a ROS 2 message: little-endian plain CDR, no options.
+CDR_HEADER = b"\x00\x01\x00\x00"
+
+
+class Cdr:
+    """The CDR payloads of N messages that share one layout, built field by field.
+
+    ROS 2 serializes a message as the `CDR_HEADER`, then its fields in order, each
+    primitive aligned to its own size counted from after that header; a string is a
+    ``uint32`` length (terminating NUL included), its bytes and the NUL; a sequence is
+    a ``uint32`` count, then its elements. When every string and every sequence
+    length is the same in the N messages (frame names, joint names, a fixed number of
+    flags), every field sits at the same offset in each, so a field of the block is
+    one column and the offsets are known before any message is read.
+
+    Parameters
+    ----------
+    n : int
+        Messages in the block.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._parts: list[Rows] = [constant(n, CDR_HEADER)]
+        self._size = 0  # bytes after the header, what alignment counts from
+
+    def _put(self, rows: Rows, width: int) -> None:
+        self._parts.append(rows)
+        self._size += width
+
+    def _align(self, size: int) -> None:
+        pad = -self._size % size
+        if pad:
+            self._put(constant(self.n, bytes(pad)), pad)
+
+    def values(self, values: np.ndarray, dtype: str) -> int:
+        """Each message's values (shape (N,) or (N, k)) as consecutive little-endian
+        ``dtype`` primitives; returns their offset in the payload."""
+        itemsize = np.dtype(dtype).itemsize
+        self._align(itemsize)
+        offset = len(CDR_HEADER) + self._size
+        column = little_endian(values, dtype)
+        self._put(column, column.parts[0][0].shape[1])
+        return offset
+
+    def raw(self, data: bytes, align: int) -> None:
+        """The same ``data`` in every message, aligned to ``align`` bytes."""
+        self._align(align)
+        self._put(constant(self.n, data), len(data))
+
+    def count(self, length: int) -> None:
+        """A sequence's length (its elements follow)."""
+        self.raw(struct.pack("<I", length), 4)
+
+    def string(self, text: str) -> None:
+        """The same string in every message."""
+        raw = text.encode() + b"\x00"
+        self.raw(struct.pack("<I", len(raw)) + raw, 4)
+
+    def time(self, stamps: np.ndarray) -> None:
+        """``builtin_interfaces/Time`` of each message from its time in ns."""
+        sec, nanosec = np.divmod(np.asarray(stamps, dtype=np.int64), 1_000_000_000)
+        self.values(sec, "<i4")
+        self.values(nanosec, "<u4")
+
+    def rows(self) -> Rows:
+        """The N payloads."""
+        return concat(*self._parts)
 
 
 #: MCAP Message record: opcode, record length, then the fields before the payload.
