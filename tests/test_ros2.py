@@ -277,6 +277,7 @@ def test_metadata_attachments_and_summary_are_the_default_logs(
     assert records(path) == records(default)
     a, b = log_summary(path), log_summary(default)
     assert a.pop("channels").keys() - b.pop("channels").keys() == {"/tf_static"}
+    assert (a.pop("profile"), b.pop("profile")) == ("ros2", "")
     assert a == b and a["sample_count"] == 2500 and len(a["faults"]) == 2
 
 

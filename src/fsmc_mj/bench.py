@@ -1,8 +1,9 @@
 """``fsmc-mj bench``: the numbers the issues ask for, measured (never in unit tests).
 
 - ``fractional``: µs per step of each online Caputo operator (`bench_fractional`).
-- ``recording``: a 10 s, 1 kHz FSMC run alone, with the MCAP log, and with MCAP + RRD,
-  in turn over five rounds; the overhead is the ratio of the fastest wall times.
+- ``recording``: a 10 s, 1 kHz FSMC run alone, with the MCAP log, with MCAP + RRD, and
+  with the ROS 2 flavour of the log (``--ros2``), in turn over five rounds; the
+  overhead is the ratio of the fastest wall times.
 - ``paper``: wall time of the whole ``fsmc-mj paper`` suite (27 runs, MCAP logs
   included) on all cores, and µs per control period of each law.
 - ``closed_loop``: a bare ``mj_step`` loop of the paper's plant and integrator (RK4,
@@ -56,7 +57,7 @@ def _cgf_60(duration: float, *overrides: str):
 def recording(quick: bool = False) -> dict[str, Any]:
     """Wall time of one FSMC run without and with recorders.
 
-    The three variants run in turn, round after round, so that a slow spell of the
+    The variants run in turn, round after round, so that a slow spell of the
     machine (this VM drifts by ±20 %) falls on all of them; each ratio is of the
     fastest round of each (the run's cost without the machine's noise), and
     ``ratio_mcap_rrd_median`` is the median of the ratios within one round.
@@ -77,12 +78,13 @@ def recording(quick: bool = False) -> dict[str, Any]:
             rrd = RerunRecorder(rrd_path=lambda: mcap.path.with_suffix(".rrd"))
             simulate(scenario, recorders=[mcap, rrd])
 
-        variants = {"bare": lambda: simulate(scenario), "mcap": with_mcap, "both": with_both}
+        variants = {"bare": lambda: simulate(scenario), "mcap": with_mcap, "both": with_both,
+                    "ros2": lambda: simulate(scenario, recorders=[McapRecorder(out, ros2=True)])}
         times: dict[str, list[float]] = {name: [] for name in variants}
         for _ in range(rounds):
             for name, fn in variants.items():
                 times[name].append(_best_of(fn, repeats=1))
-    bare, mcap_s, both_s = (min(times[name]) for name in variants)
+    bare, mcap_s, both_s, ros2_s = (min(times[name]) for name in variants)
     samples = scenario.n_samples
     return {
         "scenario": f"cgf_60 FSMC, {duration:g} s at 1 kHz ({samples} samples)",
@@ -92,6 +94,8 @@ def recording(quick: bool = False) -> dict[str, Any]:
         "mcap_rrd_s": both_s,
         "ratio_mcap": mcap_s / bare,
         "ratio_mcap_rrd": both_s / bare,
+        "mcap_ros2_s": ros2_s,
+        "ratio_mcap_ros2": ros2_s / bare,
         "ratio_mcap_rrd_median": statistics.median(
             b / a for a, b in zip(times["bare"], times["both"], strict=True)
         ),
@@ -290,7 +294,8 @@ def format_results(results: dict[str, Any]) -> str:
         lines += [f"recording overhead — {r['scenario']}:",
                   f"  bare {r['bare_s']:.3f} s, +MCAP {r['mcap_s']:.3f} s "
                   f"(x{r['ratio_mcap']:.2f}), +MCAP+RRD {r['mcap_rrd_s']:.3f} s "
-                  f"(x{r['ratio_mcap_rrd']:.2f}; target x{r['target_ratio']})",
+                  f"(x{r['ratio_mcap_rrd']:.2f}; target x{r['target_ratio']}), "
+                  f"+MCAP --ros2 {r['mcap_ros2_s']:.3f} s (x{r['ratio_mcap_ros2']:.2f})",
                   f"  median of the {r['rounds']} rounds' ratios, MCAP+RRD: "
                   f"x{r['ratio_mcap_rrd_median']:.2f}",
                   f"  {r['us_per_sample_bare']:.1f} µs per sample simulated, "

@@ -1096,8 +1096,9 @@ def log_summary(path: Path) -> dict[str, Any]:
         ``scenario``, ``status`` (as recorded: ``recovered`` stays ``recovered``),
         ``status_time``, ``status_reason``, ``channels`` (topic -> message count),
         ``sample_count``, ``duration`` (s), ``metrics``, ``attachments`` (names),
-        ``faults`` (the label of each ``faults:`` entry) and ``run`` (the whole
-        `RUN_METADATA` record).
+        ``faults`` (the label of each ``faults:`` entry), ``run`` (the whole
+        `RUN_METADATA` record) and ``profile`` (``""``, or ``"ros2"`` for the ROS 2
+        flavour).
 
     Raises
     ------
@@ -1117,6 +1118,7 @@ def log_summary(path: Path) -> dict[str, Any]:
         run, metrics = _read_metadata(reader)
         attachments = [index.name for index in summary.attachment_indexes]
         faults = _fault_labels(summary.channels.values())
+        profile = reader.get_header().profile
     status_time = run.get("status_time")
     return {
         "scenario": run.get("scenario_name", ""),
@@ -1130,6 +1132,7 @@ def log_summary(path: Path) -> dict[str, Any]:
         "attachments": attachments,
         "faults": faults,
         "run": run,
+        "profile": profile,
     }
 
 
