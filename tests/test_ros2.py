@@ -3,7 +3,9 @@ rosbags with no type registered by hand, and by `load_log` bit for bit."""
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -328,6 +330,29 @@ def test_run_info_and_replay_on_the_command_line(
         assert code == 2 and problem in err and len(err.strip().splitlines()) == 1, err
     code, _, err = _cli(capsys, "sweep", str(tmp_path / "none.yaml"), "--ros2")
     assert code == 2 and "--ros2" in err and "--logs" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("failing_flush", [1, 2, 3])
+def test_a_full_disk_during_conversion_leaves_nothing(
+    runs: tuple[RunResult, Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch, failing_flush: int,
+) -> None:
+    """ENOSPC at the start, at a chunk or at the end: one line, exit 2, no file left."""
+    calls = []
+    flush = McapRecorder._flush
+
+    def full(self: McapRecorder) -> None:
+        calls.append(1)
+        if len(calls) == failing_flush:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        flush(self)
+
+    monkeypatch.setattr(McapRecorder, "_flush", full)
+    out = tmp_path / "out.mcap"
+    code, _, err = _cli(capsys, "replay", str(runs[1]), "--ros2", str(out))
+    assert code == 2 and "No space left on device" in err and str(out) in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_sweep_and_paper_write_ros2_logs(tmp_path: Path) -> None:

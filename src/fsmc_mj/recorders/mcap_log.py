@@ -1190,7 +1190,10 @@ def convert_log(source: Path, target: Path, *, ros2: bool = True) -> Path:
         recorder.write(result)
         recorder.finish(result)
     except BaseException:
-        recorder.abort()
+        # The conversion has failed: whatever abort would keep is discarded, so a
+        # second failure inside it (the same full disk) must not stop the clean-up.
+        with contextlib.suppress(Exception):
+            recorder.abort()
         with contextlib.suppress(OSError):
             os.unlink(f"{target}.part")
         raise
