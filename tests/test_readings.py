@@ -118,7 +118,7 @@ def test_cgf_reading_maps_the_column_to_rho():
 
 
 def test_every_named_reading_is_a_valid_scenario_in_every_profile():
-    for name in paper.PROFILES:
+    for name in paper.profile_names():
         profile = paper.load_profile(name)
         for reading in paper.READINGS.values():
             varied = profile.model_copy(update={"reading": reading})

@@ -164,7 +164,7 @@ def calibrate(trials: int = 60, seed: int = 0, workers: int | None = None,
 def write_profile(profile: paper.Profile, path: Path) -> Path:
     """Write the profile YAML (to ``.part`` first, then rename)."""
     header = ("# Written by `fsmc-mj calibrate`; regenerate with the command in fit.command,\n"
-              "# do not edit by hand. `fsmc-mj paper --profile calibrated` reads it.\n")
+              "# do not edit by hand. `fsmc-mj paper --profile THIS_FILE` runs it.\n")
     body = yaml.safe_dump(profile.model_dump(mode="json"), sort_keys=False, width=100,
                           allow_unicode=True)
     return paper.write_atomic(path, header + body)

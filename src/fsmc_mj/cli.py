@@ -274,13 +274,15 @@ def _print_report(report: dict[str, Any]) -> None:
 
 @app.command()
 def paper(
-    profile: Annotated[str, typer.Option(help="literal | calibrated | template.")] = "literal",
+    profile: Annotated[str, typer.Option(help="literal | calibrated | template, or the "
+                                         "path of a profile file (calibrate --out).")] = (
+        "literal"),
     out: Annotated[Path | None, typer.Option(help="Report directory "
                                              "(default logs/paper-PROFILE).")] = None,
     json_file: Annotated[Path | None, typer.Option("--json", help="Also write the report "
                                                    "JSON here.")] = None,
     check: Annotated[bool, typer.Option("--check", help="Exit 1 unless the report meets "
-                                        "scenarios/paper/expected.yaml.")] = False,
+                                        "scenarios/paper/check/expected.yaml.")] = False,
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs "
                                                 "(default: all cores).")] = None,
     figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
@@ -298,6 +300,13 @@ def paper(
     """Run the paper's experiments and print them beside the paper's numbers."""
     from fsmc_mj import paper as paper_mod
 
+    # Options that cannot go together are refused before any work.
+    if study is not None and compare_readings:
+        raise UserError("--study and --compare-readings: give one of them")
+    mode = "--study" if study is not None else "--compare-readings" if compare_readings else None
+    if mode and (json_file is not None or check):
+        raise UserError(f"{'--json' if json_file is not None else '--check'} is for the "
+                        f"tables, not for {mode}")
     prof = paper_mod.load_profile(profile)
     if reading is not None:
         prof = prof.model_copy(update={"reading": paper_mod.reading_named(reading)})
@@ -309,10 +318,9 @@ def paper(
         _study(study, prof, expected, out, workers)
         return
     out = _output_dir(out, DEFAULT_OUT / f"paper-{prof.name}")
-    log_dir = out / "mcap"
-    log_dir.mkdir(exist_ok=True)
-    runs = paper_mod.run_cells(paper_mod.all_cells(), prof, workers=workers, log_dir=log_dir,
-                               progress=_progress(f"paper ({prof.name})"))
+    runs = paper_mod.run_replacing_logs(paper_mod.all_cells(), prof, out / "mcap",
+                                        workers=workers,
+                                        progress=_progress(f"paper ({prof.name})"))
     report = paper_mod.build_report(prof, runs, expected)
     failures = paper_mod.check(report, expected) if check else None
     paper_mod.write_outputs(report, out, failures)
@@ -408,8 +416,9 @@ def calibrate(
     trials: Annotated[int, typer.Option(min=1, help="Optuna trials.")] = 60,
     seed: Annotated[int, typer.Option(help="Sampler seed.")] = 0,
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs per trial.")] = None,
-    out: Annotated[Path | None, typer.Option(help="Profile file (default "
-                                             "scenarios/paper/calibrated.yaml).")] = None,
+    out: Annotated[Path | None, typer.Option(help="Profile file to write (default "
+                                             "logs/calibrated.yaml); `fsmc-mj paper "
+                                             "--profile FILE` runs it.")] = None,
     reading: Annotated[str, typer.Option(help="Fault-model reading the fit runs under "
                                          "(docs/reproduction.md).")] = "paper_text",
 ) -> None:
@@ -417,10 +426,14 @@ def calibrate(
     from tqdm import tqdm
 
     from fsmc_mj import calibrate as calibrate_mod
-    from fsmc_mj.paper import paper_dir, reading_named
+    from fsmc_mj.paper import reading_named
 
     fault_reading = reading_named(reading)
-    path = out or paper_dir() / "calibrated.yaml"
+    path = _output_dir(out.parent if out else None) / (out.name if out else "calibrated.yaml")
+    package = Path(__file__).resolve().parent
+    if path.resolve().is_relative_to(package):
+        # The shipped profile is what `paper --profile calibrated --check` checks.
+        raise UserError("will not write into the installed package", file=str(path))
     with tqdm(total=trials, desc="calibrate", unit="trial", disable=None) as bar:
         def tick(study, trial):
             bar.update(1)
@@ -434,6 +447,23 @@ def calibrate(
     for key, value in profile.fit["best_values"].items():
         console.print(f"  {key} = {value:.6g}")
     console.print(f"written: {path}")
+
+
+@app.command("list")
+def list_() -> None:
+    """Print every shipped scenario, sweep and profile by name, with its description."""
+    from fsmc_mj import shipped
+    from fsmc_mj.paper import load_profile
+
+    table = Table(title="shipped (fsmc-mj run NAME, sweep NAME, paper --profile NAME)")
+    for col in ("kind", "name", "description"):
+        table.add_column(col)
+    for kind in shipped.FOLDERS:
+        if kind == "profile":  # the one profile without a file
+            table.add_row(kind, "literal", load_profile("literal").description)
+        for entry in shipped.entries(kind):
+            table.add_row(entry.kind, entry.name, entry.description)
+    console.print(table)
 
 
 @app.command()

@@ -7,18 +7,21 @@ SMC, FSMC and the PD baseline, in one of three profiles:
 - ``literal``: every value the paper states, every omitted value at the default
   documented in docs/reproduction.md (the scenario files as they are);
 - ``calibrated``: the omitted values fitted to Tables 1 and 2 by
-  ``fsmc-mj calibrate`` and stored in scenarios/paper/calibrated.yaml;
+  ``fsmc-mj calibrate`` and stored in scenarios/paper/profiles/calibrated.yaml;
 - ``template``: the textbook example the paper's model comes from
   (../shared/notes/paper-origin.md): its bound-based SMC, the same law with the
   paper's fractional terms as the FSMC, its gravity sign, initial state and
-  0.8-scaled nominal model (scenarios/paper/template.yaml).
+  0.8-scaled nominal model (scenarios/paper/profiles/template.yaml).
 
 Every profile runs under a fault-model `Reading` (where ρ and T_off enter, how
 "CGF x %" maps to ρ); its default is the paper's text, and ``--reading NAME``
 picks one of `READINGS` (docs/reproduction.md "Fault-model readings").
 
+A profile is named (``literal`` or a file in scenarios/paper/profiles/) or given as
+the path of a profile file (what ``fsmc-mj calibrate --out`` writes).
+
 The paper's values and the tolerances of ``--check`` live in
-scenarios/paper/expected.yaml. Data flows one way: cells → runs (`simulate`) →
+scenarios/paper/check/expected.yaml. Data flows one way: cells → runs (`simulate`) →
 `build_report` (tables, claims) → `check` / writers / figures.
 """
 
@@ -29,6 +32,8 @@ import json
 import math
 import multiprocessing
 import os
+import shutil
+import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -38,6 +43,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
@@ -54,7 +60,6 @@ EXPERIMENTS: dict[str, dict[str, str]] = {
 }
 #: Metrics shown for the hardware extremes (Figs. 6, 7: ripple of the control output).
 HARDWARE_METRICS = ("tv_per_s", "hf_power_share", "peak_torque", "max_steady_error")
-PROFILES = ("literal", "calibrated", "template")
 #: Override groups of a profile: every cell, step-reference cells (Table 2),
 #: sinusoid-reference cells (Table 1 and the hardware extremes), one controller.
 GROUPS = ("all", "step", "sinusoid", *CONTROLLERS)
@@ -67,12 +72,8 @@ FAULT_KINDS: dict[str, Literal["gain", "offset"]] = {
 
 
 def paper_dir() -> Path:
-    """scenarios/paper: from the source tree, else the copy installed in the package."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here.parents[1] / "scenarios" / "paper", here / "scenarios" / "paper"):
-        if (candidate / "expected.yaml").is_file():
-            return candidate
-    raise FileNotFoundError("scenarios/paper/expected.yaml is missing from the installation")
+    """scenarios/paper, where `fsmc_mj.shipped` finds the shipped files."""
+    return shipped.path("scenarios", "paper")
 
 
 # ------------------------------------------------------------------ data files
@@ -94,7 +95,7 @@ class LooserCell(_Strict):
 
 
 class Expected(_Strict):
-    """scenarios/paper/expected.yaml: the paper's values and the check's tolerances."""
+    """scenarios/paper/check/expected.yaml: the paper's values and the check's tolerances."""
 
     metric: dict[Literal["table1", "table2"], str]
     tolerance: float = Field(gt=1.0)
@@ -200,26 +201,61 @@ def _validated(model: type[BaseModel], data: Any, path: Path) -> Any:
 
 
 def load_expected(path: Path | None = None) -> Expected:
-    path = path or paper_dir() / "expected.yaml"
+    path = path or paper_dir() / "check" / "expected.yaml"
     return _validated(Expected, _read_yaml(path), path)
 
 
+def profile_names() -> list[str]:
+    """``literal`` and the name of every shipped profile file."""
+    return ["literal", *(e.name for e in shipped.entries("profile"))]
+
+
 def load_profile(name: str, directory: Path | None = None) -> Profile:
-    """``literal`` (no overrides), or a profile read from ``NAME.yaml`` (``calibrated``:
-    written by ``fsmc-mj calibrate``; ``template``: hand-written)."""
+    """A profile by name or path: ``literal`` (no overrides); a profile file at the path
+    ``name``; else the shipped profile ``name`` (``calibrated``: written by ``fsmc-mj
+    calibrate``; ``template``: hand-written), or ``NAME.yaml`` in ``directory``."""
     if name == "literal":
         return Profile(
             name="literal",
             description="every value the paper states; omitted values at the documented "
             "defaults (docs/reproduction.md)",
         )
-    if name not in PROFILES:
-        raise UserError(f"unknown profile {name!r} (expected one of {', '.join(PROFILES)})")
-    path = (directory or paper_dir()) / f"{name}.yaml"
-    if not path.is_file():
-        hint = ": run `fsmc-mj calibrate` first" if name == "calibrated" else ""
-        raise UserError(f"profile file missing{hint}", file=str(path))
-    return _validated(Profile, _read_yaml(path), path)
+    if directory is not None:
+        path = directory / f"{name}.yaml"
+        if not path.is_file():
+            hint = ": run `fsmc-mj calibrate` first" if name == "calibrated" else ""
+            raise UserError(f"profile file missing{hint}", file=str(path))
+    elif Path(name).is_file():
+        path = Path(name)
+    else:
+        found = shipped.find(name, "profile")
+        if found is None:
+            raise UserError(f"unknown profile {name!r} (expected a profile file or one of "
+                            f"{', '.join(profile_names())})")
+        path = found
+    profile = _validated(Profile, _read_yaml(path), path)
+    _check_overrides(profile, path)
+    return profile
+
+
+def _check_overrides(profile: Profile, path: Path) -> None:
+    """Validate every cell under the profile; a mistake in one of its overrides is
+    blamed on the line of the profile file that sets it, not on the scenario file."""
+    from fsmc_mj.scenario import load_scenario
+
+    for cell in all_cells():
+        try:
+            load_scenario(paper_dir() / f"{cell.scenario}.yaml", cell_overrides(cell, profile))
+        except UserError as exc:
+            # The group applied last wins, as in `cell_overrides`.
+            setters = [(group, key) for group in reversed(cell_groups(cell))
+                       for key in profile.overrides.get(group, {})
+                       if exc.key and (f"{exc.key}.".startswith(f"{key}.")
+                                       or key.startswith(f"{exc.key}."))]
+            if not setters:
+                raise
+            index = line_index(path.read_text(), str(path))
+            raise error_at(exc.message, str(path), index, ("overrides", *setters[0])) from None
 
 
 # ---------------------------------------------------------------------- cells
@@ -270,11 +306,15 @@ def reading_overrides(cell: Cell, reading: Reading) -> list[str]:
     return out
 
 
+def cell_groups(cell: Cell) -> tuple[str, str, str]:
+    """The profile groups (`GROUPS`) that apply to the cell, in the order applied."""
+    return ("all", "step" if cell.table == "table2" else "sinusoid", cell.controller)
+
+
 def cell_overrides(cell: Cell, profile: Profile) -> list[str]:
     """``KEY=VALUE`` overrides that turn the cell's scenario file into the cell."""
-    shape = "step" if cell.table == "table2" else "sinusoid"
     out = [f"controller.kind={cell.controller}"]
-    for group in ("all", shape, cell.controller):
+    for group in cell_groups(cell):
         out += [f"{k}={json.dumps(v)}" for k, v in profile.overrides.get(group, {}).items()]
     return out + reading_overrides(cell, profile.reading)
 
@@ -332,6 +372,46 @@ def run_cells(
             done = pool.map(_run_cell, jobs)
             runs = list(progress(done, len(jobs)) if progress else done)
     return runs
+
+
+def run_replacing_logs(cells: Sequence[Cell], profile: Profile, log_dir: Path,
+                       **kwargs: Any) -> list[CellRun]:
+    """`run_cells` with one log per cell in ``log_dir``, replacing the logs there.
+
+    The new logs are written into a temporary sibling folder, which is renamed to
+    ``log_dir`` only once every cell has finished (the previous folder is removed then).
+    A run that fails or is interrupted (`KeyboardInterrupt`, also raised when a cell
+    reports ``interrupted``) removes the temporary folder and leaves ``log_dir`` as it was.
+    """
+    tmp = Path(tempfile.mkdtemp(prefix=f".{log_dir.name}-new-", dir=log_dir.parent))
+    try:
+        runs = run_cells(cells, profile, log_dir=tmp, **kwargs)
+        if any(r.result.status == "interrupted" for r in runs):
+            raise KeyboardInterrupt
+        _swap_in(tmp, log_dir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)  # gone already after the swap
+    for r in runs:
+        r.log = str(log_dir / Path(r.log).name) if r.log else None
+    return runs
+
+
+def _swap_in(new: Path, target: Path) -> None:
+    """Rename folder ``new`` to ``target``: a previous ``target`` is moved aside first
+    (a rename cannot replace a folder that has files), put back if the rename fails,
+    and removed once ``new`` is in place."""
+    aside = Path(tempfile.mkdtemp(prefix=f".{target.name}-old-", dir=target.parent))
+    try:
+        if target.exists():
+            os.replace(target, aside / target.name)
+        try:
+            os.replace(new, target)
+        except OSError:
+            if (aside / target.name).exists():
+                os.replace(aside / target.name, target)
+            raise
+    finally:
+        shutil.rmtree(aside, ignore_errors=True)
 
 
 # --------------------------------------------------------------------- report

@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from fsmc_mj import model as paper_model
+from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
 from fsmc_mj.scenario import Plant, Scenario
 
@@ -36,13 +37,8 @@ PAYLOAD_BODY = "payload"
 
 
 def default_model_path() -> Path:
-    """models/two_link.xml: from the source tree, else the copy installed in the package."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here.parents[1] / "models", here / "models"):
-        path = candidate / "two_link.xml"
-        if path.is_file():
-            return path
-    raise FileNotFoundError("models/two_link.xml is missing from the installation")
+    """models/two_link.xml, where `fsmc_mj.shipped` finds the shipped files."""
+    return shipped.path("models", "two_link.xml")
 
 
 def build_model(scenario: Scenario) -> mujoco.MjModel:

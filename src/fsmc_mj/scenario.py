@@ -969,8 +969,9 @@ def load_scenario(
 
     Parameters
     ----------
-    source : path or mapping
-        A scenario YAML file, or an already-parsed mapping.
+    source : path, name or mapping
+        A scenario YAML file, the name of a shipped one (``paper/cgf_40``; a path that
+        exists wins, `fsmc_mj.shipped`), or an already-parsed mapping.
     overrides : iterable of str
         ``KEY=VALUE`` strings (``controller.alpha=0.7``, ``faults.0.value=0.4``);
         values are parsed as YAML scalars.
@@ -991,7 +992,9 @@ def load_scenario(
         data: Any = _deep_copy(source)
         index: dict[tuple[Any, ...], int] = {}
     else:
-        path = Path(source)
+        from fsmc_mj.shipped import resolve
+
+        path = resolve(source, "scenario")
         file = str(path)
         text = read_text(path)
         data, index = parse_yaml(text, file)

@@ -40,6 +40,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
+from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
 from fsmc_mj.result import RunResult
 from fsmc_mj.scenario import (
@@ -243,7 +244,8 @@ def load_sweep(path: str | Path) -> Sweep:
     Parameters
     ----------
     path : str or Path
-        The sweep YAML file; ``base`` resolves relative to it.
+        The sweep YAML file or the name of a shipped one (``sweeps/cgf_fsmc_alpha``);
+        ``base`` resolves relative to it, else names a shipped scenario (``paper/cgf_40``).
 
     Returns
     -------
@@ -255,7 +257,7 @@ def load_sweep(path: str | Path) -> Sweep:
         Naming the file, key path and line of the first mistake: in the sweep file,
         in a fixed override or axis value (the sweep's line), or in the base scenario.
     """
-    path = Path(path)
+    path = shipped.resolve(path, "sweep")
     file = str(path)
     data, index = parse_yaml(read_text(path), file)
     if not isinstance(data, dict):
@@ -273,7 +275,8 @@ def load_sweep(path: str | Path) -> Sweep:
         raise error_at("a random axis needs `samples: N`", file, index, ("axes", random_at[0]))
     if spec.samples is not None and not random_at:
         raise error_at("samples is only for random axes", file, index, ("samples",))
-    base = (path.parent / spec.base).resolve()
+    base = path.parent / spec.base
+    base = (base if base.is_file() else shipped.find(spec.base, "scenario") or base).resolve()
     if not base.is_file():
         raise error_at(f"no such scenario file {str(base)!r}", file, index, ("base",))
 

@@ -1,5 +1,5 @@
 # Written by `fsmc-mj calibrate`; regenerate with the command in fit.command,
-# do not edit by hand. `fsmc-mj paper --profile calibrated` reads it.
+# do not edit by hand. `fsmc-mj paper --profile THIS_FILE` runs it.
 name: calibrated
 description: values the paper omits fitted to its Tables 1 and 2 by `fsmc-mj calibrate` (docs/reproduction.md);
   everything the paper states as printed
