@@ -90,6 +90,13 @@ def test_model_check_passes(capsys):
     (["bench", "nonsense"], "unknown benchmark 'nonsense'"),
     (["paper", "--profile", "nonsense"], "unknown profile 'nonsense'"),
     (["paper", "--study", "nonsense"], "unknown study 'nonsense'"),
+    # Refused before anything is loaded or run (not even the profile).
+    (["paper", "--profile", "x", "--study", "timestep", "--compare-readings"],
+     "--study and --compare-readings: give one of them"),
+    (["paper", "--profile", "x", "--study", "timestep", "--json", "r.json"],
+     "--json is for the tables, not for --study"),
+    (["paper", "--profile", "x", "--compare-readings", "--check"],
+     "--check is for the tables, not for --compare-readings"),
     (["info", "missing.mcap"], "missing.mcap: no such log file"),
     (["run", CDF, "--out", "/nonexistent/dir"], "/nonexistent/dir: output directory does not"),
     (["run", CDF, "--rerun", "sideways"], "Invalid value for '--rerun'"),

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -189,3 +191,45 @@ def test_figures_from_a_short_suite(tmp_path):
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
     assert not list(tmp_path.glob("*.part*"))
+
+
+SHORT_PROFILE = paper.Profile(name="short", overrides={"all": {
+    "duration": 0.3, "metrics.steady_state_from": 0.1}})
+
+
+def test_a_suite_replaces_its_previous_logs_only_once_complete(tmp_path, monkeypatch):
+    cells, log_dir = paper.all_cells()[:2], tmp_path / "mcap"
+
+    def logs_of(runs: list[paper.CellRun]) -> set[Path]:
+        return {Path(r.log) for r in runs}
+
+    first = paper.run_replacing_logs(cells, SHORT_PROFILE, log_dir, workers=1)
+    assert set(log_dir.iterdir()) == logs_of(first) and len(first) == 2
+    second = paper.run_replacing_logs(cells, SHORT_PROFILE, log_dir, workers=1)
+    assert set(log_dir.iterdir()) == logs_of(second) and not logs_of(first) & logs_of(second)
+    assert list(tmp_path.iterdir()) == [log_dir]  # no temporary folder left beside it
+
+    def interrupt_after_one(runs, total):
+        for i, run in enumerate(runs):
+            if i == 1:
+                raise KeyboardInterrupt
+            yield run
+
+    with pytest.raises(KeyboardInterrupt):
+        paper.run_replacing_logs(cells, SHORT_PROFILE, log_dir, workers=1,
+                                 progress=interrupt_after_one)
+    assert set(log_dir.iterdir()) == logs_of(second)
+    assert list(tmp_path.iterdir()) == [log_dir]
+
+    real_replace = os.replace
+
+    def full_disk_at_the_swap(src, dst):
+        if Path(src).name.startswith(".mcap-new-"):
+            raise OSError(28, "No space left on device")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", full_disk_at_the_swap)
+    with pytest.raises(OSError):
+        paper.run_replacing_logs(cells, SHORT_PROFILE, log_dir, workers=1)
+    assert set(log_dir.iterdir()) == logs_of(second)
+    assert list(tmp_path.iterdir()) == [log_dir]
