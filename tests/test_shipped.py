@@ -13,18 +13,9 @@ from pathlib import Path
 import pytest
 
 from fsmc_mj import UserError, calibrate, load_scenario, paper, shipped
-from fsmc_mj.cli import main
 from fsmc_mj.sweep import load_sweep
 from tests.conftest import ROOT, SCENARIOS
-
-SHORT = ["--set", "duration=0.5", "--set", "metrics.steady_state_from=0.2"]
-
-
-def _cli(capsys, *argv: str) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as info:
-        main(list(argv))
-    out, err = capsys.readouterr()
-    return info.value.code, out, err
+from tests.test_cli import SHORT, _cli
 
 
 def test_shipped_scenarios_and_sweeps_load_by_name_from_anywhere(tmp_path, monkeypatch):
