@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 from tests.conftest import ROOT
 
@@ -24,3 +29,52 @@ def test_readme_cli_commands_exist():
     names = {c.name or c.callback.__name__.replace("_", "-") for c in app.registered_commands}
     used = set(re.findall(r"^fsmc-mj ([a-z-]+)", (ROOT / "README.md").read_text(), re.M))
     assert used and used <= names, used - names
+
+
+#: README ``fsmc-mj`` lines `test_readme_commands_run_on_a_fresh_clone` does not run, and
+#: why: a placeholder, or a run time of more than 30 s (measured on 2 cores).
+NOT_RUN = {
+    "fsmc-mj paper --study sensitivity": "about 80 s: the suite once per reading flipped",
+    "fsmc-mj paper --profile template --compare-readings":
+        "several minutes: the tables once per fault-model reading",
+    "fsmc-mj calibrate --trials 200": "about 8 min: 200 trials",
+    "fsmc-mj paper --profile logs/calibrated.yaml": "reads what the calibrate line writes",
+    "RAY_ADDRESS=head:6379 fsmc-mj sweep SWEEP.yaml --executor ray":
+        "placeholders: a cluster address and SWEEP.yaml",
+    "fsmc-mj replay logs/NAME.mcap --save NAME.rrd": "placeholder NAME",
+    "fsmc-mj info logs/NAME.mcap": "placeholder NAME",
+    "fsmc-mj recover logs/NAME.mcap.part": "placeholder NAME",
+    "fsmc-mj bench": "minutes: every benchmark at full size",
+    "fsmc-mj validate my_scenario.yaml": "placeholder my_scenario.yaml",
+}
+
+
+def _readme_cli_lines() -> list[str]:
+    """Every command line of README's bash blocks that calls fsmc-mj, comments cut,
+    except the install-and-run lines (a new venv each: CI runs them, `.ci/run`)."""
+    blocks = re.findall(r"```bash\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
+    lines = [re.sub(r"\s+#.*$", "", line) for block in blocks for line in block.splitlines()]
+    return [line for line in lines
+            if "fsmc-mj" in line and not line.startswith("python3 -m venv")]
+
+
+def test_every_readme_line_is_run_or_says_why_not():
+    lines = _readme_cli_lines()
+    assert len(lines) == len(set(lines)) > len(NOT_RUN)
+    assert set(NOT_RUN) <= set(lines), set(NOT_RUN) - set(lines)
+
+
+def test_readme_commands_run_on_a_fresh_clone(tmp_path):
+    """Each README line not in `NOT_RUN`, verbatim, in a folder laid out as a fresh clone
+    (the scenarios and the empty logs/ the repository holds), in README's order."""
+    shutil.copytree(ROOT / "scenarios", tmp_path / "scenarios")
+    (tmp_path / "logs").mkdir()
+    bin_dir = Path(sys.executable).parent
+    assert shutil.which("fsmc-mj", path=str(bin_dir)), "fsmc-mj is not installed here"
+    env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}"}
+    for line in _readme_cli_lines():
+        if line in NOT_RUN:
+            continue
+        done = subprocess.run(line, shell=True, cwd=tmp_path, env=env, capture_output=True,
+                              text=True, timeout=300)
+        assert done.returncode == 0, f"{line}: {done.stderr[-2000:]}"
