@@ -30,6 +30,7 @@ app = typer.Typer(
 console = Console(width=max(Console().width, 110))
 
 DEFAULT_OUT = Path("logs")
+SCENARIOS_HELP = "Scenario YAML files, or names of shipped ones (paper/cgf_40; fsmc-mj list)."
 #: Metrics shown in the run table, with their column headers.
 SUMMARY_METRICS = {
     "max_steady_error": "max |e| steady (rad)",
@@ -127,7 +128,7 @@ def _fmt(value: float) -> str:
 
 @app.command()
 def run(
-    scenarios: Annotated[list[Path], typer.Argument(help="Scenario YAML files.")],
+    scenarios: Annotated[list[Path], typer.Argument(help=SCENARIOS_HELP)],
     out: Annotated[Path | None, typer.Option(help="Log directory (default logs/).")] = None,
     set_: Annotated[
         list[str] | None,
@@ -201,7 +202,7 @@ def run(
 
 @app.command()
 def validate(
-    scenarios: Annotated[list[Path], typer.Argument(help="Scenario YAML files.")],
+    scenarios: Annotated[list[Path], typer.Argument(help=SCENARIOS_HELP)],
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override a key.")] = None,
 ) -> None:
     """Check scenario files without running them."""
@@ -380,7 +381,9 @@ def _compare_readings(prof, expected, out: Path | None, workers: int | None) -> 
 
 @app.command()
 def sweep(
-    sweep_file: Annotated[Path, typer.Argument(help="A sweep YAML file (docs/sweeps.md).")],
+    sweep_file: Annotated[Path, typer.Argument(
+        help="A sweep YAML file (docs/sweeps.md), or a shipped sweep's name "
+        "(sweeps/cgf_fsmc_alpha).")],
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs "
                                                 "(default: all cores).")] = None,
     out: Annotated[Path | None, typer.Option(help="Table directory "
