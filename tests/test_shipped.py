@@ -119,6 +119,9 @@ def test_calibrate_writes_under_logs_never_into_the_package(tmp_path, monkeypatc
     assert f"written: {Path('logs') / 'calibrated.yaml'}" in out
     assert paper.load_profile(str(written)) == _fast_fit()
     assert shipped_profile.read_bytes() == before
+    code, _, err = _cli(capsys, "calibrate", "--out", str(tmp_path))  # a folder
+    assert code == 0, err
+    assert paper.load_profile(str(tmp_path / "calibrated.yaml")) == _fast_fit()
     inside = Path(calibrate.__file__).parent / "calibrated.yaml"
     code, _, err = _cli(capsys, "calibrate", "--out", str(inside))
     assert code == 2 and f"{inside}: will not write into the installed package" in err

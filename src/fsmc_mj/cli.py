@@ -419,9 +419,9 @@ def calibrate(
     trials: Annotated[int, typer.Option(min=1, help="Optuna trials.")] = 60,
     seed: Annotated[int, typer.Option(help="Sampler seed.")] = 0,
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs per trial.")] = None,
-    out: Annotated[Path | None, typer.Option(help="Profile file to write (default "
-                                             "logs/calibrated.yaml); `fsmc-mj paper "
-                                             "--profile FILE` runs it.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Profile file to write, or its folder "
+                                             "(default logs/calibrated.yaml); `fsmc-mj "
+                                             "paper --profile FILE` runs it.")] = None,
     reading: Annotated[str, typer.Option(help="Fault-model reading the fit runs under "
                                          "(docs/reproduction.md).")] = "paper_text",
 ) -> None:
@@ -432,7 +432,10 @@ def calibrate(
     from fsmc_mj.paper import reading_named
 
     fault_reading = reading_named(reading)
-    path = _output_dir(out.parent if out else None) / (out.name if out else "calibrated.yaml")
+    # --out is the profile file, or a folder to write calibrated.yaml into (default logs/).
+    folder, name = ((out, "calibrated.yaml") if out is None or out.is_dir()
+                    else (out.parent, out.name))
+    path = _output_dir(folder) / name
     package = Path(__file__).resolve().parent
     if path.resolve().is_relative_to(package):
         # The shipped profile is what `paper --profile calibrated --check` checks.

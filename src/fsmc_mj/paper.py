@@ -682,7 +682,7 @@ def write_generated_section(name: str, text: str, doc: Path | None = None) -> Pa
     such markers (an installed package, or a section nobody asked for): tables
     in the docs come from runs, never typed.
     """
-    doc = doc or paper_dir().parents[1] / "docs" / "reproduction.md"
+    doc = doc or shipped.path("docs", "reproduction.md")
     if not doc.is_file():
         return None
     start, end = _generated_markers(name)
