@@ -200,3 +200,10 @@ def test_an_installed_package_finds_its_shipped_files_by_name(tmp_path):
     assert facts["paper_profile_file"] == "calibrated"
     assert len(list(elsewhere.glob("cgf_40-*.mcap"))) == 1
     assert (elsewhere / "logs" / "calibrated.yaml").is_file()
+
+
+def test_a_name_too_long_for_the_os_is_one_line():
+    with pytest.raises(UserError, match="cannot read"):
+        load_scenario("a" * 5000)
+    with pytest.raises(UserError, match="unknown profile"):
+        paper.load_profile("a" * 5000)

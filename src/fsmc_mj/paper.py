@@ -225,10 +225,12 @@ def load_profile(name: str, directory: Path | None = None) -> Profile:
         if not path.is_file():
             hint = ": run `fsmc-mj calibrate` first" if name == "calibrated" else ""
             raise UserError(f"profile file missing{hint}", file=str(path))
-    elif Path(name).is_file():
-        path = Path(name)
     else:
-        found = shipped.find(name, "profile")
+        try:
+            given = Path(name) if Path(name).is_file() else None
+        except (OSError, ValueError):  # too long for the OS, a NUL byte: not a file
+            given = None
+        found = given or shipped.find(name, "profile")
         if found is None:
             raise UserError(f"unknown profile {name!r} (expected a profile file or one of "
                             f"{', '.join(profile_names())})")

@@ -79,7 +79,10 @@ def resolve(arg: str | Path, kind: str) -> Path:
     """The file ``arg`` stands for: itself when it exists, else the shipped file of
     ``kind`` of that name; `UserError` when it is neither."""
     given = Path(arg)
-    if given.exists():
+    try:
+        if given.exists():
+            return given
+    except (OSError, ValueError):  # too long for the OS, a NUL byte: its reader says so
         return given
     found = find(str(arg), kind)
     if found is None:
