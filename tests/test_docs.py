@@ -36,7 +36,8 @@ def test_readme_cli_commands_exist():
 NOT_RUN = {
     "fsmc-mj paper --study sensitivity": "about 80 s: the suite once per reading flipped",
     "fsmc-mj paper --profile template --compare-readings":
-        "several minutes: the tables once per fault-model reading",
+        "about 30 s (14 cells under each of 7 readings), and it rewrites a generated "
+        "section of docs/reproduction.md",
     "fsmc-mj calibrate --trials 200": "about 8 min: 200 trials",
     "fsmc-mj paper --profile logs/calibrated.yaml": "reads what the calibrate line writes",
     "RAY_ADDRESS=head:6379 fsmc-mj sweep SWEEP.yaml --executor ray":
@@ -44,7 +45,7 @@ NOT_RUN = {
     "fsmc-mj replay logs/NAME.mcap --save NAME.rrd": "placeholder NAME",
     "fsmc-mj info logs/NAME.mcap": "placeholder NAME",
     "fsmc-mj recover logs/NAME.mcap.part": "placeholder NAME",
-    "fsmc-mj bench": "minutes: every benchmark at full size",
+    "fsmc-mj bench": "about 10 min: every benchmark at full size",
     "fsmc-mj validate my_scenario.yaml": "placeholder my_scenario.yaml",
 }
 
