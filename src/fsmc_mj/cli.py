@@ -32,6 +32,7 @@ console = Console(width=max(Console().width, 110))
 DEFAULT_OUT = Path("logs")
 ROS2_HELP = ("Write all-ROS 2 MCAP logs (profile ros2, every channel CDR) for ROS 2 tools "
              "such as rosbags.")
+SCENARIOS_HELP = "Scenario YAML files, or names of shipped ones (paper/cgf_40; fsmc-mj list)."
 #: Metrics shown in the run table, with their column headers.
 SUMMARY_METRICS = {
     "max_steady_error": "max |e| steady (rad)",
@@ -129,7 +130,7 @@ def _fmt(value: float) -> str:
 
 @app.command()
 def run(
-    scenarios: Annotated[list[Path], typer.Argument(help="Scenario YAML files.")],
+    scenarios: Annotated[list[Path], typer.Argument(help=SCENARIOS_HELP)],
     out: Annotated[Path | None, typer.Option(help="Log directory (default logs/).")] = None,
     set_: Annotated[
         list[str] | None,
@@ -204,7 +205,7 @@ def run(
 
 @app.command()
 def validate(
-    scenarios: Annotated[list[Path], typer.Argument(help="Scenario YAML files.")],
+    scenarios: Annotated[list[Path], typer.Argument(help=SCENARIOS_HELP)],
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override a key.")] = None,
 ) -> None:
     """Check scenario files without running them."""
@@ -277,13 +278,15 @@ def _print_report(report: dict[str, Any]) -> None:
 
 @app.command()
 def paper(
-    profile: Annotated[str, typer.Option(help="literal | calibrated | template.")] = "literal",
+    profile: Annotated[str, typer.Option(help="literal | calibrated | template, or the "
+                                         "path of a profile file (calibrate --out).")] = (
+        "literal"),
     out: Annotated[Path | None, typer.Option(help="Report directory "
                                              "(default logs/paper-PROFILE).")] = None,
     json_file: Annotated[Path | None, typer.Option("--json", help="Also write the report "
                                                    "JSON here.")] = None,
     check: Annotated[bool, typer.Option("--check", help="Exit 1 unless the report meets "
-                                        "scenarios/paper/expected.yaml.")] = False,
+                                        "scenarios/paper/check/expected.yaml.")] = False,
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs "
                                                 "(default: all cores).")] = None,
     figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
@@ -303,6 +306,13 @@ def paper(
     """Run the paper's experiments and print them beside the paper's numbers."""
     from fsmc_mj import paper as paper_mod
 
+    # Options that cannot go together are refused before any work.
+    if study is not None and compare_readings:
+        raise UserError("--study and --compare-readings: give one of them")
+    mode = "--study" if study is not None else "--compare-readings" if compare_readings else None
+    if mode and (json_file is not None or check):
+        raise UserError(f"{'--json' if json_file is not None else '--check'} is for the "
+                        f"tables, not for {mode}")
     prof = paper_mod.load_profile(profile)
     if reading is not None:
         prof = prof.model_copy(update={"reading": paper_mod.reading_named(reading)})
@@ -314,10 +324,9 @@ def paper(
         _study(study, prof, expected, out, workers)
         return
     out = _output_dir(out, DEFAULT_OUT / f"paper-{prof.name}")
-    log_dir = out / "mcap"
-    log_dir.mkdir(exist_ok=True)
-    runs = paper_mod.run_cells(paper_mod.all_cells(), prof, workers=workers, log_dir=log_dir,
-                               progress=_progress(f"paper ({prof.name})"), ros2=ros2)
+    runs = paper_mod.run_replacing_logs(paper_mod.all_cells(), prof, out / "mcap",
+                                        workers=workers,
+                                        progress=_progress(f"paper ({prof.name})"), ros2=ros2)
     report = paper_mod.build_report(prof, runs, expected)
     failures = paper_mod.check(report, expected) if check else None
     paper_mod.write_outputs(report, out, failures)
@@ -377,7 +386,9 @@ def _compare_readings(prof, expected, out: Path | None, workers: int | None) -> 
 
 @app.command()
 def sweep(
-    sweep_file: Annotated[Path, typer.Argument(help="A sweep YAML file (docs/sweeps.md).")],
+    sweep_file: Annotated[Path, typer.Argument(
+        help="A sweep YAML file (docs/sweeps.md), or a shipped sweep's name "
+        "(sweeps/cgf_fsmc_alpha).")],
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs "
                                                 "(default: all cores).")] = None,
     out: Annotated[Path | None, typer.Option(help="Table directory "
@@ -416,8 +427,9 @@ def calibrate(
     trials: Annotated[int, typer.Option(min=1, help="Optuna trials.")] = 60,
     seed: Annotated[int, typer.Option(help="Sampler seed.")] = 0,
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs per trial.")] = None,
-    out: Annotated[Path | None, typer.Option(help="Profile file (default "
-                                             "scenarios/paper/calibrated.yaml).")] = None,
+    out: Annotated[Path | None, typer.Option(help="Profile file to write, or its folder "
+                                             "(default logs/calibrated.yaml); `fsmc-mj "
+                                             "paper --profile FILE` runs it.")] = None,
     reading: Annotated[str, typer.Option(help="Fault-model reading the fit runs under "
                                          "(docs/reproduction.md).")] = "paper_text",
 ) -> None:
@@ -425,10 +437,17 @@ def calibrate(
     from tqdm import tqdm
 
     from fsmc_mj import calibrate as calibrate_mod
-    from fsmc_mj.paper import paper_dir, reading_named
+    from fsmc_mj.paper import reading_named
 
     fault_reading = reading_named(reading)
-    path = out or paper_dir() / "calibrated.yaml"
+    # --out is the profile file, or a folder to write calibrated.yaml into (default logs/).
+    folder, name = ((out, "calibrated.yaml") if out is None or out.is_dir()
+                    else (out.parent, out.name))
+    path = _output_dir(folder) / name
+    package = Path(__file__).resolve().parent
+    if path.resolve().is_relative_to(package):
+        # The shipped profile is what `paper --profile calibrated --check` checks.
+        raise UserError("will not write into the installed package", file=str(path))
     with tqdm(total=trials, desc="calibrate", unit="trial", disable=None) as bar:
         def tick(study, trial):
             bar.update(1)
@@ -442,6 +461,23 @@ def calibrate(
     for key, value in profile.fit["best_values"].items():
         console.print(f"  {key} = {value:.6g}")
     console.print(f"written: {path}")
+
+
+@app.command("list")
+def list_() -> None:
+    """Print every shipped scenario, sweep and profile by name, with its description."""
+    from fsmc_mj import shipped
+    from fsmc_mj.paper import load_profile
+
+    table = Table(title="shipped (fsmc-mj run NAME, sweep NAME, paper --profile NAME)")
+    for col in ("kind", "name", "description"):
+        table.add_column(col)
+    for kind in shipped.FOLDERS:
+        if kind == "profile":  # the one profile without a file
+            table.add_row(kind, "literal", load_profile("literal").description)
+        for entry in shipped.entries(kind):
+            table.add_row(entry.kind, entry.name, entry.description)
+    console.print(table)
 
 
 @app.command()
