@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import time
+import uuid
 import warnings
 from collections import Counter
 from collections.abc import Iterator
@@ -23,7 +24,17 @@ import rerun_cli
 
 from fsmc_mj.recorders import RunInfo
 from fsmc_mj.recorders.mcap_log import McapRecorder
-from fsmc_mj.recorders.rerun_rec import SERIES, RerunRecorder, recording_id, replay
+from fsmc_mj.recorders.rerun_rec import (
+    EYE_FOV_Y,
+    EYE_MIN_ASPECT,
+    FAULT_LANE_STEP,
+    SERIES,
+    RerunRecorder,
+    _code_block,
+    arm_eye,
+    recording_id,
+    replay,
+)
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from tests.conftest import make_run_info, quat_matrix
 
@@ -88,7 +99,11 @@ def result() -> RunResult:
         status="diverged",
         status_time=float(t[-1]),
         status_reason="joint speed above 100 rad/s",
-        metrics={"joint1": {"rmse": 0.125, "settling_time": math.inf}, "run": {"share": 0.5}},
+        metrics={
+            "joint1": {"rmse": 0.125, "settling_time": math.inf, "band_entry_time": math.nan},
+            "joint2": {"rmse": 0.123456789, "settling_time": 1.5, "band_entry_time": 0.25},
+            "run": {"share": 0.5, "complete": False},
+        },
         scenario_name="unit test",
     )
 
@@ -141,16 +156,53 @@ class Rrd:
                 return chunk.to_record_batch().column("TextDocument:text").to_pylist()[-1][0]
         raise KeyError(path)
 
-    def views(self) -> set[tuple[str, str]]:
-        """(view class, origin) of every view of the blueprint."""
-        out = set()
+    def blueprint_components(self) -> dict[str, dict[str, object]]:
+        """Last value of each component of each blueprint entity (``view/…``,
+        ``container/…``, ``viewport``, ``…/EyeControls3D``), single values unwrapped."""
+        out: dict[str, dict[str, object]] = {}
         for chunk in self.blueprint:
             batch = chunk.to_record_batch()
-            if "ViewBlueprint:class_identifier" in batch.schema.names:
-                (kind,) = batch.column("ViewBlueprint:class_identifier").to_pylist()[-1]
-                (origin,) = batch.column("ViewBlueprint:space_origin").to_pylist()[-1]
-                out.add((kind, origin.lstrip("/")))
+            row = out.setdefault(chunk.entity_path.lstrip("/"), {})
+            for name in batch.schema.names:
+                if ":" in name:
+                    value = batch.column(name).to_pylist()[-1]
+                    row[name.split(":")[1]] = value[0] if len(value) == 1 else value
         return out
+
+    def views(self) -> set[tuple[str, str]]:
+        """(view class, origin) of every view of the blueprint."""
+        return {
+            (row["class_identifier"], row["space_origin"].lstrip("/"))
+            for row in self.blueprint_components().values() if "class_identifier" in row
+        }
+
+    def layout(self, width: float, height: float) -> dict[str, tuple[str, float, float]]:
+        """(class, width, height) in pixels of each view (by name) for a viewer window of
+        ``width`` × ``height``, splitting containers by their shares as Rerun does.
+        Rerun's chrome, measured on screenshots: the top bar (36 px) and the collapsed
+        time panel (30 px) take the height; a tab bar or a view title takes 28 px."""
+        rows = self.blueprint_components()
+        sizes: dict[str, tuple[str, float, float]] = {}
+
+        def place(path: str, w: float, h: float) -> None:
+            row = rows[path]
+            if "class_identifier" in row:
+                sizes[row["display_name"]] = (row["class_identifier"], w, h - 28)
+                return
+            contents = row["contents"] if isinstance(row["contents"], list) else [row["contents"]]
+            kind = row["container_kind"]  # 1 tabs, 2 horizontal, 3 vertical (no grids)
+            assert kind in (1, 2, 3), f"{path}: container kind {kind}"
+            shares = np.array(row.get("col_shares" if kind == 2 else "row_shares")
+                              or [1.0] * len(contents), dtype=float)
+            for child, share in zip(contents, shares / shares.sum(), strict=True):
+                if kind == 1:
+                    place(child, w, h - 28)
+                else:
+                    place(child, w * share if kind == 2 else w, h * share if kind == 3 else h)
+
+        root = uuid.UUID(bytes=bytes(rows["viewport"]["root_container"]))
+        place(f"container/{root}", width, height - 36 - 30)
+        return sizes
 
 
 @pytest.fixture(scope="module")
@@ -201,8 +253,10 @@ def test_rrd_holds_the_entity_contract(
     # The divergence, and each fault's onset and end (an entry active to the end has none).
     assert rrd.rows["/run/events"] == 4
     for i in range(len(FAULT_LABELS)):
-        t_ns, on = rrd.column(f"/plots/fault/active/{i}", "Scalars:scalars")
-        np.testing.assert_array_equal(on, result.fault_active[:, i])
+        # Each entry in its own lane: i while off, i + FAULT_LANE_STEP while on.
+        t_ns, lane = rrd.column(f"/plots/fault/active/{i}", "Scalars:scalars")
+        np.testing.assert_array_equal(lane, i + FAULT_LANE_STEP * result.fault_active[:, i])
+        assert i <= lane.min() and lane.max() < i + 1
     events = [
         (int(t), text)
         for chunk in rrd.chunks if chunk.entity_path == "/run/events"
@@ -241,9 +295,45 @@ def test_rrd_holds_the_entity_contract(
         np.testing.assert_allclose(world[1][1].ravel(), data.body("link2").xmat, atol=1e-6)
         np.testing.assert_allclose(world[2][0], data.site("tip").xpos, atol=1e-6)
 
-    assert rrd.text("/run/scenario") == info.resolved_yaml
+    assert rrd.text("/run/scenario") == f"```yaml\n{info.resolved_yaml.rstrip()}\n```\n"
     assert "diverged" in rrd.text("/run/status")
-    assert "joint1.rmse" in rrd.text("/run/metrics")
+
+
+def test_text_panels_are_formatted(recorded: tuple[Path, list]) -> None:
+    rrd = Rrd(recorded[0])
+    status, metrics = rrd.text("/run/status"), rrd.text("/run/metrics")
+    assert status.startswith("# diverged\n")
+    for row in ("| scenario | unit test |", "| seed | 42 |", "| status time | 2.999 s |",
+                "| status reason | joint speed above 100 rad/s |", "| samples | 3000 |",
+                "| duration | 2.999 s |", "| git_commit | `0123abc` |"):
+        assert row in status
+    # Units, 4 significant digits, "—" for NaN, one column per joint.
+    for row in ("| metric | unit | joint1 | joint2 |", "| rmse | rad | 0.125 | 0.1235 |",
+                "| settling_time | s | inf | 1.5 |", "| band_entry_time | s | — | 0.25 |",
+                "## run", "| share |  | 0.5 |", "| complete |  | no |"):
+        assert row in metrics
+    for text in (status, metrics):
+        assert "``" not in text  # no empty code span
+
+
+def test_scenario_text_with_backticks_stays_one_block() -> None:
+    doc = _code_block("a: '```'\n", "yaml")
+    assert doc.text.as_arrow_array().to_pylist() == ["````yaml\na: '```'\n````\n"]
+
+
+def test_replay_names_the_run_once(tmp_path: Path, recorded: tuple[Path, list],
+                                   info: RunInfo, result: RunResult) -> None:
+    mcap = McapRecorder(tmp_path)
+    feed(mcap, info, result)
+    out = tmp_path / "replay.rrd"
+    replay(mcap.path, rrd_path=out)
+    # The run record's own keys (seed, samples, ...) are rows, not also metadata.
+    status = Rrd(out).text("/run/status")
+    assert status.count("seed") == 1 and status.count("2.999 s") == 2  # status time, duration
+    for key in ("scenario_name", "sample_count", "duration_s", "status_reason"):
+        assert key not in status
+    live = Rrd(recorded[0]).text("/run/status")
+    assert status.split("## run")[0] == live.split("## run")[0]
 
 
 def test_blueprint_has_the_arm_and_every_plot(recorded: tuple[Path, list]) -> None:
@@ -251,6 +341,78 @@ def test_blueprint_has_the_arm_and_every_plot(recorded: tuple[Path, list]) -> No
     assert ("3D", "world") in views
     assert {("TimeSeries", origin) for origin in PLOT_ORIGINS}.issubset(views)
     assert ("TextDocument", "run/status") in views
+    assert ("TextLog", "run/events") in views
+
+
+def test_blueprint_eye_is_fixed_from_the_model(recorded: tuple[Path, list], info: RunInfo
+                                              ) -> None:
+    rows = Rrd(recorded[0]).blueprint_components()
+    (eye,) = [row for path, row in rows.items() if path.endswith("/EyeControls3D")]
+    expected = arm_eye(info.model)
+    np.testing.assert_allclose(eye["position"], expected.position, rtol=1e-6)
+    np.testing.assert_allclose(eye["look_target"], expected.look_target, atol=1e-6)
+    np.testing.assert_allclose(eye["eye_up"], expected.eye_up, atol=1e-6)
+
+
+def test_every_plot_has_room_for_its_axes(recorded: tuple[Path, list]) -> None:
+    sizes = Rrd(recorded[0]).layout(1400, 850)
+    plots = {name: (w, h) for name, (kind, w, h) in sizes.items() if kind == "TimeSeries"}
+    assert len(plots) == len(PLOT_ORIGINS)
+    # ~200 px: room for four y labels; ~280 px for the title and the time labels.
+    small = {name: (round(w), round(h)) for name, (w, h) in plots.items() if h < 200 or w < 270}
+    assert not small
+    # The arm's view is at least as wide as tall, as `arm_eye` assumes.
+    kind, w, h = sizes["arm"]
+    assert kind == "3D" and w >= EYE_MIN_ASPECT * h
+
+
+#: Test arms for `arm_eye`: a small planar arm turning about z, away from the origin,
+#: and an arm whose second hinge turns about another axis.
+FLAT_ARM = """<mujoco><worldbody><body pos="2 3 1"><joint axis="0 0 1"/>
+  <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01"/>
+  <body pos="0.1 0 0"><joint axis="0 0 -1"/><geom type="box" pos="0.05 0 0" size="0.05 0.01 0.01"/>
+  <body pos="0.1 0 0"><joint axis="0 0 1"/><geom type="sphere" pos="0.02 0 0" size="0.02"/>
+  </body></body></body></worldbody></mujoco>"""
+SPATIAL_ARM = """<mujoco><worldbody><geom type="cylinder" size="0.2 0.1"/>
+  <body pos="0 0 0.1"><joint axis="0 0 1"/><geom type="capsule" fromto="0 0 0 0 0 1" size="0.05"/>
+  <body pos="0 0 1"><joint axis="0 1 0"/><geom type="capsule" fromto="0 0 0 1.5 0 0" size="0.05"/>
+  </body></body></worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize(
+    ("xml", "axis"),
+    [(None, (0.0, 1.0, 0.0)), (FLAT_ARM, (0.0, 0.0, -1.0)), (SPATIAL_ARM, None)],
+    ids=["paper arm", "small arm about z", "spatial arm"],
+)
+def test_arm_eye_keeps_the_whole_reach_in_view(
+    info: RunInfo, xml: str | None, axis: tuple[float, float, float] | None
+) -> None:
+    model = info.model if xml is None else mujoco.MjModel.from_xml_string(xml)
+    eye = arm_eye(model)
+    forward = eye.forward
+    if axis is not None:  # planar: along the joint axis (from -y; from above)
+        np.testing.assert_allclose(forward, axis, atol=1e-12)
+    else:
+        assert np.linalg.norm(np.cross(forward, [0.0, 0.0, 1.0])) > 0.5  # not along a joint
+        assert np.linalg.norm(np.cross(forward, [0.0, 1.0, 0.0])) > 0.5
+    assert abs(forward @ eye.eye_up) < 1e-12
+    half = math.atan(math.tan(EYE_FOV_Y / 2) * EYE_MIN_ASPECT)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(3)
+    widest = 0.0
+    for q in rng.uniform(-math.pi, math.pi, (300, model.nq)):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        for g in range(model.ngeom):
+            ray = data.geom_xpos[g] - eye.position
+            far = np.linalg.norm(ray)
+            # Angle off the view axis of the geom's bounding sphere's far edge.
+            edge = math.acos(np.clip(ray @ forward / far, -1, 1)) + math.asin(
+                model.geom_rbound[g] / far)
+            widest = max(widest, edge)
+    assert widest <= half
+    # Not so far that the arm is lost: the reach fills most of the view.
+    assert widest > 0.6 * half
 
 
 def test_abort_leaves_no_file(tmp_path: Path, info: RunInfo, result: RunResult) -> None:
@@ -289,7 +451,7 @@ def test_replay_of_mcap_log_matches_live_recording(
             replayed.column(path, component), live.column(path, component), strict=True
         ):
             np.testing.assert_array_equal(a, b)
-    assert replayed.text("/run/scenario_file") == info.scenario_text
+    assert replayed.text("/run/scenario_file") == f"```yaml\n{info.scenario_text.rstrip()}\n```\n"
     assert "diverged" in replayed.text("/run/status")
 
 

@@ -30,13 +30,18 @@ path                                when       content
 ``plots/lyapunov/V``                sim_time   ``Scalars``: V = ½ sᵀs
 ``plots/fault/gain/{joint}``        sim_time   ``Scalars``: actuator gain ρ
 ``plots/fault/offset/{joint}``      sim_time   ``Scalars``: actuator offset T_off, N·m
-``plots/fault/active/{i}``          sim_time   ``Scalars``: 1 while ``faults:`` entry i acts, else 0
+``plots/fault/active/{i}``          sim_time   ``Scalars``: lane i, ``i + FAULT_LANE_STEP`` while
+                                               ``faults:`` entry i acts, else ``i``
 ``plots/disturbance/{joint}``       sim_time   ``Scalars``: external torque ω, N·m
-``run/scenario``                    static     ``TextDocument``: resolved scenario YAML
-``run/scenario_file``               static     ``TextDocument``: scenario file as given
-``run/status``                      static     ``TextDocument`` (markdown): ``running`` at start,
-                                               status, samples and run metadata at finish
-``run/metrics``                     static     ``TextDocument`` (markdown): metrics table
+``run/scenario``                    static     ``TextDocument`` (markdown): resolved scenario
+                                               YAML in a fenced block
+``run/scenario_file``               static     ``TextDocument`` (markdown): scenario file as
+                                               given, in a fenced block
+``run/status``                      static     ``TextDocument`` (markdown): ``running``, name
+                                               and seed at start; status, seed, samples and
+                                               run metadata at finish
+``run/metrics``                     static     ``TextDocument`` (markdown): metrics with units,
+                                               a column per joint
 ``run/events``                      sim_time   ``TextLog`` at each fault onset and end
                                                (``fault on: LABEL``), and when a run
                                                diverged or was interrupted
@@ -51,6 +56,8 @@ recording properties.
 
 from __future__ import annotations
 
+import math
+import re
 import sys
 import time
 import uuid
@@ -69,7 +76,7 @@ from mcap.reader import make_reader
 
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
-from fsmc_mj.recorders.mcap_log import commit_part, flatten_metrics, load_log, log_summary
+from fsmc_mj.recorders.mcap_log import commit_part, load_log, log_summary
 from fsmc_mj.result import RunResult
 from fsmc_mj.sim import CHUNK
 from fsmc_mj.urdf import FramePoses, link_name, site_name
@@ -78,8 +85,10 @@ __all__ = [
     "DEFAULT_GRPC_PORT",
     "SERIES",
     "TIMELINE",
+    "Eye",
     "RerunRecorder",
     "Series",
+    "arm_eye",
     "default_blueprint",
     "recording_id",
     "replay",
@@ -101,6 +110,11 @@ FAULT_ACTIVE = "plots/fault/active"
 SCENARIO_ATTACHMENT = "scenario.yaml"
 RESOLVED_ATTACHMENT = "scenario.resolved.yaml"
 MJCF_ATTACHMENT = "two_link.xml"
+#: Keys of an MCAP log's run record beside the run metadata (docs/logging.md).
+_RUN_RECORD_KEYS = frozenset(
+    {"scenario_name", "seed", "status", "status_time", "status_reason", "sample_count",
+     "duration_s"}
+)
 
 # uuid5 namespace of recording ids: fixed, so that ids are stable across versions.
 _RECORDING_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "fsmc_mj/rerun-recording")
@@ -167,38 +181,178 @@ def _series() -> tuple[Series, ...]:
 #: Every plotted series, in the order `RerunRecorder.write` sends them.
 SERIES: tuple[Series, ...] = _series()
 
-#: Rows of time-series views in the default blueprint: (origin, title) per view.
-_PLOT_ROWS: tuple[tuple[tuple[str, str], ...], ...] = (
-    tuple((f"plots/angle/{j}", f"{j}: angle q vs q_ref (rad)") for j in JOINT_NAMES),
-    tuple((f"plots/error/{j}", f"{j}: tracking error e (rad)") for j in JOINT_NAMES),
-    tuple((f"plots/torque/{j}", f"{j}: torque commanded vs applied (N·m)") for j in JOINT_NAMES),
-    (("plots/sliding_surface", "sliding surface s"), ("plots/lyapunov", "Lyapunov V = ½ sᵀs")),
-    (
-        (FAULT_ACTIVE, "fault windows (1 = entry active)"),
-        ("plots/fault/gain", "actuator gain ρ"),
-        ("plots/fault/offset", "actuator offset T_off (N·m)"),
-        ("plots/disturbance", "disturbance ω (N·m)"),
-    ),
-)
+#: Vertical field of view of Rerun's 3D eye (the viewer's default, which a blueprint
+#: cannot set), rad.
+EYE_FOV_Y = math.radians(55.0)
+#: Narrowest width/height ratio of the arm's view that `arm_eye` frames the arm in (the
+#: default blueprint's is wider; a narrower window may cut the reach at the sides).
+EYE_MIN_ASPECT = 1.0
+#: Viewing direction for an arm whose joints do not share one axis: MuJoCo's default
+#: free camera (azimuth 90°, elevation −45°), from −y and above.
+_OBLIQUE = np.array([0.0, 1.0, -1.0]) / math.sqrt(2.0)
+#: Height of a fault window's step in its lane: entry i is i while off, i + this while on.
+FAULT_LANE_STEP = 0.8
 
 
-def default_blueprint() -> rrb.Blueprint:
-    """The layout every recording is sent with: the arm in 3D and the run's documents
-    on the left, the time series on the right."""
-    plots = rrb.Vertical(
-        *(
-            rrb.Horizontal(*(rrb.TimeSeriesView(origin=origin, name=name) for origin, name in row))
-            for row in _PLOT_ROWS
+@dataclass(frozen=True)
+class Eye:
+    """A fixed eye of the 3D view.
+
+    Attributes
+    ----------
+    position, look_target, eye_up : ndarray
+        World coordinates of the eye, the point it looks at (and orbits), and its up axis.
+    radius : float
+        Radius of the sphere about ``look_target`` that the field of view holds: every
+        point the arm can reach.
+    """
+
+    position: np.ndarray
+    look_target: np.ndarray
+    eye_up: np.ndarray
+    radius: float
+
+    @property
+    def forward(self) -> np.ndarray:
+        """Unit vector from the eye to its target."""
+        ahead = self.look_target - self.position
+        return ahead / np.linalg.norm(ahead)
+
+    def controls(self) -> rrb.EyeControls3D:
+        """The eye as blueprint controls of a `rrb.Spatial3DView`."""
+        return rrb.EyeControls3D(
+            position=self.position, look_target=self.look_target, eye_up=self.eye_up
         )
+
+
+def _reach(model: mujoco.MjModel, data: mujoco.MjData, centre: np.ndarray) -> float:
+    """Bound on the distance from ``centre`` of any geom or site over every pose of an
+    arm of hinge joints: each body frame can be no further from its parent's than its
+    offset plus twice its joints' offsets from its origin (a turn about an anchor)."""
+    frame = np.zeros(model.nbody)
+    for b in range(1, model.nbody):  # MuJoCo orders parents before their children
+        parent = int(model.body_parentid[b])
+        joints = model.jnt_pos[model.body_jntadr[b]:model.body_jntadr[b] + model.body_jntnum[b]]
+        start = (np.linalg.norm(data.xpos[b] - centre) if parent == 0
+                 else frame[parent] + np.linalg.norm(model.body_pos[b]))
+        frame[b] = start + 2.0 * np.linalg.norm(joints, axis=1).sum()
+    geoms = [
+        model.geom_rbound[g] + (
+            frame[body] + np.linalg.norm(model.geom_pos[g]) if body
+            else np.linalg.norm(data.geom_xpos[g] - centre)  # the world's geoms stay put
+        )
+        for g, body in enumerate(model.geom_bodyid)
+    ]
+    sites = [
+        frame[model.site_bodyid[s]] + np.linalg.norm(model.site_pos[s]) + model.site_size[s][0]
+        for s in range(model.nsite)
+    ]
+    if not geoms and not sites:
+        # Nothing drawn: MuJoCo's own extent (its box of the bodies, the world origin
+        # included, at qpos0). Too wide for an arm away from the origin, so only then.
+        return float(np.linalg.norm(model.stat.center - centre) + 0.5 * model.stat.extent)
+    return float(max(geoms + sites))
+
+
+def arm_eye(model: mujoco.MjModel) -> Eye:
+    """Where the 3D view looks from: fixed for the whole run, framing all the arm can reach.
+
+    The eye looks at the base of the arm (the mean anchor of the joints of the bodies on
+    the world body; `mujoco.MjModel.stat.center` for a model without joints) and keeps
+    the sphere of `_reach` about it in view. A planar arm, whose hinges all turn about
+    one axis, is seen along that axis (from above when it is vertical, else from −y,
+    else from −x), so that it moves in the image plane; any other arm from `_OBLIQUE`.
+    The distance fits the sphere in the narrower half-angle of `EYE_FOV_Y` at
+    `EYE_MIN_ASPECT`. Up is the world's +z (+y when looking along z).
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+        The compiled model (its ``qpos0`` pose).
+
+    Returns
+    -------
+    Eye
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    roots = [b for b in range(1, model.nbody)
+             if model.body_parentid[b] == 0 and model.body_jntnum[b] > 0]
+    centre = (np.mean([data.xanchor[model.body_jntadr[b]] for b in roots], axis=0) if roots
+              else np.array(model.stat.center, dtype=float))
+    axes = data.xaxis[: model.njnt]
+    hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
+    planar = model.njnt > 0 and all(int(k) == hinge for k in model.jnt_type) and bool(
+        np.all(np.linalg.norm(np.cross(axes, axes[0]), axis=1) < 1e-9)
+    )
+    forward = _OBLIQUE
+    if planar:
+        axis = axes[0] / np.linalg.norm(axes[0])
+        # From above, else from -y, else from -x: the first component clearly nonzero.
+        for k, sign in ((2, -1.0), (1, 1.0), (0, 1.0)):
+            if abs(axis[k]) > 1e-9:
+                forward = axis if sign * axis[k] > 0 else -axis
+                break
+    up = np.array([0.0, 0.0, 1.0]) - forward[2] * forward
+    if np.linalg.norm(up) < 1e-6:  # looking along z
+        up = np.array([0.0, 1.0, 0.0]) - forward[1] * forward
+    radius = _reach(model, data, centre)
+    half = math.atan(math.tan(EYE_FOV_Y / 2) * min(1.0, EYE_MIN_ASPECT))
+    distance = radius / math.sin(half)
+    return Eye(
+        position=centre - distance * forward,
+        look_target=centre,
+        eye_up=up / np.linalg.norm(up),
+        radius=radius,
+    )
+
+
+def _plots(*views: tuple[str, str]) -> rrb.Horizontal:
+    """One row of time-series views: (origin, title) each."""
+    return rrb.Horizontal(*(rrb.TimeSeriesView(origin=o, name=n) for o, n in views))
+
+
+def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
+    """The layout every recording is sent with.
+
+    Left: the arm in 3D, seen from `arm_eye`, above tabs with the run's documents.
+    Right: tabs of time series, at most three rows each: tracking (angles, errors,
+    torques), the sliding surface and V, and the faults (windows, events, actuator
+    gain and offset, disturbance). Rerun's blueprint, selection and time panels start
+    collapsed (the time panel to its play bar), so the views have the window.
+    """
+    tracking = rrb.Vertical(
+        _plots(*((f"plots/angle/{j}", f"{j}: angle q vs q_ref (rad)") for j in JOINT_NAMES)),
+        _plots(*((f"plots/error/{j}", f"{j}: tracking error e (rad)") for j in JOINT_NAMES)),
+        _plots(*((f"plots/torque/{j}", f"{j}: torque cmd vs applied (N·m)")
+                 for j in JOINT_NAMES)),
+        name="tracking",
+    )
+    surface = rrb.Vertical(
+        _plots(("plots/sliding_surface", "sliding surface s")),
+        _plots(("plots/lyapunov", "Lyapunov V = ½ sᵀs")),
+        name="sliding surface",
+    )
+    faults = rrb.Vertical(
+        _plots((FAULT_ACTIVE, "fault windows (lane i: entry i)")),
+        rrb.TextLogView(origin="run/events", name="events"),
+        _plots(("plots/fault/gain", "actuator gain ρ"),
+               ("plots/fault/offset", "actuator offset T_off (N·m)"),
+               ("plots/disturbance", "disturbance ω (N·m)")),
+        name="faults",
     )
     documents = rrb.Tabs(
         rrb.TextDocumentView(origin="run/status", name="status"),
         rrb.TextDocumentView(origin="run/metrics", name="metrics"),
         rrb.TextDocumentView(origin="run/scenario", name="scenario"),
     )
-    left = rrb.Vertical(rrb.Spatial3DView(origin="world", name="arm"), documents, row_shares=[3, 1])
+    arm = rrb.Spatial3DView(origin="world", name="arm", eye_controls=arm_eye(model).controls())
+    left = rrb.Vertical(arm, documents, row_shares=[3, 2])
     return rrb.Blueprint(
-        rrb.Horizontal(left, plots, column_shares=[2, 3]), rrb.TimePanel(timeline=TIMELINE)
+        rrb.Horizontal(left, rrb.Tabs(tracking, surface, faults), column_shares=[2, 3]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
     )
 
 
@@ -324,25 +478,80 @@ class _FramePoses(FramePoses):
         return pos, _xyzw(quat)
 
 
-def _markdown_table(rows: Mapping[str, str], header: tuple[str, str]) -> str:
+#: Unit of each metric (docs/metrics.md) in the metrics panel; blank: a share or count.
+METRIC_UNITS: dict[str, str] = {
+    "max_abs_error": "rad",
+    "max_steady_error": "rad",
+    "rmse": "rad",
+    "iae": "rad·s",
+    "itae": "rad·s²",
+    "tv_per_s": "N·m/s",
+    "control_energy": "N²·m²·s",
+    "peak_torque": "N·m",
+    "band_entry_time": "s",
+    "settling_time": "s",
+}
+
+
+def _format_value(value: Any) -> str:
+    """A value as the panels show it: a float to 4 significant digits, ``—`` for NaN or
+    a missing value, ``inf``/``-inf``; anything else as written."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}" if math.isfinite(value) else ("inf" if value > 0 else "-inf")
+    return str(value)
+
+
+def _markdown_table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> str:
     def cell(text: str) -> str:
         return text.replace("|", "\\|")  # a bare | would end the cell
 
-    lines = [f"| {header[0]} | {header[1]} |", "|---|---|"]
-    lines += [f"| {cell(key)} | `{cell(value)}` |" for key, value in rows.items()]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
+
+
+def _markdown(text: str) -> rr.TextDocument:
+    return rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN)
+
+
+def _code_block(text: str, language: str) -> rr.TextDocument:
+    """``text`` verbatim in a fenced (monospace) block, its fence longer than any run of
+    backticks inside."""
+    fence = "`" * max(3, 1 + max((len(r) for r in re.findall("`+", text)), default=0))
+    body = text.rstrip("\n")
+    return _markdown(f"{fence}{language}\n{body}\n{fence}\n")
+
+
+def _metrics_markdown(metrics: Mapping[str, Any]) -> rr.TextDocument:
+    """One table with a column per joint, then one table per other group (``run``)."""
+    joints = [j for j in JOINT_NAMES if isinstance(metrics.get(j), Mapping)]
+    keys = dict.fromkeys(k for j in joints for k in metrics[j])
+    parts = [_markdown_table(
+        ("metric", "unit", *joints),
+        [(k, METRIC_UNITS.get(k, ""), *(_format_value(metrics[j].get(k)) for j in joints))
+         for k in keys],
+    )]
+    for group, values in metrics.items():
+        if group not in joints and isinstance(values, Mapping):
+            rows = [(k, METRIC_UNITS.get(k, ""), _format_value(v)) for k, v in values.items()]
+            parts.append(f"## {group}\n\n" + _markdown_table(("metric", "unit", "value"), rows))
+    return _markdown("\n".join(parts))
 
 
 def _status_markdown(
     status: str, rows: Mapping[str, str], metadata: Mapping[str, str]
 ) -> rr.TextDocument:
-    """``# status``, then the ``rows`` describing how the run ended and its metadata."""
-    parts = [f"# {status}\n"]
-    if rows:
-        parts.append(_markdown_table(rows, ("field", "value")))
+    """``# status``, then the ``rows`` describing the run, then its metadata (each value
+    in a code span, ``—`` for an empty one)."""
+    parts = [f"# {status}\n", _markdown_table(("field", "value"), list(rows.items()))]
     if metadata:
-        parts.append("## run\n\n" + _markdown_table(metadata, ("key", "value")))
-    return rr.TextDocument("\n".join(parts), media_type=rr.MediaType.MARKDOWN)
+        table = [(k, f"`{v}`" if v else "—") for k, v in metadata.items()]
+        parts.append("## run\n\n" + _markdown_table(("key", "value"), table))
+    return _markdown("\n".join(parts))
 
 
 class RerunRecorder:
@@ -431,10 +640,11 @@ class RerunRecorder:
         if not rec.is_enabled():
             raise RuntimeError("Rerun logging is disabled (environment variable RERUN=off)")
         self._rec, self._written, self._metadata = rec, 0, dict(info.metadata)
+        self._identity = {"scenario": info.scenario_name, "seed": str(info.seed)}
         self._pending, self._faults = Pending(len(info.fault_labels)), info.fault_labels
         self._last_active = np.zeros(len(info.fault_labels), dtype=bool)
         try:
-            rec.set_sinks(*self._sinks(), default_blueprint=default_blueprint())
+            rec.set_sinks(*self._sinks(), default_blueprint=default_blueprint(info.model))
             rec.send_recording_name(f"{info.scenario_name} (seed {info.seed})")
             rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             for path, archetype in geometry.items():
@@ -449,10 +659,11 @@ class RerunRecorder:
                 color = _FAULT_COLORS[i % len(_FAULT_COLORS)]
                 rec.log(f"{FAULT_ACTIVE}/{i}", rr.SeriesLines(names=label, colors=color),
                         static=True)
-            rec.log("run/scenario", rr.TextDocument(info.resolved_yaml), static=True)
+            rec.log("run/scenario", _code_block(info.resolved_yaml, "yaml"), static=True)
             if info.scenario_text is not None:
-                rec.log("run/scenario_file", rr.TextDocument(info.scenario_text), static=True)
-            rec.log("run/status", _status_markdown("running", {}, self._metadata), static=True)
+                rec.log("run/scenario_file", _code_block(info.scenario_text, "yaml"), static=True)
+            rec.log("run/status", _status_markdown("running", self._identity, self._metadata),
+                    static=True)
         except BaseException:
             self.abort()
             raise
@@ -508,8 +719,9 @@ class RerunRecorder:
         active = chunk.fault_active
         times = [_sim_time(chunk.t)]
         for i in range(active.shape[1]):
+            lane = i + FAULT_LANE_STEP * active[:, i]  # own lane: windows never overlap
             rec.send_columns(f"{FAULT_ACTIVE}/{i}", indexes=times,
-                             columns=rr.Scalars.columns(scalars=active[:, i].astype(float)))
+                             columns=rr.Scalars.columns(scalars=lane))
         # Onsets and ends, the previous block's last sample included.
         changed = np.diff(np.vstack((self._last_active, active)).astype(np.int8), axis=0)
         rows, entries = np.nonzero(changed)
@@ -546,17 +758,16 @@ class RerunRecorder:
                 commit_part(part, self.rrd_path)  # fsync, close, rename, fsync the directory
 
     def _log_outcome(self, rec: rr.RecordingStream, result: RunResult) -> None:
+        duration = float(result.t[-1] - result.t[0]) if len(result) else 0.0
         rows = {
-            "status_time": "" if result.status_time is None else repr(result.status_time),
-            "status_reason": result.status_reason,
-            "sample_count": str(len(result)),
-            "duration_s": repr(float(result.t[-1] - result.t[0])) if len(result) else "0.0",
+            **self._identity,
+            "status time": "—" if result.status_time is None else f"{result.status_time:.4g} s",
+            "status reason": result.status_reason or "—",
+            "samples": str(len(result)),
+            "duration": f"{duration:.4g} s",
         }
         rec.log("run/status", _status_markdown(result.status, rows, self._metadata), static=True)
-        metrics = _markdown_table(flatten_metrics(result.metrics), ("metric", "value"))
-        rec.log(
-            "run/metrics", rr.TextDocument(metrics, media_type=rr.MediaType.MARKDOWN), static=True
-        )
+        rec.log("run/metrics", _metrics_markdown(result.metrics), static=True)
         if result.status != "ok" and result.status_time is not None:
             rec.send_columns(
                 "run/events",
@@ -647,8 +858,8 @@ def replay(
         mjcf_xml=texts[MJCF_ATTACHMENT],
         model=mujoco.MjModel.from_xml_string(texts[MJCF_ATTACHMENT]),
         seed=int(run["seed"]),
-        # The status keys describe the end of the run, which finish logs from the result.
-        metadata={k: v for k, v in run.items() if not k.startswith("status")},
+        # The record's own keys (identity, end of the run) are shown from info and result.
+        metadata={k: v for k, v in run.items() if k not in _RUN_RECORD_KEYS},
         fault_labels=tuple(summary["faults"]),
     )
     recorder = RerunRecorder(rrd_path=rrd_path, connect=connect, serve=serve)
