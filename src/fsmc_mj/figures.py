@@ -96,33 +96,51 @@ def fig4(runs: Sequence[CellRun], path: Path, band: float, horizon: float = 2.0)
     return _error_grid(runs, "table2", path, 2.6, draw, "upper right")
 
 
-def torque_figure(runs: Sequence[CellRun], column: str, path: Path, title: str,
-                  zoom: tuple[float, float] = (5.0, 5.2)) -> Path:
-    """Commanded torque of each joint under SMC and FSMC (Figs. 6, 7 show the voltage):
-    the whole run on the left, a short steady-state window on the right so the ripple
-    of both laws is visible."""
+#: The laws compared in Figs. 6 and 7, each drawn in its own panels.
+TORQUE_LAWS = ("smc", "fsmc")
+
+
+def torque_note(metrics: dict[str, float]) -> str:
+    """What a torque panel states about one joint's torque: its peak |τ| and its total
+    variation per second (the run's ``peak_torque`` and ``tv_per_s`` metrics)."""
+    return (f"peak |τ| {metrics['peak_torque']:.3g} N·m\n"
+            f"total variation {metrics['tv_per_s']:.3g} N·m/s")
+
+
+def torque_panels(runs: Sequence[CellRun], column: str, title: str,
+                  zoom: tuple[float, float] = (5.0, 5.2)) -> plt.Figure:
+    """Commanded torque of each joint under each of `TORQUE_LAWS` (Figs. 6, 7 show the
+    voltage): a row per joint and law, each on its own scale (the calibrated SMC
+    switches tens of kN·m, which would flatten the FSMC's torque on a shared axis), the
+    whole run on the left with `torque_note` written in, a short steady-state window
+    on the right so the ripple of each law is visible."""
     cells = _by_cell(runs)[("hardware", column)]
-    fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex="col",
-                             gridspec_kw={"width_ratios": (2, 1)})
-    for j, joint in enumerate(JOINT_NAMES):
+    rows = [(j, joint, ctrl) for j, joint in enumerate(JOINT_NAMES) for ctrl in TORQUE_LAWS]
+    fig, axes = plt.subplots(len(rows), 2, figsize=(12, 2.3 * len(rows)), sharex="col",
+                             gridspec_kw={"width_ratios": (2, 1)}, squeeze=False)
+    for row, (j, joint, ctrl) in enumerate(rows):
+        r = cells[ctrl].result
         for col, window in enumerate((None, zoom)):
-            ax = axes[j, col]
-            for ctrl, z in (("smc", 1), ("fsmc", 2)):  # FSMC drawn over the SMC's chatter
-                r = cells[ctrl].result
-                shown = slice(None) if window is None else (r.t >= window[0]) & (
-                    r.t <= window[1])
-                ax.plot(r.t[shown], r.tau_cmd[shown, j], color=COLORS[ctrl], lw=0.7,
-                        label=LABELS[ctrl], zorder=z)
+            ax = axes[row, col]
+            shown = slice(None) if window is None else (r.t >= window[0]) & (r.t <= window[1])
+            ax.plot(r.t[shown], r.tau_cmd[shown, j], color=COLORS[ctrl], lw=0.7)
             ax.grid(alpha=0.3)
-            if col == 0:
-                ax.set_ylabel(f"τ {joint} (N·m)")
-    axes[0, 0].set_title(title, fontsize=10)
+        axes[row, 0].set_ylabel(f"{LABELS[ctrl]}: τ {joint}\n(N·m)", fontsize=9)
+        axes[row, 0].text(0.01, 0.95, torque_note(r.metrics[joint]),
+                          transform=axes[row, 0].transAxes, va="top", fontsize=8,
+                          bbox={"boxstyle": "round", "fc": "white", "alpha": 0.85})
+    axes[0, 0].set_title(f"{title} (each law on its own scale)", fontsize=10)
     axes[0, 1].set_title(f"zoom: {zoom[0]:g}–{zoom[1]:g} s", fontsize=10)
-    axes[0, 0].legend(loc="upper right", fontsize=8)
-    for ax in axes[1]:
+    for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
+
+
+def torque_figure(runs: Sequence[CellRun], column: str, path: Path, title: str,
+                  zoom: tuple[float, float] = (5.0, 5.2)) -> Path:
+    """`torque_panels` saved to ``path``."""
+    return _save(torque_panels(runs, column, title, zoom), path)
 
 
 def write_figures(runs: Sequence[CellRun], out: Path, steady_from: float, band: float
