@@ -63,13 +63,12 @@ FRAME_PATHS = set(FRAME_CHAIN)
 TEMPORAL_PATHS = FRAME_PATHS | {f"/{s.path}" for s in SERIES}
 #: Origins of the time-series views of the default blueprint.
 PLOT_ORIGINS = {
-    *(f"plots/{group}/{j}" for group in ("angle", "error", "torque") for j in ("joint1", "joint2")),
+    *(f"plots/{group}/{j}" for group in ("angle", "error", "torque", "fault/gain",
+                                         "fault/offset", "disturbance")
+      for j in ("joint1", "joint2")),
     "plots/sliding_surface",
     "plots/lyapunov",
     "plots/fault/active",
-    "plots/fault/gain",
-    "plots/fault/offset",
-    "plots/disturbance",
 }
 
 
@@ -175,6 +174,12 @@ class Rrd:
             (row["class_identifier"], row["space_origin"].lstrip("/"))
             for row in self.blueprint_components().values() if "class_identifier" in row
         }
+
+    def eye(self) -> dict[str, object]:
+        """The components of the one ``EyeControls3D`` of the blueprint."""
+        (eye,) = [row for path, row in self.blueprint_components().items()
+                  if path.endswith("/EyeControls3D")]
+        return eye
 
     def layout(self, width: float, height: float) -> dict[str, tuple[str, float, float]]:
         """(class, width, height) in pixels of each view (by name) for a viewer window of
@@ -346,8 +351,7 @@ def test_blueprint_has_the_arm_and_every_plot(recorded: tuple[Path, list]) -> No
 
 def test_blueprint_eye_is_fixed_from_the_model(recorded: tuple[Path, list], info: RunInfo
                                               ) -> None:
-    rows = Rrd(recorded[0]).blueprint_components()
-    (eye,) = [row for path, row in rows.items() if path.endswith("/EyeControls3D")]
+    eye = Rrd(recorded[0]).eye()
     expected = arm_eye(info.model)
     np.testing.assert_allclose(eye["position"], expected.position, rtol=1e-6)
     np.testing.assert_allclose(eye["look_target"], expected.look_target, atol=1e-6)
@@ -445,6 +449,7 @@ def test_replay_of_mcap_log_matches_live_recording(
     assert set(replayed.static) == set(live.static)
     assert replayed.rows == live.rows
     assert replayed.views() == live.views()
+    assert replayed.eye() == live.eye()
     for path in ("/plots/angle/joint1/q", "/world/arm/link1"):
         component = "Transform3D:quaternion" if path.startswith("/world") else "Scalars:scalars"
         for a, b in zip(

@@ -317,9 +317,10 @@ def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
 
     Left: the arm in 3D, seen from `arm_eye`, above tabs with the run's documents.
     Right: tabs of time series, at most three rows each: tracking (angles, errors,
-    torques), the sliding surface and V, and the faults (windows, events, actuator
-    gain and offset, disturbance). Rerun's blueprint, selection and time panels start
-    collapsed (the time panel to its play bar), so the views have the window.
+    torques), the sliding surface and V, the faults (windows and events), and per
+    joint the actuator gain and offset written and the disturbance. Rerun's blueprint,
+    selection and time panels start collapsed (the time panel to its play bar), so the
+    views have the window.
     """
     tracking = rrb.Vertical(
         _plots(*((f"plots/angle/{j}", f"{j}: angle q vs q_ref (rad)") for j in JOINT_NAMES)),
@@ -336,10 +337,16 @@ def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
     faults = rrb.Vertical(
         _plots((FAULT_ACTIVE, "fault windows (lane i: entry i)")),
         rrb.TextLogView(origin="run/events", name="events"),
-        _plots(("plots/fault/gain", "actuator gain ρ"),
-               ("plots/fault/offset", "actuator offset T_off (N·m)"),
-               ("plots/disturbance", "disturbance ω (N·m)")),
         name="faults",
+    )
+    # A view per joint: two joints under one fault share its values, and one line
+    # would hide the other.
+    actuators = rrb.Vertical(
+        *(_plots((f"plots/fault/gain/{j}", f"{j}: actuator gain ρ"),
+                 (f"plots/fault/offset/{j}", f"{j}: offset T_off (N·m)"),
+                 (f"plots/disturbance/{j}", f"{j}: disturbance ω (N·m)"))
+          for j in JOINT_NAMES),
+        name="actuators",
     )
     documents = rrb.Tabs(
         rrb.TextDocumentView(origin="run/status", name="status"),
@@ -349,7 +356,8 @@ def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
     arm = rrb.Spatial3DView(origin="world", name="arm", eye_controls=arm_eye(model).controls())
     left = rrb.Vertical(arm, documents, row_shares=[3, 2])
     return rrb.Blueprint(
-        rrb.Horizontal(left, rrb.Tabs(tracking, surface, faults), column_shares=[2, 3]),
+        rrb.Horizontal(left, rrb.Tabs(tracking, surface, faults, actuators),
+                       column_shares=[2, 3]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
