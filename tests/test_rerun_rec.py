@@ -359,7 +359,11 @@ def test_blueprint_eye_is_fixed_from_the_model(recorded: tuple[Path, list], info
 
 
 def test_every_plot_has_room_for_its_axes(recorded: tuple[Path, list]) -> None:
-    sizes = Rrd(recorded[0]).layout(1400, 850)
+    rrd = Rrd(recorded[0])
+    rows = [row["contents"] for row in rrd.blueprint_components().values()
+            if row.get("container_kind") == 3]  # vertical containers
+    assert rows and max(len(r) if isinstance(r, list) else 1 for r in rows) <= 3
+    sizes = rrd.layout(1400, 850)
     plots = {name: (w, h) for name, (kind, w, h) in sizes.items() if kind == "TimeSeries"}
     assert len(plots) == len(PLOT_ORIGINS)
     # ~200 px: room for four y labels; ~280 px for the title and the time labels.
