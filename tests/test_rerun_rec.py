@@ -150,10 +150,12 @@ class Rrd:
         return t[order], np.array(values, dtype=float)[order, 0]
 
     def text(self, path: str) -> str:
-        for chunk in self.chunks:
-            if chunk.entity_path == path:
-                return chunk.to_record_batch().column("TextDocument:text").to_pylist()[-1][0]
-        raise KeyError(path)
+        """The last text logged to ``path`` (a static log replaces the one before)."""
+        texts = [chunk.to_record_batch().column("TextDocument:text").to_pylist()[-1][0]
+                 for chunk in self.chunks if chunk.entity_path == path]
+        if not texts:
+            raise KeyError(path)
+        return texts[-1]
 
     def blueprint_components(self) -> dict[str, dict[str, object]]:
         """Last value of each component of each blueprint entity (``view/…``,
