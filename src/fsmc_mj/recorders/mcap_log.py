@@ -240,6 +240,9 @@ def _unflatten(flat: Mapping[str, str]) -> dict[str, Any]:
 
 
 #: The keys of a run record that `_with_status` sets: how the run ended, what the log holds.
+#: Keys of the run record that name the run (from `RunInfo`) and that describe how it
+#: ended and what the log holds (from the result).
+_IDENTITY_KEYS = ("scenario_name", "seed")
 _END_KEYS = ("status", "status_time", "status_reason", "sample_count", "duration_s")
 
 
@@ -1162,8 +1165,9 @@ def run_info(path: Path) -> tuple[RunInfo, RunResult]:
         mjcf_xml=texts[MJCF_ATTACHMENT],
         model=mujoco.MjModel.from_xml_string(texts[MJCF_ATTACHMENT]),
         seed=int(run["seed"]),
-        # These keys describe the end of the run, which finish logs from the result.
-        metadata={k: v for k, v in run.items() if k not in _END_KEYS},
+        # The record's own keys: the run's identity is in the fields above, and how it
+        # ended is logged again by `finish`, from the result.
+        metadata={k: v for k, v in run.items() if k not in (*_IDENTITY_KEYS, *_END_KEYS)},
         fault_labels=tuple(summary["faults"]),
     )
     return info, result
