@@ -90,8 +90,8 @@ def test_model_check_passes(capsys):
     (["bench", "nonsense"], "unknown benchmark 'nonsense'"),
     (["paper", "--profile", "nonsense"], "unknown profile 'nonsense'"),
     (["paper", "--study", "nonsense"], "unknown study 'nonsense'"),
-    (["info", "missing.mcap"], "missing.mcap: no such log file"),
-    (["run", CDF, "--out", "/nonexistent/dir"], "/nonexistent/dir: output directory does not"),
+    (["info", "missing.mcap"], "missing.mcap: no such file"),
+    (["run", CDF, "--out", "/dev/null/dir"], "/dev/null/dir: cannot create the directory"),
     (["run", CDF, "--rerun", "sideways"], "Invalid value for '--rerun'"),
     (["run", CDF, "--set", "nokey"], "expected KEY=VALUE"),
 ])

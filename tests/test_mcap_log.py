@@ -20,6 +20,8 @@ from mcap.writer import Writer
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
+from fsmc_mj.errors import UserError
+from fsmc_mj.io import create_part
 from fsmc_mj.recorders import RunInfo, mcap_log
 from fsmc_mj.recorders.mcap_log import (
     FLAT_TOPICS,
@@ -27,7 +29,6 @@ from fsmc_mj.recorders.mcap_log import (
     RUN_METADATA,
     RUN_START_METADATA,
     McapRecorder,
-    _create_unique,
     load_log,
     log_summary,
     recover,
@@ -188,8 +189,8 @@ def test_final_file_appears_only_after_finish(
 
 def test_log_names_never_collide(tmp_path: Path) -> None:
     (tmp_path / "run.mcap").touch()
-    first, f1 = _create_unique(tmp_path, "run", ".part")
-    second, f2 = _create_unique(tmp_path, "run", ".part")
+    first, f1 = create_part(tmp_path, "run", ".mcap")
+    second, f2 = create_part(tmp_path, "run", ".mcap")
     f1.close()
     f2.close()
     assert (first.name, second.name) == ("run-1.mcap", "run-2.mcap")
@@ -202,7 +203,7 @@ def test_abort_leaves_a_recoverable_part(tmp_path: Path, info: RunInfo, result: 
     rec.abort()
     assert rec.path is not None and not rec.path.exists()
     part = rec.path.with_name(rec.path.name + ".part")
-    with pytest.raises(ValueError, match="recover"):
+    with pytest.raises(UserError, match="recover"):
         log_summary(part)
     # abort flushed the open chunk: nothing written is lost.
     loaded = load_log(recover(part))
@@ -253,11 +254,11 @@ def test_truncated_part_is_recovered(tmp_path: Path, info: RunInfo, result: RunR
 def test_recover_rejects_a_file_without_messages(tmp_path: Path, log: Path) -> None:
     cut = tmp_path / "empty.mcap.part"
     cut.write_bytes(log.read_bytes()[:200])  # header and metadata, no chunk
-    with pytest.raises(ValueError, match="no complete message"):
+    with pytest.raises(UserError, match="no complete message"):
         recover(cut)
     garbage = tmp_path / "garbage.mcap.part"
     garbage.write_bytes(b"not an mcap file at all")
-    with pytest.raises(ValueError, match="not an MCAP file"):
+    with pytest.raises(UserError, match="not an MCAP file"):
         recover(garbage)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.mcap.part", "garbage.mcap.part"]
 

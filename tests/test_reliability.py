@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from fsmc_mj import io as fsmc_io
 from fsmc_mj import load_scenario, simulate
 from fsmc_mj import paper as paper_mod
 from fsmc_mj.cli import main
@@ -367,10 +368,10 @@ def test_sigkill_leaves_a_part_that_recover_rescues(tmp_path: Path) -> None:
 
 def _refuse_probe(monkeypatch: pytest.MonkeyPatch, out: Path) -> None:
     # As root chmod does not stop writes: make the CLI's write probe fail as it would.
-    def touch(self: Path, *args: Any, **kwargs: Any) -> None:
-        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(self))
+    def refuse(path: Path, mode: str = "wb") -> IO[bytes]:
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
 
-    monkeypatch.setattr(Path, "touch", touch)
+    monkeypatch.setattr(fsmc_io, "open_for_writing", refuse)
 
 
 def _chmod_readonly(monkeypatch: pytest.MonkeyPatch, out: Path) -> None:
@@ -384,7 +385,7 @@ def _create_fails(monkeypatch: pytest.MonkeyPatch, out: Path) -> None:
     def create(*args: Any, **kwargs: Any) -> tuple[Path, IO[bytes]]:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(mcap_log, "_create_unique", create)
+    monkeypatch.setattr(mcap_log, "create_part", create)
 
 
 UNWRITABLE = {
@@ -405,11 +406,11 @@ def test_an_unwritable_output_directory_is_one_line(
 
 
 @pytest.mark.parametrize(("what", "message"), [
-    ("missing/nested", "output directory does not exist"),
-    ("a_file", "output directory does not exist"),
+    ("a_file", "a_file: is a file, not a directory"),
+    ("a_file/nested", "a_file/nested: cannot create the directory: a parent is a file"),
 ])
-def test_a_missing_output_directory_is_one_line(tmp_path: Path, what: str,
-                                                message: str) -> None:
+def test_a_file_where_the_output_directory_goes_is_one_line(tmp_path: Path, what: str,
+                                                             message: str) -> None:
     (tmp_path / "a_file").write_text("not a directory\n")
     code, _, err = cli("run", CDF, "--out", tmp_path / what, *sets(SHORT))
     assert code == 2 and len(err.strip().splitlines()) == 1 and message in err, err
@@ -448,7 +449,7 @@ THREE_SETS = ["controller.kind=pd", "duration=4.5", "metrics.steady_state_from=0
 def full_disk_for(monkeypatch: pytest.MonkeyPatch, prefix: str, limit: float
                   ) -> Iterator[list[FullDisk]]:
     """Logs whose name starts with ``prefix`` go to a `FullDisk` of ``limit`` bytes."""
-    create = mcap_log._create_unique
+    create = mcap_log.create_part
     disks: list[FullDisk] = []
 
     def create_on_a_full_disk(*args: Any, **kwargs: Any) -> tuple[Path, Any]:
@@ -458,9 +459,9 @@ def full_disk_for(monkeypatch: pytest.MonkeyPatch, prefix: str, limit: float
         disks.append(FullDisk(file, limit))
         return final, disks[-1]
 
-    monkeypatch.setattr(mcap_log, "_create_unique", create_on_a_full_disk)
+    monkeypatch.setattr(mcap_log, "create_part", create_on_a_full_disk)
     yield disks
-    monkeypatch.setattr(mcap_log, "_create_unique", create)
+    monkeypatch.setattr(mcap_log, "create_part", create)
 
 
 @pytest.fixture(scope="module")

@@ -30,6 +30,7 @@ from typing import Any
 import mujoco
 
 from fsmc_mj import bench_fractional, paper
+from fsmc_mj.io import write_atomic
 from fsmc_mj.plant import build_model
 from fsmc_mj.scenario import load_scenario
 from fsmc_mj.sim import simulate
@@ -189,14 +190,13 @@ def _grid_sweep(directory: Path, duration: float, sizes: tuple[int, int, int]) -
     """A sweep file over both fault gains and the FSMC surface gain C."""
     f1, f2, c = sizes
     path = directory / f"bench-{f1}x{f2}x{c}.yaml"
-    path.write_text(
+    return write_atomic(path, (
         f"base: {paper.paper_dir() / 'cgf_60.yaml'}\n"
         f"overrides: {{duration: {duration}, metrics.steady_state_from: {duration / 2}}}\n"
         "axes:\n"
         f"  - {{key: faults.0.value, range: {{start: 0.2, stop: 1.0, num: {f1}}}}}\n"
         f"  - {{key: faults.1.value, range: {{start: 0.2, stop: 1.0, num: {f2}}}}}\n"
-        f"  - {{key: controller.C, range: {{start: 10.0, stop: 30.0, num: {c}}}}}\n")
-    return path
+        f"  - {{key: controller.C, range: {{start: 10.0, stop: 30.0, num: {c}}}}}\n"))
 
 
 def sweep_throughput(quick: bool = False) -> dict[str, Any]:

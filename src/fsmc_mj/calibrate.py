@@ -25,6 +25,7 @@ import yaml
 
 from fsmc_mj import paper
 from fsmc_mj.errors import UserError
+from fsmc_mj.io import write_atomic
 from fsmc_mj.plant import JOINT_NAMES
 
 
@@ -167,4 +168,4 @@ def write_profile(profile: paper.Profile, path: Path) -> Path:
               "# do not edit by hand. `fsmc-mj paper --profile calibrated` reads it.\n")
     body = yaml.safe_dump(profile.model_dump(mode="json"), sort_keys=False, width=100,
                           allow_unicode=True)
-    return paper.write_atomic(path, header + body)
+    return write_atomic(path, header + body)

@@ -25,6 +25,7 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
     help="MuJoCo testbench for actuator fault-tolerant control of a two-link arm.",
 )
 console = Console(width=max(Console().width, 110))
@@ -50,26 +51,28 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def _version(value: bool) -> None:
+    if value:
+        from fsmc_mj.provenance import version
+
+        print(f"fsmc-mj {version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """MuJoCo testbench for actuator fault-tolerant control of a two-link arm."""
+
+
 def _output_dir(out: Path | None, default: Path = DEFAULT_OUT) -> Path:
-    """The output directory: ``default`` (under logs/) is created, a given one must
-    exist; either must be writable."""
-    if out is None:
-        try:
-            default.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(f"cannot create output directory: {exc.strerror}",
-                            file=str(default)) from None
-        out = default
-    if not out.is_dir():
-        raise UserError("output directory does not exist", file=str(out))
-    probe = out / ".fsmc-mj-write-test"
-    try:
-        probe.touch()
-        probe.unlink()
-    except OSError as exc:
-        raise UserError(f"output directory is not writable: {exc.strerror}",
-                        file=str(out)) from None
-    return out
+    """The output directory (``default`` under logs/ when not given), created with its
+    parents if missing and checked writable (`fsmc_mj.io.output_dir`)."""
+    from fsmc_mj.io import output_dir
+
+    return output_dir(default if out is None else out)
 
 
 class RerunMode(StrEnum):
@@ -122,7 +125,7 @@ def _load_all(paths: list[Path], overrides: list[str]):
 
 
 def _fmt(value: float) -> str:
-    return f"{value:.4g}" if math.isfinite(value) else ("—" if math.isnan(value) else "never")
+    return "—" if math.isnan(value) else f"{value:.4g}"  # inf prints as inf
 
 
 @app.command()
@@ -147,6 +150,10 @@ def run(
     from fsmc_mj.sim import simulate
 
     loaded = _load_all(scenarios, set_ or [])
+    if rerun is RerunMode.connect:
+        from fsmc_mj.recorders.rerun_rec import check_viewer
+
+        check_viewer(rerun_url, "--rerun-url")
     out_dir = _output_dir(out)
     rows = []
     for scenario in loaded:
@@ -204,9 +211,18 @@ def validate(
     scenarios: Annotated[list[Path], typer.Argument(help="Scenario YAML files.")],
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override a key.")] = None,
 ) -> None:
-    """Check scenario files without running them."""
-    for scenario in _load_all(scenarios, set_ or []):
+    """Check scenario files without running them; every bad file gets its line."""
+    bad = 0
+    for path in scenarios:
+        try:
+            (scenario,) = _load_all([path], set_ or [])
+        except UserError as exc:
+            print(f"fsmc-mj: error: {exc}", file=sys.stderr)
+            bad += 1
+            continue
         console.print(f"ok: {scenario.source_path} ({scenario.name})")
+    if bad:
+        raise typer.Exit(2)
 
 
 @app.command("model-check")
@@ -297,7 +313,10 @@ def paper(
 ) -> None:
     """Run the paper's experiments and print them beside the paper's numbers."""
     from fsmc_mj import paper as paper_mod
+    from fsmc_mj.io import output_file, write_atomic, writing
 
+    if json_file is not None:
+        json_file = output_file(json_file)
     prof = paper_mod.load_profile(profile)
     if reading is not None:
         prof = prof.model_copy(update={"reading": paper_mod.reading_named(reading)})
@@ -309,21 +328,21 @@ def paper(
         _study(study, prof, expected, out, workers)
         return
     out = _output_dir(out, DEFAULT_OUT / f"paper-{prof.name}")
-    log_dir = out / "mcap"
-    log_dir.mkdir(exist_ok=True)
-    runs = paper_mod.run_cells(paper_mod.all_cells(), prof, workers=workers, log_dir=log_dir,
-                               progress=_progress(f"paper ({prof.name})"))
-    report = paper_mod.build_report(prof, runs, expected)
-    failures = paper_mod.check(report, expected) if check else None
-    paper_mod.write_outputs(report, out, failures)
-    if json_file is not None:
-        paper_mod.write_atomic(json_file, json.dumps(report, indent=2) + "\n")
-    if figures:
-        from fsmc_mj.figures import write_figures
-        from fsmc_mj.scenario import load_scenario
+    log_dir = _output_dir(out / "mcap")
+    with writing("the paper report", out):
+        runs = paper_mod.run_cells(paper_mod.all_cells(), prof, workers=workers,
+                                   log_dir=log_dir, progress=_progress(f"paper ({prof.name})"))
+        report = paper_mod.build_report(prof, runs, expected)
+        failures = paper_mod.check(report, expected) if check else None
+        paper_mod.write_outputs(report, out, failures)
+        if json_file is not None:
+            write_atomic(json_file, json.dumps(report, indent=2) + "\n")
+        if figures:
+            from fsmc_mj.figures import write_figures
+            from fsmc_mj.scenario import load_scenario
 
-        first = load_scenario(paper_mod.paper_dir() / "cgf_60.yaml")
-        write_figures(runs, out, first.steady_state_from, first.metrics.band)
+            first = load_scenario(paper_mod.paper_dir() / "cgf_60.yaml")
+            write_figures(runs, out, first.steady_state_from, first.metrics.band)
     _print_report(report)
     also = "report.json, cells.csv, figures, mcap/" if figures else "report.json, cells.csv, mcap/"
     console.print(f"report: {out / 'report.md'} (and {also})")
@@ -339,6 +358,7 @@ def paper(
 def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> None:
     from fsmc_mj import paper as paper_mod
     from fsmc_mj import sensitivity
+    from fsmc_mj.io import write_atomic
 
     if kind not in sensitivity.STUDIES:
         raise UserError(f"--study: unknown study {kind!r} "
@@ -347,8 +367,7 @@ def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> 
     text = sensitivity.markdown(kind, sensitivity.study(kind, prof, expected, workers))
     label = paper_mod.profile_label(prof)
     text = f"Profile `{prof.name}`, reading `{paper_mod.reading_name(prof.reading)}`.\n\n{text}"
-    path = out / f"{kind}-{label}.md"
-    path.write_text(text)
+    path = write_atomic(out / f"{kind}-{label}.md", text)
     # Into docs/reproduction.md too, where it has a generated section for this study.
     docs = paper_mod.write_generated_section(f"{kind}-{label}", text)
     print(text)
@@ -358,11 +377,12 @@ def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> 
 def _compare_readings(prof, expected, out: Path | None, workers: int | None) -> None:
     from fsmc_mj import paper as paper_mod
     from fsmc_mj import sensitivity
+    from fsmc_mj.io import write_atomic
 
     out = _output_dir(out)
     results = sensitivity.compare_readings(prof, expected, workers)
     text = sensitivity.readings_markdown(prof, results, expected)
-    path = paper_mod.write_atomic(out / f"readings-{prof.name}.md", text)
+    path = write_atomic(out / f"readings-{prof.name}.md", text)
     docs = paper_mod.write_generated_section(f"readings-{prof.name}", text)
     print(text)
     best, dist = sensitivity.ranking(results, expected)[0]
@@ -390,6 +410,8 @@ def sweep(
 
     sweep_mod.check_options(engine, executor)
     loaded = sweep_mod.load_sweep(sweep_file)  # validate before creating anything
+    if plot:
+        sweep_mod.check_plot(loaded, metric)
     out = _output_dir(out, DEFAULT_OUT / f"sweep-{sweep_file.stem}")
     table = sweep_mod.run_sweep(loaded, workers=workers, out_dir=out, logs=logs,
                                 progress=_progress("sweep"), engine=engine,
@@ -446,20 +468,25 @@ def replay(
                                         "display).")] = False,
 ) -> None:
     """Turn an MCAP log into the Rerun recording and blueprint of the live run."""
+    from fsmc_mj.io import output_file, writing
+    from fsmc_mj.recorders.mcap_log import log_summary
+    from fsmc_mj.recorders.rerun_rec import check_viewer
     from fsmc_mj.recorders.rerun_rec import replay as replay_log
 
-    _log_path(log)
+    log_summary(log)  # a log it can read, before anything is written or started
+    if save is None and connect is None and not spawn:
+        raise UserError("replay needs --save OUT.rrd, --connect URL or --spawn", file=str(log))
+    if spawn and not _has_display():
+        raise UserError("--spawn needs a display (DISPLAY or WAYLAND_DISPLAY); use --save "
+                        "OUT.rrd or --connect URL")
+    if connect is not None:
+        check_viewer(connect, "--connect")
+    if save is not None:
+        save = output_file(save)
     if spawn and _spawn_viewer():
         connect = connect or DEFAULT_RERUN_URL
-    if save is None and connect is None:
-        if not spawn:
-            raise UserError("replay needs --save OUT.rrd, --connect URL or --spawn",
-                            file=str(log))
-        return
-    try:
+    with writing("the recording", save or log):
         replay_log(log, rrd_path=save, connect=connect)
-    except ValueError as exc:
-        raise UserError(str(exc), file=str(log)) from None
     if save is not None:
         console.print(f"rrd: {save}")
 
@@ -474,20 +501,17 @@ def bench(
 ) -> None:
     """Measure: fractional operators, recording, paper suite, closed loop, sweep throughput."""
     from fsmc_mj import bench as bench_mod
+    from fsmc_mj.io import output_file, write_atomic
 
+    if json_file is not None:
+        json_file = output_file(json_file)
     try:
         results = bench_mod.run(what, quick=quick)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     console.print(bench_mod.format_results(results))
     if json_file is not None:
-        json_file.write_text(json.dumps(_jsonable(results), indent=2) + "\n")
-
-
-def _log_path(path: Path) -> Path:
-    if not path.is_file():
-        raise UserError("no such log file", file=str(path))
-    return path
+        write_atomic(json_file, json.dumps(_jsonable(results), indent=2) + "\n")
 
 
 @app.command()
@@ -498,10 +522,7 @@ def info(
     """Summarise a log: scenario, status, channels, sample count, metrics."""
     from fsmc_mj.recorders.mcap_log import log_summary
 
-    try:
-        summary = log_summary(_log_path(log))
-    except ValueError as exc:
-        raise UserError(str(exc), file=str(log)) from None
+    summary = log_summary(log)
     if as_json:
         print(json.dumps(_jsonable(summary), indent=2, default=str))
         return
@@ -541,17 +562,18 @@ def recover(
     part: Annotated[Path, typer.Argument(help="A .mcap.part left by a killed run.")],
 ) -> None:
     """Write a valid log from every complete chunk of a truncated ``.part`` file."""
+    from fsmc_mj.io import writing
     from fsmc_mj.recorders.mcap_log import recover as recover_log
 
-    try:
-        out = recover_log(_log_path(part))
-    except ValueError as exc:
-        raise UserError(str(exc), file=str(part)) from None
+    with writing("the recovered log", part.parent):
+        out = recover_log(part)
     console.print(f"recovered: {out}")
 
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``fsmc-mj`` console script."""
+    if not (sys.argv[1:] if argv is None else argv):
+        argv = ["--help"]  # no arguments: the help, and exit 0
     try:
         # Without standalone mode click returns the exit code instead of exiting.
         code = app(args=argv, standalone_mode=False)

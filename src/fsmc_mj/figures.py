@@ -5,6 +5,7 @@ Plotting only: every number drawn comes from a `RunResult`.
 
 from __future__ import annotations
 
+import io
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -14,6 +15,7 @@ matplotlib.use("Agg")  # headless: no display on CI or servers
 import matplotlib.pyplot as plt
 import numpy as np
 
+from fsmc_mj.io import write_atomic
 from fsmc_mj.paper import EXPERIMENTS, LABELS, CellRun
 from fsmc_mj.plant import JOINT_NAMES
 
@@ -28,11 +30,10 @@ def _by_cell(runs: Sequence[CellRun]) -> dict[tuple[str, str], dict[str, CellRun
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    tmp = path.with_name(path.stem + ".part.png")
-    fig.savefig(tmp, dpi=110)
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=110)
     plt.close(fig)
-    tmp.replace(path)
-    return path
+    return write_atomic(path, png.getvalue())
 
 
 def _error_grid(runs: Sequence[CellRun], table: str, path: Path, row_height: float,

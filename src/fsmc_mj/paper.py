@@ -25,6 +25,7 @@ scenarios/paper/expected.yaml. Data flows one way: cells â†’ runs (`simulate`) â
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import multiprocessing
@@ -39,9 +40,10 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from fsmc_mj.errors import UserError
+from fsmc_mj.io import write_atomic
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
-from fsmc_mj.scenario import OffsetOn, RhoOn, error_at, line_index, load_yaml
+from fsmc_mj.scenario import OffsetOn, RhoOn, error_at, line_index, load_yaml, read_text
 
 CONTROLLERS: tuple[str, ...] = ("smc", "fsmc", "pd")
 LABELS = {"smc": "SMC", "fsmc": "FSMC", "pd": "PD"}
@@ -183,9 +185,7 @@ class Profile(_Strict):
 
 def _read_yaml(path: Path) -> Any:
     try:
-        return load_yaml(path.read_text())
-    except FileNotFoundError:
-        raise UserError("no such file", file=str(path)) from None
+        return load_yaml(read_text(path))
     except yaml.YAMLError as exc:
         raise UserError(f"invalid YAML: {exc}", file=str(path)) from None
 
@@ -195,7 +195,7 @@ def _validated(model: type[BaseModel], data: Any, path: Path) -> Any:
         return model.model_validate(data)
     except ValidationError as exc:
         err = exc.errors(include_url=False)[0]
-        index = line_index(path.read_text(), str(path))
+        index = line_index(read_text(path), str(path))
         raise error_at(err["msg"], str(path), index, tuple(err["loc"])) from None
 
 
@@ -579,13 +579,11 @@ def write_outputs(report: dict[str, Any], out: Path, failures: Sequence[str] | N
     for name, text in files.items():
         written.append(write_atomic(out / name, text))
     rows = [[t, *r] for t in ("table1", "table2") for r in table_rows(report, t)]
-    tmp = out / "cells.csv.part"
-    with tmp.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["table", *TABLE_HEADER])
-        w.writerows(rows)
-    os.replace(tmp, out / "cells.csv")
-    written.append(out / "cells.csv")
+    cells = io.StringIO(newline="")
+    w = csv.writer(cells)
+    w.writerow(["table", *TABLE_HEADER])
+    w.writerows(rows)
+    written.append(write_atomic(out / "cells.csv", cells.getvalue()))
     return written
 
 
@@ -613,10 +611,3 @@ def write_generated_section(name: str, text: str, doc: Path | None = None) -> Pa
         return None
     return write_atomic(doc, f"{head}{start}\n{text.rstrip()}\n{end}{tail}")
 
-
-def write_atomic(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path.part``, then rename: never half a file under ``path``."""
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path

@@ -33,6 +33,7 @@ from pydantic import (
 )
 
 from fsmc_mj.errors import UserError
+from fsmc_mj.io import open_for_reading
 from fsmc_mj.model import PAPER, GravityConvention
 
 JOINTS: tuple[str, str] = ("joint1", "joint2")
@@ -825,15 +826,10 @@ def parse_yaml(text: str, file: str) -> tuple[Any, dict[tuple[Any, ...], int]]:
 
 
 def read_text(path: Path) -> str:
-    """A scenario (or sweep) file's UTF-8 text; an unreadable file is a `UserError`."""
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise UserError("no such file", file=str(path)) from None
-    except IsADirectoryError:
-        raise UserError("is a directory, not a scenario file", file=str(path)) from None
-    except OSError as exc:
-        raise UserError(f"cannot read: {exc.strerror}", file=str(path)) from None
+    """A YAML file's UTF-8 text (scenario, sweep, profile, expected values); a file that
+    cannot be read or is not UTF-8 is a `UserError` naming it."""
+    with open_for_reading(path) as f:
+        raw = f.read()
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -25,11 +25,13 @@ import csv
 import difflib
 import hashlib
 import importlib.util
+import io
 import itertools
 import json
 import math
 import multiprocessing
 import os
+import socket
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -41,7 +43,8 @@ import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from fsmc_mj.errors import UserError
-from fsmc_mj.result import RunResult
+from fsmc_mj.io import output_dir, write_atomic, writing
+from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.scenario import (
     Real,
     Scenario,
@@ -377,11 +380,36 @@ def _normal(row: dict[str, Any]) -> dict[str, Any]:
 
 
 def read_table(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
-    """The columns and rows of a sweep table (``sweep.csv``), values typed back."""
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
+    """The columns and rows of a sweep table (``sweep.csv``), values typed back.
+
+    Raises
+    ------
+    UserError
+        Naming the file and line of what is not a row of a sweep table (text that is
+        not UTF-8 or not CSV, a row whose cell count is not the header's).
+    """
+    file = str(path)
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = exc.object.count(b"\n", 0, exc.start) + 1
+        raise UserError("not a sweep table: not UTF-8 text", file=file, line=line) from None
+    except OSError as exc:
+        raise UserError(f"cannot read: {exc.strerror}", file=file) from None
+    reader = csv.reader(text.splitlines(keepends=True))
+    try:
         columns = next(reader, [])
-        rows = [{c: _parse_cell(c, t) for c, t in zip(columns, r, strict=True)} for r in reader]
+        if columns[:1] != [ID_COLUMN] or "status" not in columns:
+            raise UserError("not a sweep table (its header is not run_id, ..., status, ...)",
+                            file=file, line=1)
+        rows = []
+        for r in reader:
+            if len(r) != len(columns):
+                raise UserError(f"a row of {len(r)} cells; the header has {len(columns)}",
+                                file=file, line=reader.line_num)
+            rows.append({c: _parse_cell(c, t) for c, t in zip(columns, r, strict=True)})
+    except csv.Error as exc:
+        raise UserError(f"not a sweep table: {exc}", file=file, line=reader.line_num) from None
     return columns, rows
 
 
@@ -392,14 +420,13 @@ def axis_columns(columns: list[str]) -> list[str]:
 
 def _write_table(out_dir: Path, columns: list[str], rows: list[dict[str, Any]],
                  parquet: bool) -> None:
-    """Write the table (and its parquet copy) via ``.part`` + rename: never half a file."""
+    """Write the table (and its parquet copy) with `write_atomic`: never half a file."""
     rows = sorted(rows, key=lambda r: r[ID_COLUMN])
-    part = out_dir / (TABLE_NAME + ".part")
-    with open(part, "w", newline="") as f:
-        writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(columns)
-        writer.writerows([_cell(r.get(c)) for c in columns] for r in rows)
-    os.replace(part, out_dir / TABLE_NAME)
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(columns)
+    writer.writerows([_cell(r.get(c)) for c in columns] for r in rows)
+    write_atomic(out_dir / TABLE_NAME, text.getvalue())
     if parquet:
         _write_parquet(out_dir / "sweep.parquet", columns, rows)
 
@@ -415,9 +442,9 @@ def _write_parquet(path: Path, columns: list[str], rows: list[dict[str, Any]]) -
             arrays.append(pa.array(values))
         except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep the CSV text
             arrays.append(pa.array([None if v is None else _cell(v) for v in values]))
-    part = path.with_name(path.name + ".part")
-    pq.write_table(pa.Table.from_arrays(arrays, names=columns), part)
-    os.replace(part, path)
+    buffer = pa.BufferOutputStream()
+    pq.write_table(pa.Table.from_arrays(arrays, names=columns), buffer)
+    write_atomic(path, buffer.getvalue().to_pybytes())
 
 
 def _has_pyarrow() -> bool:
@@ -522,17 +549,50 @@ def _local(jobs: list[Job], workers: int) -> Iterator[list[dict[str, Any]]]:
                 future.cancel()
 
 
+#: Longest wait for the Ray cluster of ``RAY_ADDRESS`` to accept a connection, s.
+RAY_PROBE_TIMEOUT_S = 3.0
+
+
+def _ray_probe(address: str) -> None:
+    """A `UserError` unless the ``host:port`` (or ``ray://host:port``) of ``address``
+    accepts a TCP connection: Ray itself retries an unreachable cluster for minutes."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return  # "auto", "local": Ray looks the cluster up itself and fails fast
+    try:
+        socket.create_connection((host.strip("[]"), int(port)),
+                                 timeout=RAY_PROBE_TIMEOUT_S).close()
+    except OSError as exc:
+        reason = "timed out" if isinstance(exc, TimeoutError) else exc.strerror or str(exc)
+        raise UserError(f"RAY_ADDRESS={address}: no Ray cluster reachable ({reason})") from None
+
+
 def _ray(jobs: list[Job], workers: int) -> Iterator[list[dict[str, Any]]]:
     """Rows of each job as it finishes, as Ray tasks: on the cluster named by
-    ``RAY_ADDRESS``, else on a local Ray instance of ``workers`` CPUs."""
+    ``RAY_ADDRESS``, else on a local Ray instance of ``workers`` CPUs.
+
+    Connects at the call, not at the first row, so that a cluster that cannot be
+    reached or refuses the credentials is a `UserError` before any table is written.
+    """
     import ray
 
     started = not ray.is_initialized()
-    if started and os.environ.get("RAY_ADDRESS"):
-        ray.init()
-    elif started:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
-                 logging_level="warning")
+    address = os.environ.get("RAY_ADDRESS")
+    try:
+        if started and address:
+            _ray_probe(address)
+            ray.init()
+        elif started:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                     logging_level="warning")
+    except ConnectionError as exc:  # ray.exceptions.AuthenticationError is one too
+        where = f"RAY_ADDRESS={address}: " if address else ""
+        raise UserError(f"{where}cannot connect to Ray: {' '.join(str(exc).split())}") \
+            from None
+    return _ray_rows(ray, jobs, started)
+
+
+def _ray_rows(ray: Any, jobs: list[Job], started: bool) -> Iterator[list[dict[str, Any]]]:
     try:
         task = ray.remote(num_cpus=1)(_run_job)
         pending = [task.remote(job) for job in jobs]
@@ -570,9 +630,7 @@ def _done_rows(sweep: Sweep, table: Path) -> list[dict[str, Any]]:
     if not table.is_file():
         return []
     columns, rows = read_table(table)
-    if columns[:1] != [ID_COLUMN] or "status" not in columns or (
-        axis_columns(columns) != sweep.axis_keys
-    ):
+    if axis_columns(columns) != sweep.axis_keys:
         raise UserError(f"not the table of this sweep (axes {sweep.axis_keys}); "
                         "choose another output directory", file=str(table))
     sha = {p.run_id: p.scenario_sha for p in sweep.points}
@@ -625,7 +683,9 @@ def run_sweep(
     ------
     UserError
         A bad sweep file or run (nothing is written), an ``out_dir`` table of
-        another sweep, an unknown engine or executor, or Ray not installed.
+        another sweep or damaged, an unknown engine or executor, Ray not installed or
+        its cluster unreachable (nothing is written), or a disk that cannot take the
+        table or a log (the rows saved before stay).
     KeyboardInterrupt
         After saving every finished run, if a run was interrupted (it is not recorded).
     """
@@ -640,14 +700,15 @@ def run_sweep(
     workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
     log_dir = str(out_dir / "mcap") if logs else None
     jobs = _jobs(pending, engine, workers, log_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    batches = EXECUTORS[executor](jobs, workers)  # connects first: a failure writes nothing
+    output_dir(out_dir)
     parquet = _has_pyarrow()
     interrupted = False
 
     def save() -> None:
         _write_table(out_dir, _columns(sweep.axis_keys, rows), rows, parquet)
 
-    with contextlib.closing(EXECUTORS[executor](jobs, workers)) as batches:
+    with writing("the sweep", table), contextlib.closing(batches):
         finished = (row for batch in batches for row in batch)
         last = time.monotonic()
         try:
@@ -691,6 +752,30 @@ def _positions(axis: Any, ordered: list[Any], values: list[Any]) -> list[float]:
     return [float(ordered.index(v)) for v in values]
 
 
+def _check_plot(metric: str, metrics: list[str], n_axes: int, file: str) -> None:
+    """A `UserError` (in ``file``) for a ``metric`` not in ``metrics`` or a sweep of
+    other than one or two axes: what `plot_sweep` cannot draw."""
+    if metric not in metrics:
+        close = difflib.get_close_matches(metric, metrics, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise UserError(f"--metric: no metric {metric!r}{hint}", file=file)
+    if n_axes not in (1, 2):
+        raise UserError(f"--plot draws one or two axes, the sweep has {n_axes}", file=file)
+
+
+def check_plot(sweep: Sweep, metric: str) -> None:
+    """Before any run: a `UserError` if `plot_sweep` would refuse ``metric`` on this
+    sweep's table. The metric columns are the metrics of a run of no sample (their
+    names do not depend on the values)."""
+    from fsmc_mj.metrics import compute
+    from fsmc_mj.recorders.mcap_log import flatten_metrics
+
+    scenario = sweep.points[0].scenario
+    empty = RunResult(**{"t": np.zeros(0), **dict.fromkeys(JOINT_ARRAYS, np.zeros((0, 2)))})
+    metrics = list(flatten_metrics(compute(empty, scenario)))
+    _check_plot(metric, metrics, len(sweep.axis_keys), str(sweep.path))
+
+
 def plot_sweep(table_path: str | Path, out_png: str | Path,
                metric: str = "joint1.max_steady_error") -> Path:
     """Plot ``metric`` of a sweep table: lines over one axis, a heatmap over two.
@@ -721,14 +806,8 @@ def plot_sweep(table_path: str | Path, out_png: str | Path,
 
     columns, rows = read_table(table_path)
     axes = axis_columns(columns)
-    metrics = columns[columns.index(STATUS_COLUMNS[-1]) + 1 : -1]
-    if metric not in metrics:
-        close = difflib.get_close_matches(metric, metrics, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise UserError(f"no metric {metric!r} in the table{hint}", file=str(table_path))
-    if len(axes) not in (1, 2):
-        raise UserError(f"can plot one or two axes, the table has {len(axes)}",
-                        file=str(table_path))
+    _check_plot(metric, columns[columns.index(STATUS_COLUMNS[-1]) + 1 : -1], len(axes),
+                str(table_path))
 
     def value(row: dict[str, Any]) -> float:
         v = row[metric]
@@ -758,6 +837,6 @@ def plot_sweep(table_path: str | Path, out_png: str | Path,
     ax.set_xlabel(axes[0])
     ax.set_ylabel(axes[1] if len(axes) == 2 else metric)
     ax.set_title(f"{metric} ({sum(r['status'] == 'ok' for r in rows)}/{len(rows)} runs ok)")
-    out_png = Path(out_png)
-    fig.savefig(out_png, dpi=120)
-    return out_png
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=120)
+    return write_atomic(Path(out_png), png.getvalue())

@@ -52,6 +52,7 @@ from mcap.records import (
     Channel,
     Chunk,
     DataEnd,
+    Footer,
     Header,
     McapRecord,
     Message,
@@ -60,12 +61,14 @@ from mcap.records import (
 )
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import LIBRARY_IDENTIFIER, Writer
+from mcap.writer import LIBRARY_IDENTIFIER, MCAP0_MAGIC, Writer
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_protobuf.schema import register_schema as register_protobuf_schema
 from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
+from fsmc_mj.errors import UserError
+from fsmc_mj.io import PART, commit, create_part, discard, open_for_reading
 from fsmc_mj.provenance import version as package_version
 from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
 from fsmc_mj.recorders.mcap_reader import channel_payloads
@@ -282,34 +285,6 @@ def _with_status(
     }
 
 
-def _create_unique(directory: Path, stem: str, part_suffix: str) -> tuple[Path, IO[bytes]]:
-    """A final path ``stem[-k].mcap`` that exists nowhere yet, and its temporary file
-    (final path + ``part_suffix``), created exclusively so that no run overwrites another."""
-    for counter in range(10_000):
-        final = directory / (f"{stem}.mcap" if counter == 0 else f"{stem}-{counter}.mcap")
-        if final.exists():
-            continue
-        try:
-            return final, open(final.with_name(final.name + part_suffix), "xb")
-        except FileExistsError:
-            continue
-    raise FileExistsError(f"no free log name for {stem!r} in {directory}")
-
-
-def commit_part(file: IO[bytes], final: Path) -> None:
-    """fsync and close ``file`` and atomically rename it to ``final``."""
-    file.flush()
-    os.fsync(file.fileno())
-    file.close()
-    os.replace(file.name, final)
-    # The rename is durable only once the directory entry is on disk.
-    dir_fd = os.open(final.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-
-
 def _xyzw(quat_wxyz: np.ndarray) -> Quaternion:
     w, x, y, z = (float(v) for v in quat_wxyz)
     return Quaternion(x=x, y=y, z=z, w=w)
@@ -441,15 +416,12 @@ class McapRecorder:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%f")
         safe_name = re.sub(r"[^A-Za-z0-9._-]+", "_", info.scenario_name) or "run"
-        self.path, self._file = _create_unique(self.out_dir, f"{safe_name}-{stamp}", ".part")
+        self.path, self._file = create_part(self.out_dir, f"{safe_name}-{stamp}", ".mcap")
         try:
             self._start_file(info, urdf, scene)
         except BaseException:
             # No sample is in the file yet (a full disk, say): leave no useless .part behind.
-            with contextlib.suppress(OSError):
-                self._file.close()
-            with contextlib.suppress(OSError):
-                os.unlink(self._file.name)
+            discard(self._file)
             self._file = self._writer = None
             raise
 
@@ -572,8 +544,8 @@ class McapRecorder:
         writer.add_metadata(METRICS_METADATA, flatten_metrics(result.metrics))
         writer.finish()
         assert self._file is not None and self.path is not None
-        commit_part(self._file, self.path)
-        self._file = self._writer = None
+        file, self._file, self._writer = self._file, None, None
+        commit(file, self.path)
 
     def abort(self) -> None:
         """Write the samples taken, close the file and leave ``path.part`` for `recover`."""
@@ -594,7 +566,7 @@ class McapRecorder:
 
     def _flush(self) -> None:
         # A chunk is complete once written: handed to the OS, it outlives this process.
-        # fsync (durability against a power cut) costs ~3 ms here, so only commit_part
+        # fsync (durability against a power cut) costs ~3 ms here, so only commit
         # and abort pay it.
         assert self._file is not None
         self._file.flush()
@@ -649,17 +621,23 @@ def load_log(path: Path) -> RunResult:
     -------
     RunResult
         Arrays, status, metrics and scenario name of the run.
+
+    Raises
+    ------
+    UserError
+        If ``path`` is not a finished fsmc-mj log (see `log_summary`).
     """
     topics = [JOINT_STATES, *FLAT_TOPICS]
-    with open(path, "rb") as f:
-        # Fresh factories per file: the protobuf one caches classes by schema id.
-        reader = make_reader(f, decoder_factories=[Ros2DecoderFactory(), ProtobufDecoderFactory()])
-        run, metrics = _read_metadata(reader)
-        summary = reader.get_summary()
-        labels = _fault_labels(summary.channels.values() if summary else [])
-        arrays = _arrays_from_payloads(channel_payloads(f, summary, topics), len(labels))
-        if arrays is None:  # not a file of `BlockWriter`'s shape: mcap's decoders
-            arrays = _arrays_from_messages(reader, topics, len(labels))
+    # Fresh factories per file: the protobuf one caches classes by schema id.
+    factories = [Ros2DecoderFactory(), ProtobufDecoderFactory()]
+    with _open_log(path, factories) as (f, reader, summary, run, metrics):
+        labels = _fault_labels(summary.channels.values())
+        try:
+            arrays = _arrays_from_payloads(channel_payloads(f, summary, topics), len(labels))
+            if arrays is None:  # not a file of `BlockWriter`'s shape: mcap's decoders
+                arrays = _arrays_from_messages(reader, topics, len(labels))
+        except (*_TRUNCATION_ERRORS, KeyError, AttributeError) as exc:
+            raise UserError(f"corrupt MCAP log: {exc}", file=str(path)) from None
     if run.get("status") == RECOVERED:
         status, reason = "interrupted", RECOVERED_REASON
         status_time = float(arrays["t"][-1]) if len(arrays["t"]) else None
@@ -790,33 +768,47 @@ def recover(part_path: Path) -> Path:
 
     Raises
     ------
-    ValueError
-        If ``part_path`` holds no complete message.
+    UserError
+        If ``part_path`` is not an unfinished fsmc-mj log (a finished one included: it
+        is refused, nothing is written) or holds no complete message.
     """
     part_path = Path(part_path)
-    stem = part_path.name.removesuffix(".part").removesuffix(".mcap")
-    final, out = _create_unique(part_path.parent, stem, ".recover.part")
+    with open_for_reading(part_path) as src:
+        records = list(_complete_records(src))
+    _check_part(records, part_path)
+    stem = part_path.name.removesuffix(PART).removesuffix(".mcap")
+    final, out = create_part(part_path.parent, stem, ".mcap", ".recover" + PART)
     try:
-        with open(part_path, "rb") as src:
-            _copy_records(_complete_records(src), Writer(out), part_path)
+        _copy_records(records, Writer(out))
+        commit(out, final)
     except BaseException:
-        out.close()
-        os.unlink(out.name)
+        discard(out)
         raise
-    commit_part(out, final)
     return final
 
 
-def _copy_records(records: Iterator[McapRecord], writer: Writer, source: Path) -> None:
-    """Copy ``records`` into ``writer`` and finish it with a ``recovered`` run record.
+def _check_part(records: list[McapRecord], path: Path) -> None:
+    """A `UserError` unless ``records`` (`_complete_records`) are those of an unfinished
+    log of `McapRecorder` with at least one complete message."""
+    if not records or not isinstance(records[0], Header):
+        raise UserError(_not_mcap(path), file=str(path))
+    if any(isinstance(r, Footer) for r in records):
+        raise UserError("a finished log: nothing to recover", file=str(path))
+    if not any(isinstance(r, Message) for r in records):
+        raise UserError("no complete message (truncated before its first chunk)",
+                        file=str(path))
+    if not any(isinstance(r, Metadata) and r.name == RUN_START_METADATA for r in records):
+        raise UserError("not an fsmc-mj log (no fsmc_mj.run_start record)", file=str(path))
+
+
+def _copy_records(records: list[McapRecord], writer: Writer) -> None:
+    """Copy ``records`` (checked by `_check_part`) into ``writer`` and finish it with a
+    ``recovered`` run record.
 
     A chunk may end between the channels of one sample; messages past the last sample
     that every per-sample channel holds are dropped, so the recovered log is consistent.
     """
-    header = next(records, None)
-    if not isinstance(header, Header):
-        raise ValueError(f"{source}: not an MCAP file, or cut before its header")
-    records = list(records)
+    header, records = records[0], records[1:]
     topic_of = {r.id: r.topic for r in records if isinstance(r, Channel)}
     held = dict.fromkeys(SAMPLE_TOPICS, 0)
     for r in records:
@@ -869,8 +861,6 @@ def _copy_records(records: Iterator[McapRecord], writer: Writer, source: Path) -
             if record.name == RUN_START_METADATA:
                 start = dict(record.metadata)
             writer.add_metadata(record.name, record.metadata)
-    if n_messages == 0:
-        raise ValueError(f"{source}: no complete message (truncated before its first chunk)")
     n = min(counts.values())
     time_type = FLAT_TYPES[FLAT_TOPICS[TIME_TOPIC][0]]
     first_t, last_t = (time_type.FromString(times[i]).t for i in (0, n - 1)) if n else (0.0, 0.0)
@@ -902,20 +892,13 @@ def log_summary(path: Path) -> dict[str, Any]:
 
     Raises
     ------
-    ValueError
-        If ``path`` is not a finished log (an unfinished ``.part``: `recover` it).
+    UserError
+        If ``path`` is missing, a directory, not an MCAP file, not finished (an
+        unfinished ``.part``: `recover` it), or an MCAP file another tool wrote.
     """
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        try:
-            summary = reader.get_summary()
-        except _TRUNCATION_ERRORS as exc:
-            raise ValueError(f"{path}: not a finished MCAP log; run `recover` on it") from exc
-        if summary is None or summary.statistics is None:
-            raise ValueError(f"{path}: MCAP log without summary statistics")
+    with _open_log(path) as (_, _, summary, run, metrics):
         counts = summary.statistics.channel_message_counts
         channels = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
-        run, metrics = _read_metadata(reader)
         attachments = [index.name for index in summary.attachment_indexes]
         faults = _fault_labels(summary.channels.values())
     status_time = run.get("status_time")
@@ -932,3 +915,42 @@ def log_summary(path: Path) -> dict[str, Any]:
         "faults": faults,
         "run": run,
     }
+
+
+#: The first bytes of a Rerun recording (``.rrd``), to name what was given instead.
+_RRD_MAGIC = b"RRF2"
+
+
+def _not_mcap(path: Path) -> str:
+    with open_for_reading(path) as f:
+        head = f.read(len(_RRD_MAGIC))
+    what = "a Rerun recording" if head == _RRD_MAGIC else "empty" if not head else "other data"
+    return f"not an MCAP file ({what})"
+
+
+@contextlib.contextmanager
+def _open_log(path: Path, decoder_factories: list | None = None
+              ) -> Iterator[tuple[IO[bytes], McapReader, Any, dict[str, str], dict[str, Any]]]:
+    """A finished fsmc-mj log: its file, reader, summary, `RUN_METADATA` and metrics.
+
+    Raises
+    ------
+    UserError
+        Naming ``path`` once: not an MCAP file, not finished, not written by fsmc-mj.
+    """
+    path = Path(path)
+    with open_for_reading(path) as f:
+        if f.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
+            raise UserError(_not_mcap(path), file=str(path))
+        f.seek(0)
+        reader = make_reader(f, decoder_factories=decoder_factories or [])
+        try:
+            summary = reader.get_summary()
+            run, metrics = _read_metadata(reader)
+        except (*_TRUNCATION_ERRORS, json.JSONDecodeError):
+            raise UserError("not a finished MCAP log: `fsmc-mj recover` it", file=str(path)) \
+                from None
+        if summary is None or summary.statistics is None or not run:
+            raise UserError("not an fsmc-mj log (an MCAP file without its fsmc_mj.run record)",
+                            file=str(path))
+        yield f, reader, summary, run, metrics

@@ -51,6 +51,7 @@ recording properties.
 
 from __future__ import annotations
 
+import socket
 import sys
 import time
 import uuid
@@ -59,6 +60,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import mujoco
 import numpy as np
@@ -67,9 +69,11 @@ import rerun.blueprint as rrb
 import rerun_bindings
 from mcap.reader import make_reader
 
+from fsmc_mj.errors import UserError
+from fsmc_mj.io import PART, commit_path, start_part
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
-from fsmc_mj.recorders.mcap_log import commit_part, flatten_metrics, load_log, log_summary
+from fsmc_mj.recorders.mcap_log import flatten_metrics, load_log, log_summary
 from fsmc_mj.result import RunResult
 from fsmc_mj.sim import CHUNK
 from fsmc_mj.urdf import FramePoses, link_name, site_name
@@ -80,6 +84,7 @@ __all__ = [
     "TIMELINE",
     "RerunRecorder",
     "Series",
+    "check_viewer",
     "default_blueprint",
     "recording_id",
     "replay",
@@ -91,6 +96,10 @@ TIMELINE = "sim_time"
 DEFAULT_GRPC_PORT = 9876
 #: Longest wait for the sinks in `RerunRecorder.finish`, s.
 FLUSH_TIMEOUT_S = 30.0
+#: Longest wait for a viewer to accept a connection in `check_viewer`, s.
+PROBE_TIMEOUT_S = 3.0
+#: Port of a gRPC URL that names none, per scheme (as Rerun reads it).
+_DEFAULT_PORTS = {"rerun+http": DEFAULT_GRPC_PORT, "rerun+https": 443, "rerun": 443}
 #: Samples per send when only saving an ``.rrd``: fewer, larger ``send_columns`` calls
 #: (the file is complete only at `RerunRecorder.finish` anyway). Streaming sends every
 #: block `simulate` writes (`fsmc_mj.sim.CHUNK` samples), so a viewer follows the run.
@@ -412,7 +421,7 @@ class RerunRecorder:
     def part_path(self) -> Path | None:
         """Where the ``.rrd`` is written until `finish` renames it to `rrd_path`."""
         return (
-            None if self.rrd_path is None else self.rrd_path.with_name(self.rrd_path.name + ".part")
+            None if self.rrd_path is None else self.rrd_path.with_name(self.rrd_path.name + PART)
         )
 
     def start(self, info: RunInfo) -> None:
@@ -461,6 +470,9 @@ class RerunRecorder:
         sinks: list[Any] = []
         if self.part_path is not None:
             self.part_path.parent.mkdir(parents=True, exist_ok=True)
+            # Created here, where a full or read-only disk is an OSError: Rerun's own
+            # writer (which replaces it) only logs its errors.
+            start_part(self.part_path)
             sinks.append(rr.FileSink(self.part_path))
         if self.connect is not None:
             sinks.append(rr.GrpcSink(self.connect))
@@ -542,8 +554,7 @@ class RerunRecorder:
         else:
             self.close()
         if self.part_path is not None:
-            with open(self.part_path, "rb") as part:
-                commit_part(part, self.rrd_path)  # fsync, close, rename, fsync the directory
+            commit_path(self.part_path, self.rrd_path)  # fsync, rename, fsync the directory
 
     def _log_outcome(self, rec: rr.RecordingStream, result: RunResult) -> None:
         rows = {
@@ -599,6 +610,43 @@ class RerunRecorder:
         if self._rec is None:
             raise RuntimeError("RerunRecorder is not started (or already finished)")
         return self._rec
+
+
+def check_viewer(url: str, option: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """Check, before a run, that ``url`` is a viewer URL that something listens at.
+
+    Rerun parses the URL (``rr.GrpcSink``); the probe is a TCP connection to its host
+    and port. A gRPC sink never fails: it retries, then gives up silently at the end
+    of the run, so without the probe an unreachable viewer costs the flush timeout
+    and delivers nothing.
+
+    Parameters
+    ----------
+    url : str
+        e.g. ``rerun+http://127.0.0.1:9876/proxy``.
+    option : str
+        The option that gave ``url``, named in the error.
+    timeout : float
+        Longest wait for the connection, s.
+
+    Raises
+    ------
+    UserError
+        A URL Rerun does not accept, or nothing accepting connections at it.
+    """
+    try:
+        rr.GrpcSink(url)
+    except (RuntimeError, ValueError) as exc:
+        reason = str(exc).split('": ', 1)[-1]  # Rerun's message repeats the URL first
+        raise UserError(f"{option} {url!r}: not a Rerun gRPC URL ({reason})") from None
+    parts = urlsplit(url)
+    port = parts.port or _DEFAULT_PORTS.get(parts.scheme, DEFAULT_GRPC_PORT)
+    try:
+        socket.create_connection((parts.hostname, port), timeout=timeout).close()
+    except OSError as exc:
+        reason = "timed out" if isinstance(exc, TimeoutError) else exc.strerror or str(exc)
+        raise UserError(f"{option} {url!r}: no Rerun viewer reachable at "
+                        f"{parts.hostname}:{port} ({reason})") from None
 
 
 def _attachments(log_path: Path) -> dict[str, str]:
