@@ -792,12 +792,14 @@ def _check_part(records: list[McapRecord], path: Path) -> None:
     log of `McapRecorder` with at least one complete message."""
     if not records or not isinstance(records[0], Header):
         raise UserError(_not_mcap(path), file=str(path))
-    if any(isinstance(r, Footer) for r in records):
+    ours = any(isinstance(r, Metadata) and r.name == RUN_START_METADATA for r in records)
+    finished = any(isinstance(r, Footer) for r in records)
+    if ours and finished:
         raise UserError("a finished log: nothing to recover", file=str(path))
-    if not any(isinstance(r, Message) for r in records):
+    if not any(isinstance(r, Message) for r in records) and not finished:
         raise UserError("no complete message (truncated before its first chunk)",
                         file=str(path))
-    if not any(isinstance(r, Metadata) and r.name == RUN_START_METADATA for r in records):
+    if not ours:
         raise UserError("not an fsmc-mj log (no fsmc_mj.run_start record)", file=str(path))
 
 

@@ -554,7 +554,11 @@ class RerunRecorder:
         else:
             self.close()
         if self.part_path is not None:
-            commit_path(self.part_path, self.rrd_path)  # fsync, rename, fsync the directory
+            try:
+                commit_path(self.part_path, self.rrd_path)  # fsync, rename, fsync the dir
+            except BaseException:
+                self.part_path.unlink(missing_ok=True)  # as abort: no partial .rrd
+                raise
 
     def _log_outcome(self, rec: rr.RecordingStream, result: RunResult) -> None:
         rows = {
