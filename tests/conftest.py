@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -13,6 +16,18 @@ from fsmc_mj.recorders import RunInfo
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 MODEL_PATH = ROOT / "models" / "two_link.xml"
+
+
+def cli(*argv: Any) -> tuple[int, str, str]:
+    """``fsmc-mj ARGV`` in-process: (exit code, stdout, stderr)."""
+    from fsmc_mj.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+            pytest.raises(SystemExit) as info:
+        main([str(a) for a in argv])
+    code = info.value.code
+    return code if isinstance(code, int) else 1, out.getvalue(), err.getvalue()
 
 
 def quat_matrix(quat_wxyz) -> np.ndarray:

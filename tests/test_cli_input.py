@@ -3,9 +3,7 @@ is wrong, exit 2, checked before any work, nothing left behind (docs/reliability
 
 from __future__ import annotations
 
-import contextlib
 import errno
-import io
 import json
 import math
 import os
@@ -20,25 +18,14 @@ from mcap.writer import Writer
 
 from fsmc_mj import io as fsmc_io
 from fsmc_mj import paper as paper_mod
-from fsmc_mj.cli import _fmt, main
+from fsmc_mj.cli import _fmt
 from fsmc_mj.errors import UserError
 from fsmc_mj.recorders.mcap_log import load_log, log_summary
-from tests.conftest import SCENARIOS
+from tests.conftest import SCENARIOS, cli
 
 CDF = SCENARIOS / "paper" / "cdf_50.yaml"
 CGF = SCENARIOS / "paper" / "cgf_60.yaml"
 SHORT = ["--set", "duration=0.3", "--set", "metrics.steady_state_from=0.1"]
-
-
-def cli(*argv: Any) -> tuple[int, str, str]:
-    """``fsmc-mj ARGV`` in-process: (exit code, stdout, stderr)."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
-            pytest.raises(SystemExit) as info:
-        main([str(a) for a in argv])
-    code = info.value.code
-    return (code if isinstance(code, int) else 0 if code is None else 1), out.getvalue(), \
-        err.getvalue()
 
 
 def one_line(err: str, *names: str) -> str:

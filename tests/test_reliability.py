@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import io
 import json
 import os
 import shutil
@@ -31,28 +30,17 @@ from mcap.reader import make_reader
 from fsmc_mj import io as fsmc_io
 from fsmc_mj import load_scenario, simulate
 from fsmc_mj import paper as paper_mod
-from fsmc_mj.cli import main
 from fsmc_mj.recorders import mcap_log
 from fsmc_mj.recorders.mcap_log import SAMPLE_TOPICS, McapRecorder, load_log, log_summary, recover
 from fsmc_mj.recorders.mcap_writer import BlockWriter
 from fsmc_mj.result import RunResult
-from tests.conftest import SCENARIOS
+from tests.conftest import SCENARIOS, cli
 
 PAPER = SCENARIOS / "paper"
 CDF = PAPER / "cdf_50.yaml"
 SHORT = ["duration=0.5", "metrics.steady_state_from=0.2"]
 PERIOD = 0.001  # every paper scenario's control period
 FLUSH_EVERY = 2000  # McapRecorder's default, which the CLI uses
-
-
-def cli(*argv: str) -> tuple[int, str, str]:
-    """``fsmc-mj ARGV`` in-process: (exit code, stdout, stderr)."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
-            pytest.raises(SystemExit) as info:
-        main([str(a) for a in argv])
-    code = info.value.code
-    return code if isinstance(code, int) else 1, out.getvalue(), err.getvalue()
 
 
 def sets(overrides: list[str]) -> list[str]:
