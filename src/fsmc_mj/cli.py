@@ -439,10 +439,11 @@ def calibrate(
     from tqdm import tqdm
 
     from fsmc_mj import calibrate as calibrate_mod
+    from fsmc_mj.io import output_file
     from fsmc_mj.paper import paper_dir, reading_named
 
     fault_reading = reading_named(reading)
-    path = out or paper_dir() / "calibrated.yaml"
+    path = output_file(out or paper_dir() / "calibrated.yaml")  # before the trials
     with tqdm(total=trials, desc="calibrate", unit="trial", disable=None) as bar:
         def tick(study, trial):
             bar.update(1)
