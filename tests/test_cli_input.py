@@ -393,3 +393,17 @@ def test_validate_reports_every_bad_file(tmp_path: Path) -> None:
 def test_an_infinite_metric_prints_as_inf() -> None:
     assert (_fmt(math.inf), _fmt(-math.inf), _fmt(math.nan), _fmt(0.5)) == \
         ("inf", "-inf", "—", "0.5")
+
+
+def test_a_python_warning_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import warnings
+
+    from fsmc_mj import cli as cli_mod
+
+    def warn(paths: list[Path], overrides: list[str]) -> list[Any]:
+        warnings.warn("Rerun: the viewer\nwent away", RuntimeWarning, stacklevel=1)
+        return []
+
+    monkeypatch.setattr(cli_mod, "_load_all", warn)
+    code, _, err = cli("run", CDF, "--out", tmp_path)
+    assert code == 0 and err == "fsmc-mj: warning: Rerun: the viewer went away\n"

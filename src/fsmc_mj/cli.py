@@ -10,6 +10,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -571,8 +572,15 @@ def recover(
     console.print(f"recovered: {out}")
 
 
+def _warning_line(message: Warning | str, category: type[Warning], filename: str,
+                  lineno: int, file: Any = None, line: str | None = None) -> None:
+    """A Python warning as one line on stderr, like an error (no file, line or source)."""
+    print(f"fsmc-mj: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``fsmc-mj`` console script."""
+    warnings.showwarning = _warning_line
     if not (sys.argv[1:] if argv is None else argv):
         argv = ["--help"]  # no arguments: the help, and exit 0
     try:

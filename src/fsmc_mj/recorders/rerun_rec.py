@@ -682,27 +682,34 @@ def replay(
 
     Raises
     ------
-    ValueError
-        If ``log_path`` is not a finished log or has no MJCF attachment.
+    UserError
+        If ``log_path`` is not a finished fsmc-mj log (`log_summary`), or its MJCF
+        attachment or seed is missing or unreadable.
     """
     log_path = Path(log_path)
     summary = log_summary(log_path)
     run = summary["run"]
-    texts = _attachments(log_path)
-    if MJCF_ATTACHMENT not in texts:
-        raise ValueError(f"{log_path}: no {MJCF_ATTACHMENT} attachment to draw the arm from")
     result = load_log(log_path)
-    info = RunInfo(
-        scenario_name=run.get("scenario_name", result.scenario_name),
-        scenario_text=texts.get(SCENARIO_ATTACHMENT),
-        resolved_yaml=texts.get(RESOLVED_ATTACHMENT, ""),
-        mjcf_xml=texts[MJCF_ATTACHMENT],
-        model=mujoco.MjModel.from_xml_string(texts[MJCF_ATTACHMENT]),
-        seed=int(run["seed"]),
-        # The status keys describe the end of the run, which finish logs from the result.
-        metadata={k: v for k, v in run.items() if not k.startswith("status")},
-        fault_labels=tuple(summary["faults"]),
-    )
+    try:
+        texts = _attachments(log_path)
+        if MJCF_ATTACHMENT not in texts:
+            raise KeyError(f"{MJCF_ATTACHMENT} attachment")
+        info = RunInfo(
+            scenario_name=run.get("scenario_name", result.scenario_name),
+            scenario_text=texts.get(SCENARIO_ATTACHMENT),
+            resolved_yaml=texts.get(RESOLVED_ATTACHMENT, ""),
+            mjcf_xml=texts[MJCF_ATTACHMENT],
+            model=mujoco.MjModel.from_xml_string(texts[MJCF_ATTACHMENT]),
+            seed=int(run["seed"]),
+            # The status keys describe the end of the run, which finish logs from the result.
+            metadata={k: v for k, v in run.items() if not k.startswith("status")},
+            fault_labels=tuple(summary["faults"]),
+        )
+    except KeyError as exc:
+        raise UserError(f"cannot replay: the log has no {exc.args[0]}",
+                        file=str(log_path)) from None
+    except ValueError as exc:  # a bad MJCF, an attachment that is not UTF-8
+        raise UserError(f"cannot replay: {exc}", file=str(log_path)) from None
     recorder = RerunRecorder(rrd_path=rrd_path, connect=connect, serve=serve)
     recorder.start(info)
     try:
