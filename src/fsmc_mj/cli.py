@@ -65,7 +65,7 @@ def _options(
     version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
                                           help="Print the version and exit.")] = False,
 ) -> None:
-    """MuJoCo testbench for actuator fault-tolerant control of a two-link arm."""
+    """The options before the command (the app's help is the Typer's)."""
 
 
 def _output_dir(out: Path | None, default: Path = DEFAULT_OUT) -> Path:
