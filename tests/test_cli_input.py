@@ -189,10 +189,31 @@ def test_an_unreachable_ray_cluster_is_one_line_and_writes_nothing(
     address = f"127.0.0.1:{closed_port()}"
     monkeypatch.setenv("RAY_ADDRESS", address)
     sweep = _sweep_file(tmp_path)
+    (tmp_path / "out").mkdir()
     start = time.monotonic()
     code, _, err = cli("sweep", sweep, "--executor", "ray", "--out", tmp_path / "out")
     assert time.monotonic() - start < 10
     assert code == 2 and "no Ray cluster reachable" in one_line(err, address)
+    assert files(tmp_path) == {sweep}
+
+
+def test_a_ray_cluster_that_refuses_the_token_is_one_line_and_writes_nothing(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    ray = pytest.importorskip("ray")
+    from ray.exceptions import AuthenticationError
+
+    def refuse(*args: Any, **kwargs: Any) -> None:
+        raise AuthenticationError("Authentication failed: the token does not match")
+
+    monkeypatch.setattr(ray, "init", refuse)
+    with socket.socket() as head:  # something listens at RAY_ADDRESS: the probe passes
+        head.bind(("127.0.0.1", 0))
+        head.listen()
+        monkeypatch.setenv("RAY_ADDRESS", f"127.0.0.1:{head.getsockname()[1]}")
+        sweep = _sweep_file(tmp_path)
+        (tmp_path / "out").mkdir()
+        code, _, err = cli("sweep", sweep, "--executor", "ray", "--out", tmp_path / "out")
+    assert code == 2 and "cannot connect to Ray: Authentication failed" in one_line(err)
     assert files(tmp_path) == {sweep}
 
 
@@ -284,6 +305,7 @@ DAMAGE: dict[str, tuple[Callable[[bytes], bytes], str, str]] = {
 def test_a_damaged_sweep_table_is_one_line_on_resume(tmp_path: Path, damage: str) -> None:
     sweep = _sweep_file(tmp_path)
     out = tmp_path / "out"
+    out.mkdir()
     code, _, err = cli("sweep", sweep, "--out", out, "--workers", "1")
     assert code == 0, err
     table = out / "sweep.csv"
