@@ -97,8 +97,8 @@ def test_model_check_passes(capsys):
      "--json is for the tables, not for --study"),
     (["paper", "--profile", "x", "--compare-readings", "--check"],
      "--check is for the tables, not for --compare-readings"),
-    (["info", "missing.mcap"], "missing.mcap: no such log file"),
-    (["run", CDF, "--out", "/nonexistent/dir"], "/nonexistent/dir: output directory does not"),
+    (["info", "missing.mcap"], "missing.mcap: no such file"),
+    (["run", CDF, "--out", "/dev/null/dir"], "/dev/null/dir: cannot create the directory"),
     (["run", CDF, "--rerun", "sideways"], "Invalid value for '--rerun'"),
     (["run", CDF, "--set", "nokey"], "expected KEY=VALUE"),
 ])
