@@ -92,7 +92,7 @@ def test_a_diverging_run_stops_alone_and_the_others_go_on() -> None:
     results = simulate_batch(scenarios)
     alone = [simulate(s) for s in scenarios]
     assert [r.status for r in alone] == ["ok", "diverged", "ok", "diverged"]
-    assert "rad/s" in alone[1].status_reason and "acceleration" in alone[3].status_reason
+    assert "rad/s" in alone[1].status_reason and "mjWARN_BADQACC" in alone[3].status_reason
     for batched, single in zip(results, alone, strict=True):
         assert_same(batched, single)
     assert len(results[1]) < len(results[0]) == scenarios[0].n_samples

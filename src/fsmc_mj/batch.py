@@ -18,8 +18,9 @@ period, integrator, plant, reference and disturbance — form one group; a group
 4. the batch takes ``substeps`` physics steps of the runs still going.
 
 A run ends, as alone, with status ``diverged`` when its torque or state is not finite,
-a joint speed exceeds its limit, or MuJoCo's bad-acceleration check refused a step
-(seen in the batch as a step that did not advance the run's time); the others go on.
+a joint speed exceeds its limit, or MuJoCo warned (the batch's own counters,
+``Batch.warning``), with the reason `fsmc_mj.sim.divergence` gives alone; the others
+go on.
 
 What runs alone (`fsmc_mj.sim.simulate`), transparently: a run that no other run
 shares a group with, and a run whose controller is not `Controller.batchable` (user
@@ -37,6 +38,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
+from fsmc_mj import interrupts
 from fsmc_mj import metrics as metrics_mod
 from fsmc_mj import scenario as sc
 from fsmc_mj.controllers import Controller
@@ -45,7 +47,15 @@ from fsmc_mj.faults import ActuatorFaults, state_of
 from fsmc_mj.references import make_reference
 from fsmc_mj.result import RunResult
 from fsmc_mj.scenario import Scenario
-from fsmc_mj.sim import Setup, _window, initial_state, prepare, simulate
+from fsmc_mj.sim import (
+    Setup,
+    _window,
+    divergence,
+    initial_state,
+    prepare,
+    simulate,
+    stepping,
+)
 
 __all__ = ["physics_key", "simulate_batch"]
 
@@ -109,7 +119,8 @@ def simulate_batch(scenarios: Sequence[Scenario], nthread: int = 1) -> list[RunR
             if j not in together:
                 results[members[j]] = simulate(setup.scenario)
         if together:
-            lockstep = _lockstep([setups[j] for j in together], nthread)
+            with stepping():
+                lockstep = _lockstep([setups[j] for j in together], nthread)
             for j, result in zip(together, lockstep, strict=True):
                 results[members[j]] = result
     return results  # type: ignore[return-value]
@@ -157,7 +168,7 @@ def _lockstep(setups: Sequence[Setup], nthread: int) -> list[RunResult]:
     """The runs of one group (equal `physics_key`, batchable controllers), in one Batch."""
     first = setups[0].scenario
     size, n = len(setups), first.n_samples
-    period, substeps, timestep = first.period, first.substeps, first.timestep
+    period, substeps = first.period, first.substeps
     reference = make_reference(first.reference)
     disturbance = make_disturbance(first.disturbance, first.seed, period)
     faults = [ActuatorFaults(s.scenario.faults, s.model, s.scenario.seed) for s in setups]
@@ -166,10 +177,11 @@ def _lockstep(setups: Sequence[Setup], nthread: int) -> list[RunResult]:
     models = [s.model for s in setups]
     batch = mujoco.batch.Batch(models[0], size, nthread=nthread)
     batch.set_models(models)
-    qpos, qvel, ctrl, applied, force, clock = (
-        batch.bind(name)
-        for name in ("qpos", "qvel", "ctrl", "qfrc_applied", "actuator_force", "time")
+    qpos, qvel, ctrl, applied, force = (
+        batch.bind(name) for name in ("qpos", "qvel", "ctrl", "qfrc_applied", "actuator_force")
     )
+    # Per run and warning: (lastinfo, number), live.
+    infos, counts = batch.warning[:, :, 0], batch.warning[:, :, 1]
     for i, setup in enumerate(setups):
         qpos[i], qvel[i] = initial_state(setup.scenario, reference)
     batch.forward()
@@ -232,7 +244,6 @@ def _lockstep(setups: Sequence[Setup], nthread: int) -> list[RunResult]:
             omega = disturbance(t)
             ctrl[:] = tau
             applied[:] = omega
-            before = clock.copy()
             stepped = np.flatnonzero(live)
             if len(stepped) == 0:
                 break
@@ -245,21 +256,18 @@ def _lockstep(setups: Sequence[Setup], nthread: int) -> list[RunResult]:
             cmd_buf[:, k], applied_buf[:, k], s_buf[:, k] = tau, force, s
             gain_buf[:, k], offset_buf[:, k], active_buf[:, k] = gain, offset, active
 
-            # The single run's checks, in its order; written out only when one fails.
-            stalled = clock < before + (substeps - 0.5) * timestep
-            finite = np.isfinite(qpos[:, 0] + qpos[:, 1] + qvel[:, 0] + qvel[:, 1])
-            fast = np.abs(qvel).max(axis=1) > vmax
-            failed = live & (stalled | ~finite | fast)
-            for i in np.flatnonzero(failed):
-                why = ("MuJoCo: bad acceleration (state reset)" if stalled[i] else
-                       "non-finite state" if not finite[i] else
-                       f"joint speed above {vmax[i]:g} rad/s")
-                finish(i, why, t + period, k + 1)
-    except KeyboardInterrupt:
+            # The runs `divergence` may end, found at once; it gives each one's reason.
+            suspect = live & (counts.any(axis=1) | (np.abs(qvel).max(axis=1) > vmax)
+                              | ~np.isfinite(qpos[:, 0] + qpos[:, 1] + qvel[:, 0] + qvel[:, 1]))
+            for i in np.flatnonzero(suspect):
+                why = divergence(qpos[i], qvel[i], counts[i], infos[i], vmax[i])
+                if why:
+                    finish(i, why, t + period, k + 1)
+    except KeyboardInterrupt as exc:
         for i in np.flatnonzero(live):
             live[i] = False
             status[i], status_time[i], reason[i] = "interrupted", k * period, (
-                "interrupted by the user")
+                interrupts.reason(exc))
             stop[i] = k
 
     results = []

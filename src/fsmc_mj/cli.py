@@ -1,7 +1,8 @@
 """The ``fsmc-mj`` command line: parse, call, print — no logic of its own.
 
 User mistakes (`UserError`, bad options) print one line on stderr and exit 2.
-``run`` exits 1 when a run diverged and 130 when interrupted.
+``run`` exits 1 when a run diverged; a command interrupted by SIGINT, SIGTERM or
+SIGHUP exits 128 + the signal's number (130, 143, 129; `fsmc_mj.interrupts`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from fsmc_mj import interrupts
 from fsmc_mj.errors import UserError
 from fsmc_mj.plant import JOINT_NAMES
 
@@ -194,7 +196,7 @@ def run(
                 console.print(f"rrd: {Path(row['log']).with_suffix('.rrd')}")
     statuses = {row["status"] for row in rows}
     if "interrupted" in statuses:
-        raise typer.Exit(130)
+        raise typer.Exit(128 + interrupts.signal_for(rows[-1]["status_reason"]))
     if "diverged" in statuses:
         raise typer.Exit(1)
 
@@ -235,11 +237,18 @@ def model_check(
 
 
 def _progress(desc: str):
-    """A tqdm progress bar over an iterable of known length (stderr, disabled if not a tty)."""
+    """A tqdm progress bar over an iterable of known length (stderr, disabled if not a tty)
+    of runs (paper cells or sweep rows). An interrupted run stops the command, with its
+    signal."""
     from tqdm import tqdm
 
     def wrap(items, total):
-        return tqdm(items, total=total, desc=desc, unit="run", disable=None)
+        for item in tqdm(items, total=total, desc=desc, unit="run", disable=None):
+            status, reason = ((item["status"], item["status_reason"]) if isinstance(item, dict)
+                              else (item.result.status, item.result.status_reason))
+            if status == "interrupted":
+                raise interrupts.Interrupted(interrupts.signal_for(reason))
+            yield item
 
     return wrap
 
@@ -554,13 +563,14 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``fsmc-mj`` console script."""
     try:
         # Without standalone mode click returns the exit code instead of exiting.
-        code = app(args=argv, standalone_mode=False)
+        with interrupts.handled():
+            code = app(args=argv, standalone_mode=False)
     except UserError as exc:
         print(f"fsmc-mj: error: {exc}", file=sys.stderr)
         sys.exit(2)
-    except typer.Abort:
+    except typer.Abort as exc:  # click's for a KeyboardInterrupt (`Interrupted` too)
         print("fsmc-mj: interrupted", file=sys.stderr)
-        sys.exit(130)
+        sys.exit(128 + interrupts.signal_of(exc.__cause__ or exc))
     except typer.TyperException as exc:  # usage errors: bad option, missing argument
         print(f"fsmc-mj: error: {' '.join(exc.format_message().split())}", file=sys.stderr)
         sys.exit(2)

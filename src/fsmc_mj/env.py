@@ -7,16 +7,17 @@ them in a ``dm_control.rl.control.Environment``. One agent step is one control
 period and applies the action exactly as `fsmc_mj.simulate` applies a controller's
 torque: the scenario's fault layer (`fsmc_mj.faults.ActuatorFaults`, written into
 the physics' actuators) and disturbance (``qfrc_applied``) act on it, then MuJoCo
-takes ``scenario.substeps`` physics steps. `policy_from` makes any
+takes ``scenario.substeps`` physics steps; a step that diverges ends the episode, as
+`simulate` ends the run (`fsmc_mj.sim.divergence`). `policy_from` makes any
 `fsmc_mj.controllers.Controller` a policy. See docs/env.md.
 """
 
 from __future__ import annotations
 
 import collections
-import math
+import contextlib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import dm_env
 import numpy as np
@@ -28,7 +29,7 @@ from fsmc_mj.faults import ActuatorFaults, state_of
 from fsmc_mj.plant import build_model
 from fsmc_mj.references import ReferenceSample, make_reference
 from fsmc_mj.scenario import Scenario
-from fsmc_mj.sim import initial_state
+from fsmc_mj.sim import check_controller, divergence, initial_state, stepping
 
 with warnings.catch_warnings():
     # dm_control probes for a display when imported; a headless run needs none.
@@ -56,6 +57,14 @@ class Physics(dm_mujoco.Physics):
         """Torque the actuators applied in the last physics step (after faults), N·m."""
         return self.data.actuator_force.copy()
 
+    @contextlib.contextmanager
+    def check_invalid_state(self) -> Iterator[None]:
+        """Steps run in `fsmc_mj.sim.stepping`: MuJoCo's warnings end the episode
+        (`TrackingTask.get_termination`) instead of raising dm_control's ``PhysicsError``
+        from `env.step`, and MuJoCo neither prints them nor writes ``MUJOCO_LOG.TXT``."""
+        with stepping():
+            yield
+
 
 class TrackingTask(base.Task):
     """Track the scenario's reference under its faults and disturbance.
@@ -70,8 +79,10 @@ class TrackingTask(base.Task):
         r_k = -\\lVert q_d(t_k) - q(t_k) \\rVert^2
 
     The episode ends (discount 1) after the scenario's ``n_samples`` control
-    periods, as `simulate`, or (discount 0) when the state turns non-finite or a
-    joint is faster than ``divergence.max_velocity``.
+    periods, as `simulate`, or (discount 0) when the step diverged as `simulate`'s run
+    would (`fsmc_mj.sim.divergence`: a MuJoCo warning, a non-finite state, a joint
+    faster than ``divergence.max_velocity``); `status` and `status_reason` then say
+    so, as a `RunResult`'s do.
 
     Parameters
     ----------
@@ -91,6 +102,10 @@ class TrackingTask(base.Task):
         self._faults: ActuatorFaults | None = None
         self._t = 0.0
         self._ref = self._reference(0.0)
+        #: ``"diverged"`` once a step of this episode diverged, else ``"ok"``.
+        self.status = "ok"
+        #: Why the episode diverged (as `RunResult.status_reason`), else empty.
+        self.status_reason = ""
 
     def sample_time(self, physics: Physics) -> float:
         """The control instant t_k nearest to the physics time, s."""
@@ -116,6 +131,7 @@ class TrackingTask(base.Task):
                                              self.scenario.period)
         physics.data.qpos[:], physics.data.qvel[:] = initial_state(self.scenario,
                                                                     self._reference)
+        self.status, self.status_reason = "ok", ""
         super().initialize_episode(physics)  # calls after_step: samples t_0
 
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
@@ -155,11 +171,12 @@ class TrackingTask(base.Task):
         return -float(e @ e)
 
     def get_termination(self, physics: Physics) -> float | None:
-        """1 after the scenario's last control period, 0 on divergence, else None."""
-        q0, q1 = physics.data.qpos
-        v0, v1 = physics.data.qvel
-        vmax = self.scenario.divergence.max_velocity
-        if not math.isfinite(q0 + q1 + v0 + v1) or abs(v0) > vmax or abs(v1) > vmax:
+        """0 on divergence, 1 after the scenario's last control period, else None."""
+        data = physics.data
+        reason = divergence(data.qpos, data.qvel, data.warning.number, data.warning.lastinfo,
+                            self.scenario.divergence.max_velocity)
+        if reason:
+            self.status, self.status_reason = "diverged", reason
             return 0.0
         if round(physics.time() / self.scenario.period) >= self.scenario.n_samples:
             return 1.0
@@ -197,18 +214,30 @@ def make_env(scenario: Scenario) -> control.Environment:
         torques (2,); one step per control period; episodes of ``duration`` seconds.
     """
     physics = Physics.from_model(dm_mujoco.wrapper.MjModel(build_model(scenario)))
-    # TrackingTask ends the episode after exactly n_samples steps; time_limit alone
-    # would round duration / period up, and its float division can land just above.
-    return control.Environment(physics, TrackingTask(scenario), time_limit=scenario.duration,
-                               n_sub_steps=scenario.substeps)
+    # TrackingTask ends the episode after exactly n_samples steps: a time_limit would
+    # round duration / period up (its float division can land just above), and would
+    # end the last step before get_termination sees a divergence in it. A step is the
+    # substeps' mj_step and nothing more, as in `simulate`: legacy_step's extra mj_step1
+    # checks the state again, and a second warning's reset would erase the first's count.
+    return control.Environment(physics, TrackingTask(scenario), n_sub_steps=scenario.substeps,
+                               legacy_step=False)
 
 
-def policy_from(controller: Controller) -> Callable[[dm_env.TimeStep], np.ndarray]:
+def policy_from(controller: Controller, scenario: Scenario | None = None
+                ) -> Callable[[dm_env.TimeStep], np.ndarray]:
     """A dm_env policy (time step → action) calling ``controller`` once per step.
 
     The controller is reset on the first step of each episode and sees the
     observation's t, q, q̇ and reference, as in `fsmc_mj.simulate`.
+
+    Raises
+    ------
+    UserError
+        If ``scenario`` (the env's) is given and the controller was built for another
+        control period (`fsmc_mj.sim.check_controller`).
     """
+    if scenario is not None:
+        check_controller(scenario, controller)
 
     def policy(time_step: dm_env.TimeStep) -> np.ndarray:
         if time_step.first():

@@ -11,24 +11,23 @@ and is process-global. Each control period:
 4. MuJoCo takes ``substeps`` physics steps; ``actuator_force`` is the applied torque.
 
 The run ends early with status ``diverged`` (non-finite state or torque, a joint
-speed above the limit, or MuJoCo's bad-acceleration warning) or ``interrupted``
-(Ctrl-C); `simulate` never raises for a run that goes wrong.
+speed above the limit, or any MuJoCo warning: `divergence`) or ``interrupted``
+(Ctrl-C, or SIGTERM and SIGHUP under `fsmc_mj.interrupts.handled`); `simulate` never raises
+for a run that goes wrong.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import signal
-import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
+from fsmc_mj import interrupts, provenance
 from fsmc_mj import metrics as metrics_mod
-from fsmc_mj import provenance
 from fsmc_mj.controllers import Controller, make_controller
 from fsmc_mj.disturbances import make_disturbance
 from fsmc_mj.errors import UserError
@@ -57,6 +56,8 @@ class Setup:
 
 def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
     """Build the plant and controller of a scenario (the checks that need them)."""
+    if controller is not None:
+        check_controller(scenario, controller)
     try:
         model, mjcf_xml = build_plant(scenario)
     except UnicodeDecodeError as exc:  # MuJoCo compiles it, but logs attach it as text
@@ -64,25 +65,43 @@ def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
                         file=str(scenario.plant_path)) from None
     except ArithmeticError as exc:  # e.g. plant.length_scale: 1e300, squared for the inertia
         raise UserError(f"the plant variant cannot be built: {exc}",
-                        file=str(scenario.source_path or "<scenario>"), key="plant") from None
+                        file=_where(scenario), key="plant") from None
     if controller is None:
         try:
             controller = make_controller(scenario.controller, scenario.period)
         except (ValueError, TypeError) as exc:
-            raise UserError(
-                str(exc),
-                file=str(scenario.source_path or "<scenario>"),
-                key="controller.fractional.options",
-            ) from None
+            raise UserError(str(exc), file=_where(scenario),
+                            key="controller.fractional.options") from None
         except ArithmeticError as exc:  # e.g. dt**-alpha overflows for a period of 1e-300 s
             raise UserError(
                 f"the controller cannot be built for a control period of {scenario.period:g} s "
-                f"({exc})",
-                file=str(scenario.source_path or "<scenario>"),
-                key="control_period" if scenario.control_period is not None else "timestep",
-            ) from None
+                f"({exc})", file=_where(scenario), key=_period_key(scenario)) from None
     # Faults read `rho_on: model` / `both` act on the controller's nominal model.
     return Setup(scenario, model, with_model_faults(controller, scenario.faults), mjcf_xml)
+
+
+def check_controller(scenario: Scenario, controller: Controller) -> None:
+    """Refuse a controller built for another control period than the scenario's: its
+    gains and fractional memory are discretised for its own ``period``.
+
+    Raises
+    ------
+    UserError
+        Naming both periods.
+    """
+    if not math.isclose(controller.period, scenario.period, rel_tol=1e-9):
+        raise UserError(f"the controller was built for a control period of "
+                        f"{controller.period:g} s, the scenario's is {scenario.period:g} s",
+                        file=_where(scenario), key=_period_key(scenario))
+
+
+def _where(scenario: Scenario) -> str:
+    return str(scenario.source_path or "<scenario>")
+
+
+def _period_key(scenario: Scenario) -> str:
+    """The key that sets the control period."""
+    return "control_period" if scenario.control_period is not None else "timestep"
 
 
 def run_info(setup: Setup) -> RunInfo:
@@ -128,8 +147,9 @@ def simulate(
         for rec in recorders:
             rec.start(info)
             open_.append(rec)
-        result = _loop(setup, recorders)
-        with _interrupts_held():
+        with stepping():
+            result = _loop(setup, recorders)
+        with interrupts.held():
             while open_:
                 open_[0].finish(result)
                 open_.pop(0)
@@ -161,6 +181,10 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
     controller.reset()
 
     data.qpos[:], data.qvel[:] = initial_state(sc, reference)
+    # As mujoco.batch's forward does: a bad initial state is reset (and counted) here,
+    # so that both engines sample the same state at t = 0.
+    mujoco.mj_checkPos(model, data)
+    mujoco.mj_checkVel(model, data)
     mujoco.mj_forward(model, data)
 
     n, period, substeps = sc.n_samples, sc.period, sc.substeps
@@ -178,7 +202,8 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
     active_buf = buf["fault_active"]
     status, status_time, reason = "ok", None, ""
     flushed = k = 0
-    bad_qacc = data.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+    # Live views of MuJoCo's warning counters (memoryview: `any` is cheap on it).
+    counts, infos = memoryview(data.warning.number), data.warning.lastinfo
     try:
         for k in range(n):
             t = k * period
@@ -194,7 +219,6 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
             omega = disturbance(t)
             data.ctrl[:] = tau
             data.qfrc_applied[:] = omega
-            warnings_before = bad_qacc.number
             for _ in range(substeps):
                 mujoco.mj_step(model, data)
 
@@ -204,29 +228,23 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
             dist_buf[k], gain_buf[k], offset_buf[k] = omega, gain, offset
             active_buf[k] = faults.active
 
-            v0, v1 = data.qvel
-            if bad_qacc.number > warnings_before:
-                status, reason = "diverged", "MuJoCo: bad acceleration (state reset)"
-            elif not math.isfinite(data.qpos[0] + data.qpos[1] + v0 + v1):
-                status, reason = "diverged", "non-finite state"
-            elif abs(v0) > vmax or abs(v1) > vmax:
-                status, reason = "diverged", f"joint speed above {vmax:g} rad/s"
-            if status != "ok":
-                status_time = t + period
+            reason = divergence(data.qpos, data.qvel, counts, infos, vmax)
+            if reason:
+                status, status_time = "diverged", t + period
                 k += 1  # the sample that led there is kept
                 break
             if recorders and k + 1 - flushed >= CHUNK:
-                with _interrupts_held():  # `flushed` must match what the recorders hold
+                with interrupts.held():  # `flushed` must match what the recorders hold
                     _write(recorders, _window(buf, sc.name, flushed, k + 1))
                     flushed = k + 1
         else:
             k = n
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         # A Ctrl-C held during a write is raised once sample k is written: keep it.
         k = max(k, flushed)
-        status, status_time, reason = "interrupted", k * period, "interrupted by the user"
+        status, status_time, reason = "interrupted", k * period, interrupts.reason(exc)
     if recorders and k > flushed:
-        with _interrupts_held():
+        with interrupts.held():
             _write(recorders, _window(buf, sc.name, flushed, k))
     result = _window(buf, sc.name, 0, k)
     result.status, result.status_time, result.status_reason = status, status_time, reason
@@ -248,21 +266,70 @@ def _window(buf: dict[str, np.ndarray], name: str, start: int, stop: int) -> Run
     )
 
 
+#: Names of MuJoCo's warnings (`mujoco.mjtWarning`), by index.
+_WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(mujoco.mjtWarning.mjNWARNING))
+
+
+def divergence(qpos: np.ndarray, qvel: np.ndarray, counts: Sequence[int],
+               infos: Sequence[int], max_velocity: float) -> str:
+    """Why a run ends after a control period's physics steps, or ``""`` if it goes on.
+
+    MuJoCo counts each warning (``MjData.warning[i].number``) and goes on: a huge or
+    non-finite control is zeroed, a bad position, velocity or acceleration resets the
+    whole state (time and counters included) to the model's defaults. Each is a
+    divergence. A run ends at its first warning, so the counters are all zero when a
+    period starts, and any warning of its substeps leaves one above zero: a reset
+    zeroes the others, then counts its own. So one look after the substeps is as good
+    as one after each, in both engines (`fsmc_mj.batch`).
+
+    Parameters
+    ----------
+    qpos, qvel : ndarray
+        The state after the period's physics steps.
+    counts, infos : sequence of int
+        Per warning, its count and the index (DOF, actuator) it last named: ``number``
+        and ``lastinfo`` of ``MjData.warning`` or of a batch's ``warning``.
+    max_velocity : float
+        The scenario's ``divergence.max_velocity``, rad/s.
+
+    Returns
+    -------
+    str
+        The status reason: the warnings in MuJoCo's words, a non-finite state, or a joint
+        speed above the limit; empty while the run is healthy.
+    """
+    if any(counts):
+        return "; ".join(f"MuJoCo warning {_WARNING_NAMES[i]}: "
+                         f"{mujoco.mju_warningText(i, int(infos[i]))}"
+                         for i, count in enumerate(counts) if count)
+    v0, v1 = qvel
+    if not math.isfinite(qpos[0] + qpos[1] + v0 + v1):
+        return "non-finite state"
+    if abs(v0) > max_velocity or abs(v1) > max_velocity:
+        return f"joint speed above {max_velocity:g} rad/s"
+    return ""
+
+
+def _ignore_warning(message: str) -> None:
+    """MuJoCo's warning handler while runs step: the warning is the run's status."""
+
+
 @contextlib.contextmanager
-def _interrupts_held() -> Iterator[None]:
-    """Hold Ctrl-C while recorders write: a write cut in half leaves half a block (or half
-    a record) in the log. A SIGINT received meanwhile is raised again when the block ends."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # Python runs signal handlers in the main thread only
-        return
-    caught: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+def stepping() -> Iterator[None]:
+    """The context runs step in.
+
+    MuJoCo's warnings are not printed nor appended to ``MUJOCO_LOG.TXT`` in the working
+    directory (MuJoCo's default): `divergence` reads them from the counters and ends the
+    run with them as its reason. The handler is process-global; the previous one comes
+    back at the end. A signal of `fsmc_mj.interrupts` interrupts the run.
+    """
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(_ignore_warning)
     try:
-        yield
+        with interrupts.running():
+            yield
     finally:
-        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
-    if caught:
-        signal.raise_signal(signal.SIGINT)
+        mujoco.set_mju_user_warning(previous)
 
 
 def _write(recorders: Sequence[Recorder], chunk: RunResult) -> None:
