@@ -1,7 +1,8 @@
 """Reliability (issue 8): runs that go wrong end with a status and a valid log.
 
 Divergence ends a run as ``diverged`` (exit 1) without stopping the runs beside it;
-Ctrl-C ends it as ``interrupted`` (exit 130) with a complete log; SIGKILL leaves a
+Ctrl-C, SIGTERM and SIGHUP end it as ``interrupted`` (exit 130, 143, 129) with a complete
+log; SIGKILL leaves a
 ``.part`` whose flushed chunks `recover` rescues; a directory that cannot be written or
 a disk that fills up is one line and exit 2, and the logs finished before stay valid;
 the same scenario and seed give the same bytes, with 1 worker or 2. docs/reliability.md
@@ -15,6 +16,7 @@ import errno
 import io
 import json
 import os
+import pickle
 import shutil
 import signal
 import subprocess
@@ -28,13 +30,14 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from fsmc_mj import load_scenario, simulate
+from fsmc_mj import interrupts, load_scenario, simulate
 from fsmc_mj import paper as paper_mod
 from fsmc_mj.cli import main
 from fsmc_mj.recorders import mcap_log
 from fsmc_mj.recorders.mcap_log import SAMPLE_TOPICS, McapRecorder, load_log, log_summary, recover
 from fsmc_mj.recorders.mcap_writer import BlockWriter
 from fsmc_mj.result import RunResult
+from fsmc_mj.sweep import read_table
 from tests.conftest import SCENARIOS
 
 PAPER = SCENARIOS / "paper"
@@ -288,13 +291,10 @@ LONG_RUN = ["controller.kind=pd", "duration=60"]
 
 
 @contextlib.contextmanager
-def long_run(out: Path) -> Iterator[subprocess.Popen[str]]:
-    """``fsmc-mj run`` of a 60 s scenario in its own process, killed if still alive."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "fsmc_mj.cli", "run", str(PAPER / "cgf_60.yaml"), "--out",
-         str(out), *sets(LONG_RUN)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
+def fsmc_mj_process(*argv: str | Path) -> Iterator[subprocess.Popen[str]]:
+    """``fsmc-mj ARGV`` in its own process, killed if still alive at the end."""
+    proc = subprocess.Popen([sys.executable, "-m", "fsmc_mj.cli", *map(str, argv)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         yield proc
     finally:
@@ -303,31 +303,127 @@ def long_run(out: Path) -> Iterator[subprocess.Popen[str]]:
         proc.communicate(timeout=30)
 
 
+def long_run(out: Path) -> contextlib.AbstractContextManager[subprocess.Popen[str]]:
+    """``fsmc-mj run`` of a 60 s scenario in its own process, killed if still alive."""
+    return fsmc_mj_process("run", PAPER / "cgf_60.yaml", "--out", out, *sets(LONG_RUN))
+
+
 def wait_for_part(out: Path, proc: subprocess.Popen[str], min_bytes: int,
-                  timeout: float = 90) -> Path:
-    """The run's ``.part`` once it holds at least ``min_bytes``."""
+                  timeout: float = 90, finished: int = 0) -> Path:
+    """The run's ``.part`` once it holds at least ``min_bytes`` (and ``finished`` logs
+    are finished beside it)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
         found = parts(out)
-        if found and found[0].stat().st_size >= min_bytes:
+        if found and found[0].stat().st_size >= min_bytes and len(logs(out)) >= finished:
             return found[0]
         time.sleep(0.02)
     pytest.fail(f"no .part of {min_bytes} bytes after {timeout} s")
 
 
-def test_sigint_finishes_the_log_as_interrupted(tmp_path: Path) -> None:
+#: What ``kill``, ``timeout``, ``docker stop`` (SIGTERM) and a closed terminal (SIGHUP)
+#: send, as Ctrl-C: the exit code (128 + the signal's number) and the runs' status reason.
+SIGNALS = {
+    "SIGINT": (signal.SIGINT, 130, "interrupted by the user"),
+    "SIGTERM": (signal.SIGTERM, 143, "interrupted by SIGTERM"),
+    "SIGHUP": (signal.SIGHUP, 129, "interrupted by SIGHUP"),
+}
+
+
+@pytest.mark.parametrize("name", SIGNALS)
+def test_a_signal_finishes_the_log_as_interrupted(tmp_path: Path, name: str) -> None:
+    # Before, SIGTERM and SIGHUP killed the process and left only the .part.
+    signum, code, reason = SIGNALS[name]
     with long_run(tmp_path) as proc:
         wait_for_part(tmp_path, proc, 1_500_000)  # a few chunks in: the run is well under way
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert proc.returncode == code and "Traceback" not in err, err
     assert parts(tmp_path) == [] and len(logs(tmp_path)) == 1
     loaded = assert_consistent_log(logs(tmp_path)[0])
     summary = log_summary(logs(tmp_path)[0])
     assert summary["status"] == loaded.status == "interrupted"
+    assert loaded.status_reason == reason
     assert 0 < len(loaded) < 60_000
     assert summary["status_time"] == pytest.approx(len(loaded) * PERIOD)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sigterm_ends_the_paper_suite_with_every_log_finished(tmp_path: Path,
+                                                             workers: int) -> None:
+    # With 2 workers the signal reaches the main process only (as from `timeout`), which
+    # passes it on; with 1, the cell running in-process is interrupted and the suite
+    # stops there (before, it went on with the next cell).
+    with fsmc_mj_process("paper", "--no-figures", "--workers", workers, "--out",
+                         tmp_path) as proc:
+        wait_for_part(tmp_path / "mcap", proc, 1_000_000, finished=1)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and "Traceback" not in err, err
+    assert parts(tmp_path / "mcap") == [] and not (tmp_path / "report.json").exists()
+    statuses = []
+    for path in logs(tmp_path / "mcap"):
+        loaded = assert_consistent_log(path)
+        statuses.append((loaded.status, loaded.status_reason))
+    assert ("interrupted", "interrupted by SIGTERM") in statuses
+    assert set(statuses) <= {("ok", ""), ("interrupted", "interrupted by SIGTERM")}
+    assert len(statuses) < 27
+
+
+def test_sighup_ends_a_sweep_with_its_table_and_logs(tmp_path: Path) -> None:
+    sweep = SCENARIOS / "sweeps" / "cgf_fsmc_alpha.yaml"
+    with fsmc_mj_process("sweep", sweep, "--logs", "--workers", 2, "--out", tmp_path) as proc:
+        wait_for_part(tmp_path / "mcap", proc, 500_000, finished=2)
+        proc.send_signal(signal.SIGHUP)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 129 and "Traceback" not in err, err
+    assert parts(tmp_path) == parts(tmp_path / "mcap") == []
+    _, rows = read_table(tmp_path / "sweep.csv")
+    assert 0 < len(rows) < 30 and {r["status"] for r in rows} == {"ok"}  # done ones only
+    statuses = {load_log(path).status for path in logs(tmp_path / "mcap")}
+    assert statuses == {"ok", "interrupted"}
+
+
+class _SignalAt:
+    """A recorder that sends this process ``signum`` in its ``start`` or ``finish``."""
+
+    def __init__(self, signum: int, when: str) -> None:
+        self.signum, self.when = signum, when
+
+    def start(self, info: Any) -> None:
+        if self.when == "start":
+            signal.raise_signal(self.signum)
+
+    def write(self, chunk: RunResult) -> None: ...
+
+    def finish(self, result: RunResult) -> None:
+        if self.when == "finish":
+            signal.raise_signal(self.signum)
+
+    def abort(self) -> None: ...
+
+
+def test_a_signal_as_a_run_starts_waits_for_its_loop(tmp_path: Path) -> None:
+    # Raised in the middle of a recorder's start, it would leave a .part.
+    scenario = load_scenario(CDF, ["controller.kind=pd", *SHORT])
+    recorder = McapRecorder(tmp_path)
+    with interrupts.handled():
+        result = simulate(scenario, recorders=[recorder, _SignalAt(signal.SIGTERM, "start")])
+    assert (result.status, result.status_reason, len(result)) == (
+        "interrupted", "interrupted by SIGTERM", 0)
+    assert parts(tmp_path) == [] and load_log(recorder.path).status == "interrupted"
+
+
+def test_a_signal_as_a_run_finishes_is_raised_once_its_logs_are(tmp_path: Path) -> None:
+    scenario = load_scenario(CDF, ["controller.kind=pd", *SHORT])
+    recorder = McapRecorder(tmp_path)
+    with interrupts.handled(), pytest.raises(interrupts.Interrupted) as info:
+        simulate(scenario, recorders=[recorder, _SignalAt(signal.SIGHUP, "finish")])
+    # A pool worker's comes back pickled (it broke the pool when it could not be read).
+    assert pickle.loads(pickle.dumps(info.value)).signum == info.value.signum == signal.SIGHUP
+    loaded = assert_consistent_log(recorder.path)
+    assert loaded.status == "ok" and len(loaded) == scenario.n_samples
 
 
 def test_sigkill_leaves_a_part_that_recover_rescues(tmp_path: Path) -> None:

@@ -215,6 +215,7 @@ def _lockstep(setups: Sequence[Setup], nthread: int) -> list[RunResult]:
 
     try:
         for k in range(n):
+            interrupts.check()
             t = k * period
             q, qdot = qpos.copy(), qvel.copy()
             if not live.all():

@@ -565,12 +565,14 @@ def main(argv: list[str] | None = None) -> None:
         # Without standalone mode click returns the exit code instead of exiting.
         with interrupts.handled():
             code = app(args=argv, standalone_mode=False)
+        if code == 130:  # typer's for any KeyboardInterrupt: name the signal's own
+            code = 128 + interrupts.last_signal()
     except UserError as exc:
         print(f"fsmc-mj: error: {exc}", file=sys.stderr)
         sys.exit(2)
-    except typer.Abort as exc:  # click's for a KeyboardInterrupt (`Interrupted` too)
+    except typer.Abort:
         print("fsmc-mj: interrupted", file=sys.stderr)
-        sys.exit(128 + interrupts.signal_of(exc.__cause__ or exc))
+        sys.exit(130)
     except typer.TyperException as exc:  # usage errors: bad option, missing argument
         print(f"fsmc-mj: error: {' '.join(exc.format_message().split())}", file=sys.stderr)
         sys.exit(2)

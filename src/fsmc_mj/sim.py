@@ -143,23 +143,23 @@ def simulate(
     setup = prepare(scenario, controller)
     info = run_info(setup) if recorders else None
     open_ = []  # recorders started and not yet finished, to abort if anything fails
-    try:
-        for rec in recorders:
-            rec.start(info)
-            open_.append(rec)
-        with stepping():
+    with stepping():
+        try:
+            for rec in recorders:
+                rec.start(info)
+                open_.append(rec)
             result = _loop(setup, recorders)
-        with interrupts.held():
-            while open_:
-                open_[0].finish(result)
-                open_.pop(0)
-    except BaseException:
-        for rec in open_:
-            # An abort that fails too (the disk is still full) must neither hide the
-            # first error nor keep the other recorders from closing their files.
-            with contextlib.suppress(Exception):
-                rec.abort()
-        raise
+            with interrupts.held():
+                while open_:
+                    open_[0].finish(result)
+                    open_.pop(0)
+        except BaseException:
+            for rec in open_:
+                # An abort that fails too (the disk is still full) must neither hide the
+                # first error nor keep the other recorders from closing their files.
+                with contextlib.suppress(Exception):
+                    rec.abort()
+            raise
     return result
 
 
@@ -206,6 +206,7 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
     counts, infos = memoryview(data.warning.number), data.warning.lastinfo
     try:
         for k in range(n):
+            interrupts.check()
             t = k * period
             q, qdot = data.qpos.copy(), data.qvel.copy()
             ref = reference(t)
@@ -321,7 +322,7 @@ def stepping() -> Iterator[None]:
     MuJoCo's warnings are not printed nor appended to ``MUJOCO_LOG.TXT`` in the working
     directory (MuJoCo's default): `divergence` reads them from the counters and ends the
     run with them as its reason. The handler is process-global; the previous one comes
-    back at the end. A signal of `fsmc_mj.interrupts` interrupts the run.
+    back at the end. A signal waits for the run's loop (`fsmc_mj.interrupts.running`).
     """
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(_ignore_warning)
