@@ -25,4 +25,5 @@ def scenario_env_policy(prog: str, description: str) -> tuple[Scenario, object, 
         env = make_env(scenario)
     except UserError as exc:
         raise SystemExit(f"{prog}: error: {exc}") from None
-    return scenario, env, policy_from(make_controller(scenario.controller, scenario.period))
+    return scenario, env, policy_from(make_controller(scenario.controller, scenario.period),
+                                      scenario)

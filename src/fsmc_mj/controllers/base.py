@@ -44,7 +44,8 @@ class Controller(ABC):
     Parameters
     ----------
     period : float
-        Control period, s.
+        Control period, s: the scenario's (`fsmc_mj.sim.check_controller`), since the
+        gains and fractional memory are discretised for it.
     params : ModelParams
         The controller's nominal model.
     """
