@@ -18,8 +18,8 @@ from mcap.writer import Writer
 
 from fsmc_mj import io as fsmc_io
 from fsmc_mj import paper as paper_mod
-from fsmc_mj.cli import _fmt
 from fsmc_mj.errors import UserError
+from fsmc_mj.metrics import format_value
 from fsmc_mj.recorders.mcap_log import load_log, log_summary
 from tests.conftest import SCENARIOS, cli
 
@@ -413,7 +413,7 @@ def test_validate_reports_every_bad_file(tmp_path: Path) -> None:
 
 
 def test_an_infinite_metric_prints_as_inf() -> None:
-    assert (_fmt(math.inf), _fmt(-math.inf), _fmt(math.nan), _fmt(0.5)) == \
+    assert tuple(map(format_value, (math.inf, -math.inf, math.nan, 0.5))) == \
         ("inf", "-inf", "—", "0.5")
 
 

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
 
-from fsmc_mj import load_scenario
+from fsmc_mj import load_scenario, simulate
 from fsmc_mj.metrics import band_times, compute, hf_power_share, lyapunov_violation_share
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from tests.conftest import base_scenario
@@ -71,3 +72,12 @@ def test_lyapunov_monitor():
     growing = decaying[::-1]
     assert lyapunov_violation_share(growing, 0.01) == 1.0
     assert lyapunov_violation_share(0.001 * growing, 0.01) == 0.0  # inside the layer
+
+
+def test_a_diverged_run_s_overflowing_metrics_are_inf_without_a_warning():
+    doc = base_scenario(duration=0.2, controller={"kind": "pd", "kp": 1.0e300, "kd": 1.0e300})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a NumPy overflow warning would raise here
+        result = simulate(load_scenario(doc))
+    assert result.status == "diverged"
+    assert result.metrics["joint1"]["control_energy"] == float("inf")

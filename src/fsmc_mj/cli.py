@@ -22,6 +22,7 @@ from rich.table import Table
 
 from fsmc_mj import interrupts
 from fsmc_mj.errors import UserError
+from fsmc_mj.metrics import format_value
 from fsmc_mj.plant import JOINT_NAMES
 
 app = typer.Typer(
@@ -130,10 +131,6 @@ def _load_all(paths: list[Path], overrides: list[str]):
     return scenarios
 
 
-def _fmt(value: float) -> str:
-    return "—" if math.isnan(value) else f"{value:.4g}"  # inf prints as inf
-
-
 @app.command()
 def run(
     scenarios: Annotated[list[Path], typer.Argument(help=SCENARIOS_HELP)],
@@ -200,7 +197,8 @@ def run(
                 status += f" at {row['status_time']:.4g} s"
             for j in JOINT_NAMES:
                 m = row["metrics"][j]
-                table.add_row(row["scenario"], status, j, *(_fmt(m[k]) for k in SUMMARY_METRICS))
+                table.add_row(row["scenario"], status, j,
+                              *(format_value(m[k]) for k in SUMMARY_METRICS))
         console.print(table)
         for row in rows:
             console.print(f"log: {row['log']}")
@@ -630,7 +628,7 @@ def info(
         for j in joints:
             table.add_column(j, justify="right")
         for key in metrics[joints[0]]:
-            table.add_row(key, *(_fmt(float(metrics[j][key])) for j in joints))
+            table.add_row(key, *(format_value(float(metrics[j][key])) for j in joints))
         console.print(table)
 
 

@@ -94,11 +94,29 @@ def lyapunov_violation_share(s: np.ndarray, layer: float) -> float:
     return float(np.mean(np.diff(v)[outside] > 0))
 
 
+def format_value(value: Any) -> str:
+    """A metric as the CLI and the viewer print it: a float to 4 significant digits
+    (``inf``, ``-inf`` as such), ``—`` for NaN or a missing value, ``yes``/``no``."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
 def compute(result: RunResult, scenario: sc.Scenario) -> dict[str, Any]:
     """Metrics of one run: ``{"joint1": {...}, "joint2": {...}, "run": {...}}``.
 
-    A diverged or interrupted run is measured over the samples it has.
+    A diverged or interrupted run is measured over the samples it has; where its
+    values overflow (a torque of 1e200 squared), a metric is ``inf`` or ``nan``.
     """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _compute(result, scenario)
+
+
+def _compute(result: RunResult, scenario: sc.Scenario) -> dict[str, Any]:
     t, e, tau = result.t, result.e, result.tau_cmd
     cfg = scenario.metrics
     dt = scenario.period

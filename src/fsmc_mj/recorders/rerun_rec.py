@@ -77,6 +77,7 @@ import rerun_bindings
 
 from fsmc_mj.errors import UserError
 from fsmc_mj.io import PART, commit_path, start_part
+from fsmc_mj.metrics import format_value
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
 from fsmc_mj.recorders.mcap_log import run_info
@@ -500,18 +501,6 @@ METRIC_UNITS: dict[str, str] = {
 }
 
 
-def _format_value(value: Any) -> str:
-    """A value as the panels show it: a float to 4 significant digits, ``—`` for NaN or
-    a missing value, ``inf``/``-inf``; anything else as written."""
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return f"{value:.4g}" if math.isfinite(value) else ("inf" if value > 0 else "-inf")
-    return str(value)
-
-
 def _markdown_table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> str:
     def cell(text: str) -> str:
         return text.replace("|", "\\|")  # a bare | would end the cell
@@ -539,12 +528,12 @@ def _metrics_markdown(metrics: Mapping[str, Any]) -> rr.TextDocument:
     keys = dict.fromkeys(k for j in joints for k in metrics[j])
     parts = [_markdown_table(
         ("metric", "unit", *joints),
-        [(k, METRIC_UNITS.get(k, ""), *(_format_value(metrics[j].get(k)) for j in joints))
+        [(k, METRIC_UNITS.get(k, ""), *(format_value(metrics[j].get(k)) for j in joints))
          for k in keys],
     )]
     for group, values in metrics.items():
         if group not in joints and isinstance(values, Mapping):
-            rows = [(k, METRIC_UNITS.get(k, ""), _format_value(v)) for k, v in values.items()]
+            rows = [(k, METRIC_UNITS.get(k, ""), format_value(v)) for k, v in values.items()]
             parts.append(f"## {group}\n\n" + _markdown_table(("metric", "unit", "value"), rows))
     return _markdown("\n".join(parts))
 
