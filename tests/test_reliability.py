@@ -339,25 +339,27 @@ def test_a_signal_finishes_the_log_as_interrupted(tmp_path: Path, name: str) -> 
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_sigterm_ends_the_paper_suite_with_every_log_finished(tmp_path: Path,
-                                                             workers: int) -> None:
+def test_sigterm_ends_the_paper_suite_and_keeps_the_previous_logs(tmp_path: Path,
+                                                                 workers: int) -> None:
     # With 2 workers the signal reaches the main process only (as from `timeout`), which
     # passes it on; with 1, the cell running in-process is interrupted and the suite
-    # stops there (before, it went on with the next cell).
+    # stops there. The new set of logs is not complete, so the previous one stays.
+    previous = tmp_path / "mcap" / "previous.mcap"
+    previous.parent.mkdir()
+    previous.write_bytes(b"the previous suite's log")
     with fsmc_mj_process("paper", "--no-figures", "--workers", workers, "--out",
                          tmp_path) as proc:
-        wait_for_part(tmp_path / "mcap", proc, 1_000_000, finished=1)
+        deadline = time.monotonic() + 60
+        while not (new := sorted(tmp_path.glob(".mcap-new-*"))):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.02)
+        wait_for_part(new[0], proc, 1_000_000, finished=1)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143 and "Traceback" not in err, err
-    assert parts(tmp_path / "mcap") == [] and not (tmp_path / "report.json").exists()
-    statuses = []
-    for path in logs(tmp_path / "mcap"):
-        loaded = assert_consistent_log(path)
-        statuses.append((loaded.status, loaded.status_reason))
-    assert ("interrupted", "interrupted by SIGTERM") in statuses
-    assert set(statuses) <= {("ok", ""), ("interrupted", "interrupted by SIGTERM")}
-    assert len(statuses) < 27
+    assert [p.name for p in tmp_path.iterdir()] == ["mcap"]  # no report, no new set
+    assert [p.name for p in previous.parent.iterdir()] == [previous.name]
+    assert previous.read_bytes() == b"the previous suite's log"
 
 
 def test_sighup_ends_a_sweep_with_its_table_and_logs(tmp_path: Path) -> None:

@@ -852,7 +852,9 @@ def parse_override(text: str) -> tuple[list[Any], Any]:
     except (yaml.YAMLError, ValueError, LookupError, AttributeError, TypeError, RecursionError):
         # Not only YAMLError: see parse_yaml (`!!int x`, huge ints, deep nesting).
         raise UserError(f"--set {key}: value {raw[:80]!r} is not valid YAML") from None
-    path: list[Any] = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
+    # ASCII digits only: `"²".isdigit()` is true, but it is no list index.
+    path: list[Any] = [int(p) if p.isascii() and p.isdigit() else p
+                       for p in key.strip().split(".")]
     return path, value
 
 
