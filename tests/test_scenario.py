@@ -214,7 +214,7 @@ def test_overrides(tmp_path):
     assert str(err.value) == "--set controller.alpha=1.5: must be in (0, 1), got 1.5"
     with pytest.raises(UserError, match=r"faults\.5\.value"):
         load_scenario(path, ["faults.5.value=1"])
-    with pytest.raises(UserError, match="cannot set faults.²"):  # a digit, not an index
+    with pytest.raises(UserError, match=r"cannot set faults\.²"):  # a digit, not an index
         load_scenario(path, ["faults.²=1"])
 
 
