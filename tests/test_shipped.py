@@ -17,19 +17,23 @@ from fsmc_mj.sweep import load_sweep
 from tests.conftest import ROOT, SCENARIOS
 from tests.test_cli import SHORT, _cli
 
+#: Where the names lead: the repository's scenarios/ in a source checkout (an editable
+#: install), their copies inside the package when it is installed (as CI installs it).
+SHIPPED_SCENARIOS = shipped.path("scenarios")
+
 
 def test_shipped_scenarios_and_sweeps_load_by_name_from_anywhere(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     scenario = load_scenario("paper/cgf_40", ["controller.kind=smc"])
-    assert scenario.source_path == SCENARIOS / "paper" / "cgf_40.yaml"
+    assert scenario.source_path == SHIPPED_SCENARIOS / "paper" / "cgf_40.yaml"
     assert scenario.name == "cgf_40" and scenario.controller.kind == "smc"
     assert load_scenario("examples/payload_mismatch.yaml").plant.payload_mass == 5.0
     sweep = load_sweep("sweeps/cgf_fsmc_alpha")
-    assert sweep.base == SCENARIOS / "paper" / "cgf_40.yaml" and len(sweep.points) == 30
+    assert sweep.base == SHIPPED_SCENARIOS / "paper" / "cgf_40.yaml" and len(sweep.points) == 30
     # A sweep of one's own may name a shipped scenario as its base.
     (tmp_path / "mine.yaml").write_text(
         "base: paper/cgf_60\naxes: [{key: controller.alpha, values: [0.3, 0.7]}]\n")
-    assert load_sweep("mine.yaml").base == SCENARIOS / "paper" / "cgf_60.yaml"
+    assert load_sweep("mine.yaml").base == SHIPPED_SCENARIOS / "paper" / "cgf_60.yaml"
 
 
 def test_a_path_that_exists_wins_over_a_name(tmp_path, monkeypatch):
@@ -66,8 +70,9 @@ def test_list_names_every_shipped_file_with_its_description(capsys):
     listed = {(e.kind, e.name): e for e in shipped.entries()}
     # Every YAML file under scenarios/ is a named scenario, sweep or profile, except the
     # paper's values for --check.
-    files = {p for p in SCENARIOS.rglob("*.yaml")} - {SCENARIOS / "paper/check/expected.yaml"}
-    assert {e.path for e in listed.values()} == files
+    files = {p.relative_to(SCENARIOS) for p in SCENARIOS.rglob("*.yaml")} - {
+        Path("paper/check/expected.yaml")}
+    assert {e.path.relative_to(SHIPPED_SCENARIOS) for e in listed.values()} == files
     assert ("scenario", "paper/cgf_40") in listed and ("sweep", "sweeps/payload_random") in listed
     assert {name for kind, name in listed if kind == "profile"} == {"calibrated", "template"}
     code, out, _ = _cli(capsys, "list")
