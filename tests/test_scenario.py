@@ -238,6 +238,38 @@ def test_a_bad_override_is_blamed_on_its_argument_not_on_a_line_of_the_file(tmp_
     assert str(err.value).startswith(f"{path}:") and "controller.alpha" in str(err.value)
 
 
+def test_overrides_wrong_only_with_the_file_s_values_are_blamed_on_the_overrides(tmp_path):
+    path = tmp_path / "good.yaml"
+    path.write_text(GOOD + "metrics: {steady_state_from: 0.5}\n")
+    with pytest.raises(UserError) as err:
+        load_scenario(path, ["duration=0.2", "seed=1"])
+    assert str(err.value) == (
+        "--set duration=0.2, --set seed=1: metrics: steady_state_from (0.5) must be before "
+        f"the end of the run (0.2) ({path}:9)")
+    # A file that is wrong by itself keeps the blame.
+    path.write_text(GOOD + "metrics: {steady_state_from: 5.0}\n")
+    with pytest.raises(UserError) as err:
+        load_scenario(path, ["seed=1"])
+    assert str(err.value).startswith(f"{path}:9: metrics: steady_state_from (5.0)")
+
+
+def test_an_mjcf_path_given_by_an_override_is_relative_to_the_working_directory(
+        tmp_path, monkeypatch):
+    from tests.conftest import MODEL_PATH
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "arm.xml").write_text(MODEL_PATH.read_text())
+    path = tmp_path / "good.yaml"
+    path.write_text(GOOD)
+    monkeypatch.chdir(elsewhere)
+    assert load_scenario(path, ["plant.model=arm.xml"]).plant_path == elsewhere / "arm.xml"
+    assert load_scenario(path, ["plant={model: arm.xml}"]).plant_path == elsewhere / "arm.xml"
+    path.write_text(GOOD + "plant: {model: arm.xml}\n")  # in the file: beside the file
+    with pytest.raises(UserError, match="no such MJCF file"):
+        load_scenario(path)
+
+
 def test_an_override_that_creates_a_section_is_blamed_for_it(tmp_path):
     path = tmp_path / "bare.yaml"
     path.write_text("duration: 1.0\n")
@@ -350,3 +382,14 @@ def test_every_scenario_key_is_documented():
     doc = (SCENARIOS.parent / "docs" / "scenarios.md").read_text()
     missing = sorted(k for k in KNOWN_KEYS if not re.search(rf"[`.]{re.escape(k)}[`.]", doc))
     assert missing == []
+
+
+def test_a_sweep_or_profile_file_given_as_a_scenario_says_what_it_is():
+    sweep = SCENARIOS / "sweeps" / "cgf_fsmc_alpha.yaml"
+    profile = SCENARIOS / "paper" / "profiles" / "template.yaml"
+    with pytest.raises(UserError) as err:
+        load_scenario(sweep, ["duration=1.0"])
+    assert str(err.value) == (f"{sweep}: not a scenario but a sweep file: run it with "
+                              "`fsmc-mj sweep`")
+    with pytest.raises(UserError, match="not a scenario but a paper profile"):
+        load_scenario(profile)

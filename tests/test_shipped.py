@@ -103,6 +103,11 @@ def test_a_bad_override_is_blamed_on_the_profile_files_line(tmp_path, capsys):
     bad.write_text("name: mine\noverrides:\n  smc:\n    controller.lamda: 3\n")
     code, _, err = _cli(capsys, "paper", "--profile", str(bad), "--out", str(tmp_path))
     assert code == 2 and f"{bad}:4: overrides.smc.controller.lamda: unknown key" in err
+    # Wrong only together with the scenario's values: still the profile's line.
+    bad.write_text("name: mine\noverrides:\n  all:\n    duration: 1.0\n")
+    code, _, err = _cli(capsys, "paper", "--profile", str(bad), "--out", str(tmp_path))
+    assert code == 2 and err.startswith(
+        f"fsmc-mj: error: {bad}:4: overrides.all.duration: metrics: steady_state_from "), err
     assert list(tmp_path.iterdir()) == [bad]
 
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from fsmc_mj import load_scenario, simulate
+from fsmc_mj import UserError, load_scenario, simulate
 from fsmc_mj.controllers import Command, Controller
 from tests.conftest import SCENARIOS, base_scenario
 
@@ -48,6 +49,18 @@ def test_non_finite_torque_diverges_without_raising():
     r = simulate(load_scenario(base_scenario(duration=1.0)), controller=_Nan(0.001))
     assert r.status == "diverged" and abs(r.status_time - 0.1) < 1e-9
     assert len(r) == 100 and np.all(np.isfinite(r.tau_cmd))
+
+
+class _ThreeTorques(Controller):
+    def compute(self, t, q, qdot, ref):
+        return Command(np.zeros(3), np.zeros(2))
+
+
+def test_a_controller_returning_the_wrong_number_of_torques_is_one_line():
+    with pytest.raises(UserError) as info:
+        simulate(load_scenario(base_scenario(duration=0.1)), controller=_ThreeTorques(0.001))
+    assert str(info.value) == ("_ThreeTorques.compute returned the torque array([0., 0., 0.]): "
+                               "expected 2 values, one per joint")
 
 
 def test_interrupt_ends_with_status_interrupted():

@@ -2,7 +2,7 @@
 # order alpha, 6 x 5 = 30 runs of 3 s (about 6 s on 2 cores). Joint 2 keeps the base's rho = 0.6.
 #   fsmc-mj sweep scenarios/sweeps/cgf_fsmc_alpha.yaml --plot --metric joint1.max_steady_error
 description: "FSMC: CGF on joint 1 (rho) x alpha, paper sinusoid references"
-base: ../paper/cgf_40.yaml
+base: paper/cgf_40
 overrides:
   duration: 3.0
   metrics.steady_state_from: 1.5

@@ -2,7 +2,7 @@
 # controller's nominal model knows neither): 40 random draws, seeded.
 #   fsmc-mj sweep scenarios/sweeps/payload_random.yaml --plot --metric joint1.rmse
 description: "FSMC over random payloads and joint friction (model mismatch)"
-base: ../examples/payload_mismatch.yaml
+base: examples/payload_mismatch
 overrides:
   duration: 2.0
   metrics.steady_state_from: 1.0

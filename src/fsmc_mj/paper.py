@@ -49,7 +49,15 @@ from fsmc_mj.errors import UserError
 from fsmc_mj.io import write_atomic
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
-from fsmc_mj.scenario import OffsetOn, RhoOn, error_at, line_index, load_yaml, read_text
+from fsmc_mj.scenario import (
+    OffsetOn,
+    OverrideError,
+    RhoOn,
+    error_at,
+    line_index,
+    load_yaml,
+    read_text,
+)
 
 CONTROLLERS: tuple[str, ...] = ("smc", "fsmc", "pd")
 LABELS = {"smc": "SMC", "fsmc": "FSMC", "pd": "PD"}
@@ -248,12 +256,11 @@ def _check_overrides(profile: Profile, path: Path) -> None:
     for cell in all_cells():
         try:
             load_scenario(paper_dir() / f"{cell.scenario}.yaml", cell_overrides(cell, profile))
-        except UserError as exc:
+        except OverrideError as exc:
             # The group applied last wins, as in `cell_overrides`.
+            culprits = {text.partition("=")[0] for text in exc.overrides}
             setters = [(group, key) for group in reversed(cell_groups(cell))
-                       for key in profile.overrides.get(group, {})
-                       if exc.key and (f"{exc.key}.".startswith(f"{key}.")
-                                       or key.startswith(f"{exc.key}."))]
+                       for key in profile.overrides.get(group, {}) if key in culprits]
             if not setters:
                 raise
             index = line_index(path.read_text(), str(path))

@@ -1028,8 +1028,8 @@ def validation_error(exc: ValidationError, data: Any, index: dict, file: str,
     """The first error of a pydantic validation of ``data`` (parsed from ``file``) as one
     line. An unknown key is explained from the section class of ``root`` it is in (a key
     of another kind, or the closest of that section's keys; else of ``known_keys``).
-    ``arguments`` maps the key paths that command-line ``--set`` arguments gave to those
-    arguments: an error inside one of them is blamed on the argument, not the file."""
+    ``arguments`` maps the key paths that ``KEY=VALUE`` overrides set to those overrides:
+    an error inside one of them is blamed on it (`OverrideError`), not on the file."""
     err = exc.errors(include_url=False)[0]
     loc = _clean_loc(tuple(err["loc"]), data)
     message = _describe(err)
@@ -1043,8 +1043,21 @@ def validation_error(exc: ValidationError, data: Any, index: dict, file: str,
              if loc[: len(path)] == path or (loc and path[: len(loc)] == loc
                                               and loc not in index)]
     if given:
-        return UserError(message, key=dotted(loc) or None, argument=given[-1])
+        return OverrideError(message, key=dotted(loc) or None, overrides=(given[-1],))
     return error_at(message, file, index, loc)
+
+
+class OverrideError(UserError):
+    """A mistake made by ``KEY=VALUE`` overrides (``--set``), named as those arguments.
+
+    ``overrides`` are the ones to blame, as given; a caller that took them from a file of
+    its own (a paper profile) can place the mistake there instead.
+    """
+
+    def __init__(self, message: str, *, key: str | None, overrides: tuple[str, ...]) -> None:
+        super().__init__(message, key=key,
+                         argument=", ".join(f"--set {text}" for text in overrides))
+        self.overrides = overrides
 
 
 def name_from_file(path: Path) -> str:
@@ -1097,14 +1110,30 @@ def load_scenario(
     if not isinstance(data, dict):
         kind = type(data).__name__
         raise UserError(f"a scenario must be a mapping of keys, got {kind}", file=file)
-    arguments = {_apply_override(data, text): f"--set {text}" for text in overrides}
+    if "duration" not in data:
+        # The other YAML files of fsmc-mj, given where a scenario goes.
+        other = ("a sweep file: run it with `fsmc-mj sweep`" if {"axes", "base"} & data.keys()
+                 else "a paper profile: use `fsmc-mj paper --profile FILE`"
+                 if "overrides" in data else None)
+        if other:
+            raise UserError(f"not a scenario but {other}", file=file)
     if path is not None and "name" not in data:
         data["name"] = name_from_file(path)
+    as_given = _deep_copy(data)
+    arguments = {_apply_override(data, text): text for text in overrides}
+    _model_path_from_cwd(data, arguments)
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
-        raise validation_error(exc, data, index, file, KNOWN_KEYS, Scenario,
-                               arguments) from None
+        error = validation_error(exc, data, index, file, KNOWN_KEYS, Scenario, arguments)
+        if arguments and not isinstance(error, OverrideError) and _valid(as_given):
+            # Valid as written: the overrides made the mistake, together with the file's
+            # values (`--set duration=1` before a steady-state window starting at 3 s).
+            where = f" ({error.file}:{error.line})" if error.line is not None else ""
+            key = f"{error.key}: " if error.key else ""
+            error = OverrideError(f"{key}{error.message}{where}", key=error.key,
+                                  overrides=tuple(arguments.values()))
+        raise error from None
     except RecursionError:
         raise UserError("scenario nesting is too deep", file=file) from None
     scenario._source_path = path.resolve() if path is not None else None
@@ -1122,6 +1151,27 @@ def load_scenario(
             line=index.get(("plant", "model")),
         )
     return scenario
+
+
+def _valid(data: Any) -> bool:
+    try:
+        Scenario.model_validate(data)
+    except (ValidationError, RecursionError):
+        return False
+    return True
+
+
+def _model_path_from_cwd(data: dict[str, Any], arguments: Mapping[tuple[Any, ...], str]
+                         ) -> None:
+    """An MJCF path given by an override is relative to the working directory, where the
+    user typed it, not to the scenario file (where a path written in the file is)."""
+    plant = data.get("plant")
+    if not isinstance(plant, dict) or not isinstance(plant.get("model"), str):
+        return
+    if ("plant", "model") in arguments or ("plant",) in arguments:
+        model = Path(plant["model"])
+        if not model.is_absolute():
+            plant["model"] = str(Path.cwd() / model)
 
 
 def _deep_copy(value: Any) -> Any:

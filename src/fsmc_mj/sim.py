@@ -211,7 +211,11 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
             q, qdot = data.qpos.copy(), data.qvel.copy()
             ref = reference(t)
             tau, s = controller.compute(t, q, qdot, ref)
-            tau0, tau1 = tau
+            try:
+                tau0, tau1 = tau
+            except (TypeError, ValueError):  # a user's controller: say what it returned
+                raise UserError(f"{type(controller).__name__}.compute returned the torque "
+                                f"{tau!r}: expected 2 values, one per joint") from None
             if not (math.isfinite(tau0) and math.isfinite(tau1)):
                 status, status_time, reason = "diverged", t, f"controller torque {tau}"
                 break
