@@ -429,3 +429,56 @@ def test_a_python_warning_is_one_line(tmp_path: Path, monkeypatch: pytest.Monkey
     monkeypatch.setattr(cli_mod, "_load_all", warn)
     code, _, err = cli("run", CDF, "--out", tmp_path)
     assert code == 0 and err == "fsmc-mj: warning: Rerun: the viewer went away\n"
+
+
+def test_a_fifo_as_an_output_is_refused_before_work(tmp_path: Path,
+                                                    recorded: tuple[Path, Path]) -> None:
+    """A rename over a device, FIFO or socket would replace it by a regular file."""
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    for argv in (["replay", recorded[0], "--save", fifo],
+                 ["replay", recorded[0], "--ros2", fifo],
+                 ["bench", "fractional", "--quick", "--json", fifo],
+                 ["paper", "--json", fifo, "--out", tmp_path / "out"]):
+        code, _, err = cli(*argv)
+        assert code == 2 and "is not a regular file" in one_line(err, str(fifo)), argv
+    assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["pipe"]
+    with pytest.raises(UserError, match="not a regular file"):
+        fsmc_io.write_atomic(fifo, "x")
+    assert fifo.is_fifo()
+
+
+def test_an_output_symlink_is_written_through(tmp_path: Path,
+                                              recorded: tuple[Path, Path]) -> None:
+    """The file the link leads to is replaced; the link stays a link."""
+    target, link = tmp_path / "target.rrd", tmp_path / "link.rrd"
+    target.write_text("old")
+    link.symlink_to(target.name)
+    code, _, err = cli("replay", recorded[0], "--save", link)
+    assert code == 0, err
+    assert link.is_symlink() and os.readlink(link) == target.name
+    assert target.read_bytes()[:4] == b"RRF2"  # a Rerun recording
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.rrd", "target.rrd"]
+    assert fsmc_io.write_atomic(link, "new") == target and target.read_text() == "new"
+    assert link.is_symlink()
+
+
+def test_an_output_that_is_the_input_or_another_output_is_refused(
+        tmp_path: Path, recorded: tuple[Path, Path]) -> None:
+    log = tmp_path / "good.mcap"
+    log.write_bytes(recorded[0].read_bytes())
+    (tmp_path / "alias.mcap").symlink_to(log.name)
+    for option in ("--save", "--ros2"):
+        for same in (log, tmp_path / "alias.mcap", tmp_path / "." / "good.mcap"):
+            code, _, err = cli("replay", log, option, same)
+            assert code == 2 and f"{option} would overwrite the log it reads" in one_line(err)
+    both = tmp_path / "same.out"
+    code, _, err = cli("replay", log, "--save", both, "--ros2", both)
+    assert code == 2 and "--save and --ros2 name the same file" in one_line(err, str(both))
+    assert log.read_bytes() == recorded[0].read_bytes() and not both.exists()
+    out = tmp_path / "report"
+    code, _, err = cli("paper", "--json", out / "report.json", "--out", out, "--no-figures")
+    assert code == 2 and "report.json and --json name the same file" in one_line(err)
+    code, _, err = cli("paper", "--json", out / "mcap" / "r.json", "--out", out)
+    assert code == 2 and "--json is inside the log folder" in one_line(err)
+    assert not (out / "mcap").exists() and not (out / "report.json").exists()

@@ -201,12 +201,13 @@ def test_a_suite_replaces_its_previous_logs_only_once_complete(tmp_path, monkeyp
     cells, log_dir = paper.all_cells()[:2], tmp_path / "mcap"
 
     def logs_of(runs: list[paper.CellRun]) -> set[Path]:
-        return {Path(r.log) for r in runs}
+        return {Path(r.log) for r in runs} | {log_dir / paper.LOG_MARKER}
 
     first = paper.run_replacing_logs(cells, SHORT_PROFILE, log_dir, workers=1)
     assert set(log_dir.iterdir()) == logs_of(first) and len(first) == 2
     second = paper.run_replacing_logs(cells, SHORT_PROFILE, log_dir, workers=1)
-    assert set(log_dir.iterdir()) == logs_of(second) and not logs_of(first) & logs_of(second)
+    assert set(log_dir.iterdir()) == logs_of(second)
+    assert logs_of(first) & logs_of(second) == {log_dir / paper.LOG_MARKER}
     assert list(tmp_path.iterdir()) == [log_dir]  # no temporary folder left beside it
 
     def interrupt_after_one(runs, total):
@@ -233,3 +234,88 @@ def test_a_suite_replaces_its_previous_logs_only_once_complete(tmp_path, monkeyp
         paper.run_replacing_logs(cells, SHORT_PROFILE, log_dir, workers=1)
     assert set(log_dir.iterdir()) == logs_of(second)
     assert list(tmp_path.iterdir()) == [log_dir]
+
+
+def test_a_log_folder_not_written_by_paper_is_refused_before_any_run(tmp_path, monkeypatch):
+    from fsmc_mj import UserError
+
+    log_dir = tmp_path / "mcap"
+    log_dir.mkdir()
+    (log_dir / "notes.txt").write_text("mine")
+    monkeypatch.setattr(paper, "run_cells", lambda *a, **k: pytest.fail("ran"))
+    with pytest.raises(UserError, match="is not a log folder of `fsmc-mj paper`") as info:
+        paper.run_replacing_logs(paper.all_cells()[:1], SHORT_PROFILE, log_dir, workers=1)
+    assert str(log_dir) in str(info.value) and "\n" not in str(info.value)
+    assert [p.name for p in log_dir.iterdir()] == ["notes.txt"]
+    assert list(tmp_path.iterdir()) == [log_dir]
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                           capture_output=True, text=True, check=True)
+    return int(child.stdout)
+
+
+def test_temporary_folders_of_dead_runs_go_away_and_the_logs_are_0755(tmp_path):
+    dead, alive = _dead_pid(), os.getppid()
+    stale = [tmp_path / f".mcap-new-{dead}-0", tmp_path / f".mcap-old-{dead}-3"]
+    running = tmp_path / f".mcap-new-{alive}-0"  # a run beside this one: untouched
+    for folder in (*stale, running):
+        folder.mkdir()
+        (folder / "x.mcap.part").write_bytes(b"\0" * 100)
+    umask = os.umask(0o022)
+    try:
+        paper.run_replacing_logs(paper.all_cells()[:1], SHORT_PROFILE, tmp_path / "mcap",
+                                 workers=1)
+    finally:
+        os.umask(umask)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["mcap", running.name])
+    assert (tmp_path / "mcap").stat().st_mode & 0o777 == 0o755
+
+
+def _inf_runs(expected: paper.Expected) -> list[paper.CellRun]:
+    """The paper's numbers, but the SMC of CDF 50 % never enters the band on joint 1
+    and the FSMC of CGF 60 % has no value (NaN) on joint 2."""
+    runs = _runs_matching_paper(expected)
+    for i, r in enumerate(runs):
+        if r.cell.key == "table2.CDF50.SMC":
+            runs[i] = _fake_run(r.cell, math.inf, 0.1)
+        if r.cell.key == "table1.CGF60.FSMC":
+            runs[i] = _fake_run(r.cell, 0.007, math.nan)
+    return runs
+
+
+def test_a_band_never_reached_is_inf_not_a_missing_value(expected, tmp_path):
+    report = paper.build_report(paper.Profile(name="t"), _inf_runs(expected), expected)
+    rows = {tuple(r[:3]): r[3:] for r in paper.table_rows(report, "table2")}
+    assert rows[("CDF50", "SMC", "joint1")][1:] == ["inf", "inf"]
+    rows1 = {tuple(r[:3]): r[3:] for r in paper.table_rows(report, "table1")}
+    assert rows1[("CGF60", "FSMC", "joint2")][1:] == ["—", "—"]
+    assert report["claims"] == paper.build_report(
+        paper.Profile(name="t"), [_fake_run(r.cell, math.nan, 0.1)
+                                  if r.cell.key == "table2.CDF50.SMC" else r
+                                  for r in _inf_runs(expected)], expected)["claims"]
+    assert any("table2.CDF50.SMC.joint1: ratio inf" in f for f in paper.check(report, expected))
+    paper.write_outputs(report, tmp_path, None)
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert data["table2"]["CDF50"]["SMC"]["joint1"]["ours"] == "inf"
+    assert data["table1"]["CGF60"]["FSMC"]["joint2"]["ours"] is None
+    assert "table2,CDF50,SMC,joint1,0.11,inf,inf" in (tmp_path / "cells.csv").read_text()
+    assert "| CDF50 | SMC | joint1 | 0.11 | inf | inf |" in (tmp_path / "report.md").read_text()
+
+
+def test_no_figures_removes_the_figures_of_a_previous_run(expected, tmp_path, monkeypatch):
+    from tests.conftest import cli
+
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in (*paper.FIGURE_FILES, "mine.png"):
+        (out / name).write_bytes(b"png")
+    monkeypatch.setattr(paper, "run_replacing_logs",
+                        lambda *a, **k: _runs_matching_paper(expected))
+    code, _, err = cli("paper", "--out", out, "--no-figures")
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == sorted([*paper.REPORT_FILES, "mine.png"])

@@ -213,7 +213,7 @@ def test_compare_readings_command_ranks_and_writes(tmp_path, capsys, monkeypatch
     monkeypatch.setattr(sensitivity, "_cells", lambda: [paper.Cell("table1", "CGF60", "fsmc")])
     written = {}
     monkeypatch.setattr(paper, "write_generated_section",
-                        lambda name, text: written.setdefault(name, text) and None)
+                        lambda name, text, doc=None: written.setdefault(name, text) and None)
     with pytest.raises(SystemExit) as info:
         main(["paper", "--compare-readings", "--workers", "1", "--out", str(tmp_path)])
     out, err = capsys.readouterr()

@@ -347,6 +347,8 @@ def test_sigterm_ends_the_paper_suite_and_keeps_the_previous_logs(tmp_path: Path
     previous = tmp_path / "mcap" / "previous.mcap"
     previous.parent.mkdir()
     previous.write_bytes(b"the previous suite's log")
+    marker = previous.parent / paper_mod.LOG_MARKER  # a log folder `paper` wrote
+    marker.write_text("")
     with fsmc_mj_process("paper", "--no-figures", "--workers", workers, "--out",
                          tmp_path) as proc:
         deadline = time.monotonic() + 60
@@ -358,7 +360,7 @@ def test_sigterm_ends_the_paper_suite_and_keeps_the_previous_logs(tmp_path: Path
         _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143 and "Traceback" not in err, err
     assert [p.name for p in tmp_path.iterdir()] == ["mcap"]  # no report, no new set
-    assert [p.name for p in previous.parent.iterdir()] == [previous.name]
+    assert set(previous.parent.iterdir()) == {previous, marker}
     assert previous.read_bytes() == b"the previous suite's log"
 
 

@@ -324,7 +324,7 @@ def test_run_info_and_replay_on_the_command_line(
     assert code == 0, err
     assert profile(converted) == "ros2" and same_bits(load_log(converted), runs[0])
 
-    for target, problem in ((runs[1], "would overwrite the log it reads"),
+    for target, problem in ((runs[1], "--ros2 would overwrite the log it reads"),
                             (tmp_path, "is a directory, not a file")):
         code, _, err = _cli(capsys, "replay", str(runs[1]), "--ros2", str(target))
         assert code == 2 and problem in err and len(err.strip().splitlines()) == 1, err

@@ -212,3 +212,47 @@ def test_a_name_too_long_for_the_os_is_one_line():
         load_scenario("a" * 5000)
     with pytest.raises(UserError, match="unknown profile"):
         paper.load_profile("a" * 5000)
+
+
+def test_a_profile_name_follows_the_scenario_name_rule(tmp_path):
+    for bad in ("../../escape", '""', "a/b"):
+        path = tmp_path / "p.yaml"
+        path.write_text(f"name: {bad}\n")
+        with pytest.raises(UserError, match=r"p\.yaml:1: name: String should"):
+            paper.load_profile(str(path))
+    unnamed = tmp_path / "my fit é.yaml"
+    unnamed.write_text("description: no name\n")
+    assert paper.load_profile(str(unnamed)).name == "my_fit_e"
+
+
+def test_only_a_shipped_profile_loaded_by_name_writes_doc_sections(tmp_path):
+    start, end = paper._generated_markers("readings-calibrated")
+    doc = tmp_path / "reproduction.md"
+    doc.write_text(f"{start}\nold\n{end}\n")
+    mine = tmp_path / "calibrated.yaml"  # a user's file named like the shipped profile
+    mine.write_text("name: calibrated\n")
+    for profile in (paper.load_profile(str(mine)), paper.load_profile("calibrated", tmp_path)):
+        assert paper.write_profile_section(profile, "readings-calibrated", "new", doc) is None
+        assert "old" in doc.read_text()
+    read = paper.load_profile("calibrated").model_copy(
+        update={"reading": paper.READINGS["rho_model"]})
+    assert paper.write_profile_section(read, "readings-calibrated", "new", doc) == doc
+    assert doc.read_text() == f"{start}\nnew\n{end}\n"
+    assert paper.write_profile_section(paper.load_profile("literal"), "x", "y", doc) is None
+
+
+@pytest.mark.parametrize(("out", "written"), [
+    ("new/deep/dir/", "new/deep/dir/calibrated.yaml"),
+    ("study", "study/calibrated.yaml"),
+    ("existing.yaml", "existing.yaml/calibrated.yaml"),  # a folder, though named .yaml
+    ("fit.yml", "fit.yml"),
+    ("sub/fit.yaml", "sub/fit.yaml"),
+])
+def test_calibrate_out_is_a_folder_unless_named_yaml(tmp_path, monkeypatch, capsys, out,
+                                                     written):
+    monkeypatch.setattr(calibrate, "calibrate", _fast_fit)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "existing.yaml").mkdir()
+    code, _, err = _cli(capsys, "calibrate", "--out", out)
+    assert code == 0, err
+    assert paper.load_profile(str(tmp_path / written)) == _fast_fit()

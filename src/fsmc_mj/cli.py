@@ -8,7 +8,6 @@ SIGHUP exits 128 + the signal's number (130, 143, 129; `fsmc_mj.interrupts`).
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import warnings
@@ -22,6 +21,7 @@ from rich.table import Table
 
 from fsmc_mj import interrupts
 from fsmc_mj.errors import UserError
+from fsmc_mj.io import jsonable as _jsonable
 from fsmc_mj.metrics import format_value
 from fsmc_mj.plant import JOINT_NAMES
 
@@ -45,17 +45,6 @@ SUMMARY_METRICS = {
     "settling_time": "settling (s)",
     "tv_per_s": "TV(τ)/s (N·m/s)",
 }
-
-
-def _jsonable(value: Any) -> Any:
-    """Strict JSON: nan → null, ±inf → "inf"/"-inf"."""
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
-    return value
 
 
 def _version(value: bool) -> None:
@@ -306,14 +295,16 @@ def paper(
                                          "path of a profile file (calibrate --out).")] = (
         "literal"),
     out: Annotated[Path | None, typer.Option(help="Report directory "
-                                             "(default logs/paper-PROFILE).")] = None,
+                                             "(default logs/paper-PROFILE); its mcap/ "
+                                             "must be one paper wrote, or absent.")] = None,
     json_file: Annotated[Path | None, typer.Option("--json", help="Also write the report "
                                                    "JSON here.")] = None,
     check: Annotated[bool, typer.Option("--check", help="Exit 1 unless the report meets "
                                         "scenarios/paper/check/expected.yaml.")] = False,
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs "
                                                 "(default: all cores).")] = None,
-    figures: Annotated[bool, typer.Option(help="Write the PNG figures.")] = True,
+    figures: Annotated[bool, typer.Option(help="Write the PNG figures (--no-figures: "
+                                          "remove those of a previous run).")] = True,
     study: Annotated[str | None, typer.Option(help="Instead of the tables: 'sensitivity' "
                                               "(each reading flipped), 'timestep' or "
                                               "'finestep' (1e-4, 1e-5 s RK4).")] = None,
@@ -329,7 +320,7 @@ def paper(
 ) -> None:
     """Run the paper's experiments and print them beside the paper's numbers."""
     from fsmc_mj import paper as paper_mod
-    from fsmc_mj.io import output_file, write_atomic, writing
+    from fsmc_mj.io import distinct, output_file, write_atomic, writing
 
     # Options that cannot go together are refused before any work.
     if study is not None and compare_readings:
@@ -338,8 +329,6 @@ def paper(
     if mode and (json_file is not None or check):
         raise UserError(f"{'--json' if json_file is not None else '--check'} is for the "
                         f"tables, not for {mode}")
-    if json_file is not None:
-        json_file = output_file(json_file)
     prof = paper_mod.load_profile(profile)
     if reading is not None:
         prof = prof.model_copy(update={"reading": paper_mod.reading_named(reading)})
@@ -350,7 +339,15 @@ def paper(
     if study is not None:
         _study(study, prof, expected, out, workers)
         return
-    out = _output_dir(out, DEFAULT_OUT / f"paper-{prof.name}")
+    out = DEFAULT_OUT / f"paper-{prof.name}" if out is None else out
+    if json_file is not None:
+        if Path(os.path.realpath(json_file)).is_relative_to(os.path.realpath(out / "mcap")):
+            raise UserError("--json is inside the log folder the run replaces",
+                            file=str(json_file))
+        reports = paper_mod.REPORT_FILES + paper_mod.FIGURE_FILES
+        distinct({}, {**{name: out / name for name in reports}, "--json": json_file})
+        json_file = output_file(json_file)
+    out = _output_dir(out)
     with writing("the paper report", out):
         runs = paper_mod.run_replacing_logs(paper_mod.all_cells(), prof, out / "mcap",
                                             workers=workers, ros2=ros2,
@@ -359,8 +356,10 @@ def paper(
         failures = paper_mod.check(report, expected) if check else None
         paper_mod.write_outputs(report, out, failures)
         if json_file is not None:
-            write_atomic(json_file, json.dumps(report, indent=2) + "\n")
-        if figures:
+            write_atomic(json_file, paper_mod.report_json(report))
+        if not figures:
+            paper_mod.remove_figures(out)
+        else:
             from fsmc_mj.figures import write_figures
             from fsmc_mj.scenario import load_scenario
 
@@ -392,7 +391,7 @@ def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> 
     text = f"Profile `{prof.name}`, reading `{paper_mod.reading_name(prof.reading)}`.\n\n{text}"
     path = write_atomic(out / f"{kind}-{label}.md", text)
     # Into docs/reproduction.md too, where it has a generated section for this study.
-    docs = paper_mod.write_generated_section(f"{kind}-{label}", text)
+    docs = paper_mod.write_profile_section(prof, f"{kind}-{label}", text)
     print(text)
     console.print(f"written: {path}" + (f" and {docs}" if docs else ""))
 
@@ -406,7 +405,7 @@ def _compare_readings(prof, expected, out: Path | None, workers: int | None) -> 
     results = sensitivity.compare_readings(prof, expected, workers)
     text = sensitivity.readings_markdown(prof, results, expected)
     path = write_atomic(out / f"readings-{prof.name}.md", text)
-    docs = paper_mod.write_generated_section(f"readings-{prof.name}", text)
+    docs = paper_mod.write_profile_section(prof, f"readings-{prof.name}", text)
     print(text)
     best, dist = sensitivity.ranking(results, expected)[0]
     console.print(f"closest reading for profile {prof.name}: {best} (×{dist:.3g})")
@@ -458,9 +457,12 @@ def calibrate(
     trials: Annotated[int, typer.Option(min=1, help="Optuna trials.")] = 60,
     seed: Annotated[int, typer.Option(help="Sampler seed.")] = 0,
     workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs per trial.")] = None,
-    out: Annotated[Path | None, typer.Option(help="Profile file to write, or its folder "
-                                             "(default logs/calibrated.yaml); `fsmc-mj "
-                                             "paper --profile FILE` runs it.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Profile file to write (a name ending "
+                                             "in .yaml or .yml), or a folder to write "
+                                             "calibrated.yaml into (an existing folder or "
+                                             "any other name, created with its parents; "
+                                             "default logs/); `fsmc-mj paper --profile "
+                                             "FILE` runs it.")] = None,
     reading: Annotated[str, typer.Option(help="Fault-model reading the fit runs under "
                                          "(docs/reproduction.md).")] = "paper_text",
 ) -> None:
@@ -468,13 +470,15 @@ def calibrate(
     from tqdm import tqdm
 
     from fsmc_mj import calibrate as calibrate_mod
+    from fsmc_mj.io import output_file
     from fsmc_mj.paper import reading_named
 
     fault_reading = reading_named(reading)
-    # --out is the profile file, or a folder to write calibrated.yaml into (default logs/).
-    folder, name = ((out, "calibrated.yaml") if out is None or out.is_dir()
-                    else (out.parent, out.name))
-    path = _output_dir(folder) / name
+    # --out is a folder for calibrated.yaml (default logs/) when it is one or its name
+    # does not end in .yaml/.yml; else the profile file.
+    is_file = out is not None and not out.is_dir() and out.suffix in (".yaml", ".yml")
+    folder, name = (out.parent, out.name) if is_file else (out, "calibrated.yaml")
+    path = output_file(_output_dir(folder) / name)
     package = Path(__file__).resolve().parent
     if path.resolve().is_relative_to(package):
         # The shipped profile is what `paper --profile calibrated --check` checks.
@@ -525,7 +529,7 @@ def replay(
 ) -> None:
     """Turn an MCAP log into the Rerun recording and blueprint of the live run, or into
     an all-ROS 2 MCAP (--ros2 OUT.mcap)."""
-    from fsmc_mj.io import output_file, writing
+    from fsmc_mj.io import distinct, output_file, writing
     from fsmc_mj.recorders.mcap_log import log_summary
     from fsmc_mj.recorders.rerun_rec import check_viewer
     from fsmc_mj.recorders.rerun_rec import replay as replay_log
@@ -539,10 +543,12 @@ def replay(
                         "OUT.rrd or --connect URL")
     if connect is not None:
         check_viewer(connect, "--connect")
-    if save is not None:
-        save = output_file(save)
+    outputs = {option: output_file(path) for option, path in (("--save", save),
+                                                               ("--ros2", ros2)) if path}
+    distinct({"the log it reads": log}, outputs)
+    save = outputs.get("--save")
     if ros2 is not None:
-        _convert_to_ros2(log, ros2)
+        _convert_to_ros2(log, outputs["--ros2"])
     if spawn and _spawn_viewer():
         connect = connect or DEFAULT_RERUN_URL
     if save is None and connect is None:
@@ -577,13 +583,11 @@ def bench(
 
 
 def _convert_to_ros2(log: Path, out: Path) -> None:
-    """``replay --ros2``: write ``log`` again as an all-ROS 2 MCAP ``out``."""
-    from fsmc_mj.io import output_file, writing
+    """``replay --ros2``: write ``log`` again as an all-ROS 2 MCAP ``out`` (a path
+    checked by `fsmc_mj.io.output_file` and `fsmc_mj.io.distinct`)."""
+    from fsmc_mj.io import writing
     from fsmc_mj.recorders.mcap_log import convert_log
 
-    out = output_file(out)
-    if out.exists() and out.samefile(log):
-        raise UserError("--ros2 would overwrite the log it reads", file=str(out))
     with writing("the ROS 2 log", out):
         convert_log(log, out)
     console.print(f"ros2: {out}")

@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from fsmc_mj.io import write_atomic
-from fsmc_mj.paper import EXPERIMENTS, LABELS, CellRun
+from fsmc_mj.paper import EXPERIMENTS, FIGURE_FILES, LABELS, CellRun
 from fsmc_mj.plant import JOINT_NAMES
 
 COLORS = {"smc": "tab:red", "fsmc": "tab:blue", "pd": "tab:gray"}
@@ -146,11 +146,13 @@ def torque_figure(runs: Sequence[CellRun], column: str, path: Path, title: str,
 
 def write_figures(runs: Sequence[CellRun], out: Path, steady_from: float, band: float
                   ) -> list[Path]:
+    """The `FIGURE_FILES` in ``out``."""
+    path3, path4, path6, path7 = (out / name for name in FIGURE_FILES)
     return [
-        fig3(runs, out / "fig3_cgf_errors.png", steady_from),
-        fig4(runs, out / "fig4_cdf_errors.png", band),
-        torque_figure(runs, "GAIN80", out / "fig6_gain80_torque.png",
+        fig3(runs, path3, steady_from),
+        fig4(runs, path4, band),
+        torque_figure(runs, "GAIN80", path6,
                       "Fig. 6 analog: commanded torque, actuators at 80 % output"),
-        torque_figure(runs, "OFFSET300", out / "fig7_offset300_torque.png",
+        torque_figure(runs, "OFFSET300", path7,
                       "Fig. 7 analog: commanded torque, 300 N·m deviation fault"),
     ]

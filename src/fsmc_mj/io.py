@@ -13,13 +13,19 @@ failed write leaves no ``.part`` behind, except a recorder's, kept for
 
 `output_dir` and `output_file` prepare the places a command writes to (creating
 missing folders, with parents) and turn what cannot be written into a `UserError`.
+A path that exists must be a regular file, or a symlink to one: the rename would
+replace a device, FIFO or socket by a regular file, so they are refused; a symlink
+is written through (its target is replaced, the link stays). `distinct` refuses a
+command whose outputs name its input or each other.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import os
-from collections.abc import Iterator
+import stat
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO
 
@@ -31,6 +37,8 @@ __all__ = [
     "commit_path",
     "create_part",
     "discard",
+    "distinct",
+    "jsonable",
     "open_for_reading",
     "open_for_writing",
     "output_dir",
@@ -104,21 +112,38 @@ def discard(file: IO[bytes]) -> None:
         os.unlink(file.name)
 
 
+def _target(path: Path) -> Path:
+    """The file a write to ``path`` replaces: ``path``, or the file its symlinks lead
+    to; `UserError` when that exists and is not a regular file."""
+    path = Path(path)
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))
+    with contextlib.suppress(OSError):
+        if not stat.S_ISREG(path.stat().st_mode) and not path.is_dir():
+            raise UserError("is not a regular file (a device, FIFO or socket); "
+                            "give a file path", file=str(path))
+    return path
+
+
 def write_atomic(path: Path, data: str | bytes) -> Path:
     """Write ``data`` (text as UTF-8) to ``path``: never half a file under ``path``, and
     no ``.part`` left when it fails.
 
+    A symlink ``path`` is written through: the file it leads to is replaced.
+
     Returns
     -------
     Path
-        ``path``.
+        The file written (``path``, or the target of the symlink ``path``).
 
     Raises
     ------
     OSError
         What the disk said (e.g. ``ENOSPC``, ``EROFS``); ``path`` is left as it was.
+    UserError
+        ``path`` exists and is not a regular file.
     """
-    path = Path(path)
+    path = _target(path)
     raw = data.encode() if isinstance(data, str) else data
     file = open_for_writing(path.with_name(path.name + PART))
     try:
@@ -184,15 +209,67 @@ def output_dir(path: Path) -> Path:
 
 
 def output_file(path: Path) -> Path:
-    """The file ``path`` to be written: not a directory, its folder made by `output_dir`.
+    """The file ``path`` to be written: not a directory, not a device, FIFO or socket,
+    its folder made by `output_dir`.
+
+    Returns
+    -------
+    Path
+        ``path``, or for a symlink the file it leads to (the file a write replaces).
 
     Raises
     ------
     UserError
-        ``path`` is a directory, or its folder cannot be created or written.
+        ``path`` is a directory or not a regular file, or its folder cannot be created
+        or written.
     """
     path = Path(path)
     if path.is_dir():
         raise UserError("is a directory, not a file", file=str(path))
+    path = _target(path)
     output_dir(path.parent)
     return path
+
+
+def _same(a: Path, b: Path) -> bool:
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return a.samefile(b)  # hard links
+    except OSError:
+        return False
+
+
+def distinct(inputs: Mapping[str, Path], outputs: Mapping[str, Path]) -> None:
+    """Refuse outputs that name one of the ``inputs`` or one another.
+
+    Parameters
+    ----------
+    inputs, outputs
+        What the command calls each path (an option, "the log") → the path.
+
+    Raises
+    ------
+    UserError
+        Naming the two that are the same file.
+    """
+    seen: list[tuple[str, Path]] = []
+    for what, path in outputs.items():
+        for other, source in inputs.items():
+            if _same(Path(path), Path(source)):
+                raise UserError(f"{what} would overwrite {other}", file=str(path))
+        for other, earlier in seen:
+            if _same(Path(path), earlier):
+                raise UserError(f"{other} and {what} name the same file", file=str(path))
+        seen.append((what, Path(path)))
+
+
+def jsonable(value: object) -> object:
+    """``value`` for strict JSON: nan → null, ±inf → "inf"/"-inf"."""
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    return value

@@ -29,12 +29,12 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 import multiprocessing
 import os
 import shutil
-import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -42,14 +42,24 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
 from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
-from fsmc_mj.io import write_atomic
+from fsmc_mj.io import jsonable, write_atomic
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
-from fsmc_mj.scenario import OffsetOn, RhoOn, error_at, line_index, load_yaml, read_text
+from fsmc_mj.scenario import (
+    _NAME_MAX,
+    _NAME_PATTERN,
+    OffsetOn,
+    RhoOn,
+    error_at,
+    line_index,
+    load_yaml,
+    name_from_file,
+    read_text,
+)
 
 CONTROLLERS: tuple[str, ...] = ("smc", "fsmc", "pd")
 LABELS = {"smc": "SMC", "fsmc": "FSMC", "pd": "PD"}
@@ -71,6 +81,13 @@ FAULT_KINDS: dict[str, Literal["gain", "offset"]] = {
     "CDF50": "offset", "CDF100": "offset", "CDF200": "offset", "CDF300": "offset",
     "OFFSET300": "offset",
 }
+#: The files `write_outputs` writes into the report folder.
+REPORT_FILES = ("report.md", "report.json", "cells.csv")
+#: The PNG files `fsmc_mj.figures.write_figures` writes there (Figs. 3, 4, 6, 7).
+FIGURE_FILES = ("fig3_cgf_errors.png", "fig4_cdf_errors.png", "fig6_gain80_torque.png",
+                "fig7_offset300_torque.png")
+#: The file that marks a log folder as written by `run_replacing_logs` (written last).
+LOG_MARKER = ".fsmc-mj-paper-logs"
 
 
 def paper_dir() -> Path:
@@ -171,9 +188,13 @@ def profile_label(profile: Profile) -> str:
 
 
 class Profile(_Strict):
-    """A reproduction profile: scenario overrides per group (`GROUPS`) and a `Reading`."""
+    """A reproduction profile: scenario overrides per group (`GROUPS`) and a `Reading`.
 
-    name: str
+    ``name`` follows the rule of scenario names (it names the report folder and the
+    study files); a profile file without one is named after the file.
+    """
+
+    name: str = Field(min_length=1, max_length=_NAME_MAX, pattern=_NAME_PATTERN)
     description: str = ""
     overrides: dict[Literal["all", "step", "sinusoid", "smc", "fsmc", "pd"],
                     dict[str, Any]] = Field(default_factory=dict)
@@ -182,6 +203,9 @@ class Profile(_Strict):
     sources: dict[str, str] = Field(default_factory=dict)
     #: Provenance of a fitted profile (command, objective, fitted and held-out cells).
     fit: dict[str, Any] = Field(default_factory=dict)
+    #: Loaded by name from the shipped files (or ``literal``): only such a profile
+    #: writes generated sections of docs/reproduction.md (`write_profile_section`).
+    _shipped: bool = PrivateAttr(default=False)
 
 
 def _read_yaml(path: Path) -> Any:
@@ -215,11 +239,13 @@ def load_profile(name: str, directory: Path | None = None) -> Profile:
     ``name``; else the shipped profile ``name`` (``calibrated``: written by ``fsmc-mj
     calibrate``; ``template``: hand-written), or ``NAME.yaml`` in ``directory``."""
     if name == "literal":
-        return Profile(
+        literal = Profile(
             name="literal",
             description="every value the paper states; omitted values at the documented "
             "defaults (docs/reproduction.md)",
         )
+        literal._shipped = True
+        return literal
     if directory is not None:
         path = directory / f"{name}.yaml"
         if not path.is_file():
@@ -235,8 +261,12 @@ def load_profile(name: str, directory: Path | None = None) -> Profile:
             raise UserError(f"unknown profile {name!r} (expected a profile file or one of "
                             f"{', '.join(profile_names())})")
         path = found
-    profile = _validated(Profile, _read_yaml(path), path)
+    data = _read_yaml(path)
+    if isinstance(data, dict) and "name" not in data:
+        data = {"name": name_from_file(path), **data}
+    profile = _validated(Profile, data, path)
     _check_overrides(profile, path)
+    profile._shipped = directory is None and given is None
     return profile
 
 
@@ -385,13 +415,24 @@ def run_replacing_logs(cells: Sequence[Cell], profile: Profile, log_dir: Path,
     The new logs are written into a temporary sibling folder, which is renamed to
     ``log_dir`` only once every cell has finished (the previous folder is removed then).
     A run that fails or is interrupted (`KeyboardInterrupt`, also raised when a cell
-    reports ``interrupted``) removes the temporary folder and leaves ``log_dir`` as it was.
+    reports ``interrupted``) removes the temporary folder and leaves ``log_dir`` as it was;
+    the folders of a killed run are removed by the next (`_fresh_dir`).
+
+    Raises
+    ------
+    UserError
+        ``log_dir`` exists without `LOG_MARKER` (not written here: its files stay).
     """
-    tmp = Path(tempfile.mkdtemp(prefix=f".{log_dir.name}-new-", dir=log_dir.parent))
+    if log_dir.exists() and not (log_dir / LOG_MARKER).is_file():
+        raise UserError(f"is not a log folder of `fsmc-mj paper` (it has no {LOG_MARKER}), "
+                        "which the run would replace: give another --out", file=str(log_dir))
+    tmp = _fresh_dir(log_dir.parent, f".{log_dir.name}-new-")
     try:
         runs = run_cells(cells, profile, log_dir=tmp, **kwargs)
         if any(r.result.status == "interrupted" for r in runs):
             raise KeyboardInterrupt
+        write_atomic(tmp / LOG_MARKER, "Logs of `fsmc-mj paper`: its next run into the "
+                     "parent folder replaces this folder.\n")
         _swap_in(tmp, log_dir)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)  # gone already after the swap
@@ -400,11 +441,39 @@ def run_replacing_logs(cells: Sequence[Cell], profile: Profile, log_dir: Path,
     return runs
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)  # signal 0: only asks whether the process exists
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by another user
+        return True
+    return True
+
+
+def _fresh_dir(parent: Path, prefix: str) -> Path:
+    """A new folder ``parent/PREFIX PID-N`` of this process (mode as `Path.mkdir`, under
+    the umask), after removing the ``PREFIX PID-N`` folders of processes no longer alive
+    (a killed run's); those of running processes (a run beside this one) stay."""
+    for old in parent.glob(f"{prefix}*-*"):
+        pid = old.name.removeprefix(prefix).partition("-")[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(old, ignore_errors=True)
+    for counter in itertools.count():
+        path = parent / f"{prefix}{os.getpid()}-{counter}"
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        return path
+    raise AssertionError("unreachable")
+
+
 def _swap_in(new: Path, target: Path) -> None:
     """Rename folder ``new`` to ``target``: a previous ``target`` is moved aside first
     (a rename cannot replace a folder that has files), put back if the rename fails,
     and removed once ``new`` is in place."""
-    aside = Path(tempfile.mkdtemp(prefix=f".{target.name}-old-", dir=target.parent))
+    aside = _fresh_dir(target.parent, f".{target.name}-old-")
     try:
         if target.exists():
             os.replace(target, aside / target.name)
@@ -422,7 +491,14 @@ def _swap_in(new: Path, target: Path) -> None:
 
 
 def _value(x: float) -> float | None:
-    return float(x) if x is not None and math.isfinite(x) else None
+    """A metric for the report: None when missing or NaN; ±inf kept (a band never
+    reached), shown as ``inf`` in the tables and ``"inf"`` in the JSON (`report_json`)."""
+    return None if x is None or math.isnan(x) else float(x)
+
+
+def _finite(x: float | None) -> float | None:
+    # A claim compares values only: an infinite one holds no claim, as a missing one.
+    return x if x is not None and math.isfinite(x) else None
 
 
 def _ratio(ours: float | None, paper: float | None) -> float | None:
@@ -484,7 +560,7 @@ def claims(report: dict[str, Any]) -> dict[str, bool]:
     t1, t2, hw = report["table1"], report["table2"], report["hardware"]
 
     def ours(table: dict, col: str, label: str, joint: str) -> float | None:
-        return table[col][label][joint]["ours"]
+        return _finite(table[col][label][joint]["ours"])
 
     def every(table: dict, test: Callable[[str, str], bool | None]) -> bool:
         return _all(test(col, j) for col in table for j in JOINT_NAMES)
@@ -519,7 +595,7 @@ def claims(report: dict[str, Any]) -> dict[str, bool]:
         "table2_about_3x_faster": every(t2, factor(t2, 1.5)),
         "table2_time_independent_of_cdf": flat("SMC") and flat("FSMC"),
         "fsmc_smoother_control": _all(
-            _less(hw[c]["FSMC"][j]["tv_per_s"], hw[c]["SMC"][j]["tv_per_s"])
+            _less(_finite(hw[c]["FSMC"][j]["tv_per_s"]), _finite(hw[c]["SMC"][j]["tv_per_s"]))
             for c in hw for j in JOINT_NAMES),
     }
     return {name: bool(value) for name, value in held.items()}
@@ -653,22 +729,29 @@ def markdown(report: dict[str, Any], failures: Sequence[str] | None = None) -> s
     return "\n\n".join(p for p in parts if p) + "\n"
 
 
+def report_json(report: dict[str, Any]) -> str:
+    """The report as strict JSON: an infinite value as ``"inf"``, a missing one null."""
+    return json.dumps(jsonable(report), indent=2, allow_nan=False) + "\n"
+
+
 def write_outputs(report: dict[str, Any], out: Path, failures: Sequence[str] | None) -> list[Path]:
-    """report.md, report.json and cells.csv in ``out``, each written then renamed."""
-    files = {
-        "report.md": markdown(report, failures),
-        "report.json": json.dumps(report, indent=2, allow_nan=False) + "\n",
-    }
-    written = []
-    for name, text in files.items():
-        written.append(write_atomic(out / name, text))
+    """`REPORT_FILES` (report.md, report.json, cells.csv) in ``out``, each written then
+    renamed."""
     rows = [[t, *r] for t in ("table1", "table2") for r in table_rows(report, t)]
     cells = io.StringIO(newline="")
     w = csv.writer(cells)
     w.writerow(["table", *TABLE_HEADER])
     w.writerows(rows)
-    written.append(write_atomic(out / "cells.csv", cells.getvalue()))
-    return written
+    texts = (markdown(report, failures), report_json(report), cells.getvalue())
+    return [write_atomic(out / name, text) for name, text in zip(REPORT_FILES, texts, strict=True)]
+
+
+def remove_figures(out: Path) -> None:
+    """Remove the `FIGURE_FILES` a previous run left in ``out`` (a run without figures
+    must not show another run's)."""
+    for name in FIGURE_FILES:
+        if (out / name).is_file():
+            (out / name).unlink()
 
 
 def _generated_markers(name: str) -> tuple[str, str]:
@@ -694,4 +777,12 @@ def write_generated_section(name: str, text: str, doc: Path | None = None) -> Pa
     if not (sep and sep2):
         return None
     return write_atomic(doc, f"{head}{start}\n{text.rstrip()}\n{end}{tail}")
+
+
+def write_profile_section(profile: Profile, name: str, text: str,
+                          doc: Path | None = None) -> Path | None:
+    """`write_generated_section` for a result of ``profile``, only when it is a shipped
+    profile loaded by name: the tracked docs describe the shipped profiles, never a
+    user's file of the same name. None when nothing is written."""
+    return write_generated_section(name, text, doc) if profile._shipped else None
 
