@@ -442,10 +442,15 @@ def test_a_fifo_as_an_output_is_refused_before_work(tmp_path: Path,
                  ["paper", "--json", fifo, "--out", tmp_path / "out"]):
         code, _, err = cli(*argv)
         assert code == 2 and "is not a regular file" in one_line(err, str(fifo)), argv
-    assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["pipe"]
-    with pytest.raises(UserError, match="not a regular file"):
-        fsmc_io.write_atomic(fifo, "x")
-    assert fifo.is_fifo()
+    link = tmp_path / "to-pipe"  # as /dev/stdout leads to a pipe
+    link.symlink_to(fifo.name)
+    code, _, err = cli("replay", recorded[0], "--save", link)
+    assert code == 2 and "is not a regular file" in one_line(err, str(link))
+    assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["pipe", "to-pipe"]
+    for path in (fifo, link):
+        with pytest.raises(UserError, match="not a regular file"):
+            fsmc_io.write_atomic(path, "x")
+    assert fifo.is_fifo() and link.is_symlink()
 
 
 def test_an_output_symlink_is_written_through(tmp_path: Path,

@@ -116,13 +116,12 @@ def _target(path: Path) -> Path:
     """The file a write to ``path`` replaces: ``path``, or the file its symlinks lead
     to; `UserError` when that exists and is not a regular file."""
     path = Path(path)
-    if path.is_symlink():
-        path = Path(os.path.realpath(path))
-    with contextlib.suppress(OSError):
-        if not stat.S_ISREG(path.stat().st_mode) and not path.is_dir():
+    with contextlib.suppress(OSError):  # missing (or a dangling link): a new file
+        mode = path.stat().st_mode  # through symlinks, /dev/stdout's too
+        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
             raise UserError("is not a regular file (a device, FIFO or socket); "
                             "give a file path", file=str(path))
-    return path
+    return Path(os.path.realpath(path)) if path.is_symlink() else path
 
 
 def write_atomic(path: Path, data: str | bytes) -> Path:
