@@ -603,14 +603,14 @@ class Divergence(Strict):
 
 #: A scenario name: it becomes part of log file names. At most 200 characters: the log
 #: file adds 46 and a file name holds 255.
-_NAME_PATTERN = r"^[A-Za-z0-9_.\-]+$"
-_NAME_MAX = 200
+NAME_PATTERN = r"^[A-Za-z0-9_.\-]+$"
+NAME_MAX = 200
 
 
 class ScenarioSpec(Strict):
     """The validated content of a scenario file, every default filled in."""
 
-    name: str = Field(min_length=1, max_length=_NAME_MAX, pattern=_NAME_PATTERN)
+    name: str = Field(min_length=1, max_length=NAME_MAX, pattern=NAME_PATTERN)
     description: str = ""
     duration: Real = Field(gt=0.0)
     timestep: Real = Field(default=0.001, gt=0.0)
@@ -1065,7 +1065,7 @@ def name_from_file(path: Path) -> str:
     every other character outside ``A-Z a-z 0-9 _ . -`` made ``_``
     (``my run é.yaml`` → ``my_run_e``)."""
     ascii_stem = unicodedata.normalize("NFKD", path.stem).encode("ascii", "ignore").decode()
-    name = re.sub(r"[^A-Za-z0-9_.\-]+", "_", ascii_stem).strip("_")[:_NAME_MAX]
+    name = re.sub(r"[^A-Za-z0-9_.\-]+", "_", ascii_stem).strip("_")[:NAME_MAX]
     return name or "scenario"
 
 
