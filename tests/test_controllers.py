@@ -7,6 +7,7 @@ import pytest
 
 from fsmc_mj import load_scenario, simulate
 from fsmc_mj.controllers import FSMC, PD, SMC
+from fsmc_mj.dynamics import PaperDynamics
 from fsmc_mj.model import ModelParams, computed_torque
 from fsmc_mj.references import ReferenceSample, paper_sinusoid
 from tests.conftest import base_scenario
@@ -71,7 +72,7 @@ def test_controllers_use_their_own_nominal_model():
     wrong = ModelParams(q01=5.0, gc1=12.0)
     for cls in (SMC, PD):
         exact = cls(0.001).compute(0.3, q, qdot, ref).tau
-        mismatched = cls(0.001, params=wrong).compute(0.3, q, qdot, ref).tau
+        mismatched = cls(0.001, model=PaperDynamics(wrong)).compute(0.3, q, qdot, ref).tau
         assert not np.allclose(exact, mismatched)
     # And a mismatched model changes the closed loop of a whole run.
     a = _run({"kind": "pd"}, duration=1.0)

@@ -33,7 +33,6 @@ actuator's ``forcerange`` to :math:`\\pm L`; delay writes the delayed command
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -433,7 +432,7 @@ class ModelFaults(Controller):
 
     While such a fault is active on joint i, the wrapped controller's model is
     its own with row i of M, B and G multiplied by ρ
-    (`fsmc_mj.model.ModelParams.actuator_gain`):
+    (`fsmc_mj.dynamics.DynamicsModel.with_actuator_gain`):
 
     .. math::
 
@@ -449,30 +448,30 @@ class ModelFaults(Controller):
     Parameters
     ----------
     inner : Controller
-        The controller; its ``params`` are replaced while a fault is active and
+        The controller; its ``model`` is replaced while a fault is active and
         restored by `reset`.
     faults : sequence of fault configs
         The scenario's ``faults:`` list.
     """
 
     def __init__(self, inner: Controller, faults: Sequence[sc.Fault]) -> None:
-        super().__init__(inner.period, inner.params)
+        super().__init__(inner.period, inner.model)
         self.inner = inner
         self._entries = _model_entries(faults)
 
     def reset(self) -> None:
-        self.inner.params = self.params
+        self.inner.model = self.model
         self.inner.reset()
 
     def compute(self, t: float, q: np.ndarray, qdot: np.ndarray,
                 ref: ReferenceSample) -> Command:
-        rho = list(self.params.actuator_gain)
+        rho = list(self.model.actuator_gain)
         for joint, fault in self._entries:
             if is_active(fault, t):
                 rho[joint] *= _effect(fault)[0]
-        gain = (float(rho[0]), float(rho[1]))
-        if gain != self.inner.params.actuator_gain:
-            self.inner.params = dataclasses.replace(self.params, actuator_gain=gain)
+        gain = tuple(float(r) for r in rho)
+        if gain != self.inner.model.actuator_gain:
+            self.inner.model = self.model.with_actuator_gain(gain)
         return self.inner.compute(t, q, qdot, ref)
 
 

@@ -174,6 +174,17 @@ def gravity(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
     return _rows(out, p, matrix=False)
 
 
+def bias(q: np.ndarray, qdot: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
+    """Bias torque of eq. (7), :math:`B(q, \\dot q)\\dot q + G(q)`.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    qdot = _check_state(qdot, "qdot")
+    return _matvec(coriolis_matrix(q, qdot, p), qdot) + gravity(q, p)
+
+
 def computed_torque(
     q: np.ndarray, qdot: np.ndarray, accel: np.ndarray, p: ModelParams = PAPER
 ) -> np.ndarray:

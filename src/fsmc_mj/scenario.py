@@ -25,8 +25,10 @@ from pydantic import (
     BaseModel,
     BeforeValidator,
     ConfigDict,
+    Discriminator,
     Field,
     PrivateAttr,
+    Tag,
     ValidationError,
     ValidationInfo,
     field_validator,
@@ -146,8 +148,12 @@ Reference = Annotated[
 
 
 class NominalModel(Strict):
-    """The controller's own eq. (8) coefficients (default: the paper's)."""
+    """``kind: paper`` (the default): the controller's own eq. (8) coefficients
+    (default: the paper's; `fsmc_mj.dynamics.PaperDynamics`)."""
 
+    # Left out of the resolved scenario, which is then what it was before the key
+    # existed: the sweeps' scenario hashes of every paper-kind run stay valid.
+    kind: Literal["paper"] = Field(default="paper", exclude=True)
     # The paper's values live once, in fsmc_mj.model.PAPER.
     v: Real = PAPER.v
     q01: Real = PAPER.q01
@@ -159,13 +165,41 @@ class NominalModel(Strict):
     gravity: GravityConvention = "eq7"
 
 
+class MujocoNominalModel(Strict):
+    """``kind: mujoco``: the controller's own MuJoCo model (`fsmc_mj.dynamics.MujocoDynamics`).
+
+    ``mjcf``: the file, relative to the scenario file (default: the plant's own,
+    ``plant.model``, without its ``plant:`` variants). ``mass_scale``, ``length_scale``
+    and ``gravity: template`` edit it as the same ``plant:`` keys edit the plant.
+    """
+
+    kind: Literal["mujoco"]
+    mjcf: str | None = None
+    mass_scale: Pair = (1.0, 1.0)
+    length_scale: Pair = (1.0, 1.0)
+    gravity: GravityConvention = "eq7"
+
+    _positive = field_validator("mass_scale", "length_scale")(_positive_pair)
+
+
+def _model_kind(value: Any) -> str:
+    """The ``kind`` of a ``controller.model`` section; ``paper`` when not given."""
+    return value.get("kind", "paper") if isinstance(value, dict) else value.kind
+
+
+ControllerModel = Annotated[
+    Annotated[NominalModel, Tag("paper")] | Annotated[MujocoNominalModel, Tag("mujoco")],
+    Discriminator(_model_kind),
+]
+
+
 class SmcConfig(Strict):
     """Conventional SMC, eq. (9)–(10): s = ė + λe, switching gain k (paper: 1, 1)."""
 
     kind: Literal["smc"]
     lambda_: Pair = Field(default=(1.0, 1.0), alias="lambda")
     k: Pair = (1.0, 1.0)
-    model: NominalModel = NominalModel()
+    model: ControllerModel = NominalModel()
 
     _positive = field_validator("lambda_", "k")(_positive_pair)
 
@@ -226,7 +260,7 @@ class FsmcConfig(Strict):
     epsilon: Pair = (1.0, 1.0)
     phi: Pair = (1.0, 1.0)
     fractional: FractionalConfig = FractionalConfig()
-    model: NominalModel = NominalModel()
+    model: ControllerModel = NominalModel()
 
     _alpha = field_validator("alpha")(_alpha_range)
     _positive = field_validator("C", "phi")(_positive_pair)
@@ -243,7 +277,7 @@ class PdConfig(Strict):
     kind: Literal["pd"]
     kp: Pair = (400.0, 400.0)
     kd: Pair = (40.0, 40.0)
-    model: NominalModel = NominalModel()
+    model: ControllerModel = NominalModel()
 
     _nonneg = field_validator("kp", "kd")(_nonneg_pair)
 
@@ -261,14 +295,20 @@ class TemplateSmcConfig(Strict):
     C: Pair = (20.0, 20.0)
     eta: Pair = (0.1, 0.1)
     nominal_scale: Real = Field(default=0.8, gt=0.0)
-    model: NominalModel = NominalModel()
-    true_model: NominalModel = NominalModel()
+    model: ControllerModel = NominalModel()
+    true_model: ControllerModel = NominalModel()
 
     _positive = field_validator("C")(_positive_pair)
     _nonneg = field_validator("eta")(_nonneg_pair)
 
     @model_validator(mode="after")
     def _one_convention(self) -> TemplateSmcConfig:
+        for key in ("model", "true_model"):
+            if isinstance(getattr(self, key), MujocoNominalModel):
+                # B0 v_r with v_r != q̇ needs B itself; MuJoCo's bias force is only B q̇.
+                raise ValueError(f"{key}.kind mujoco: the template laws need the Coriolis "
+                                 "matrix B(q, q̇) itself, which a MuJoCo model does not give; "
+                                 "use kind paper")
         if self.true_model.gravity != self.model.gravity:
             raise ValueError(f"true_model.gravity ({self.true_model.gravity}) must equal "
                              f"model.gravity ({self.model.gravity}): Γ compares the two models")
@@ -713,7 +753,20 @@ class Scenario(ScenarioSpec):
 
         if self.plant.model is None:
             return default_model_path()
-        path = Path(self.plant.model)
+        return self._from_file(self.plant.model)
+
+    @property
+    def nominal_mjcf(self) -> Path | None:
+        """The MJCF of a ``controller.model.kind: mujoco`` nominal model (relative to the
+        scenario file; default `plant_path`), None for ``kind: paper``."""
+        model = self.controller.model
+        if not isinstance(model, MujocoNominalModel):
+            return None
+        return self.plant_path if model.mjcf is None else self._from_file(model.mjcf)
+
+    def _from_file(self, given: str) -> Path:
+        """A path written in the scenario: relative to the scenario file."""
+        path = Path(given)
         if not path.is_absolute() and self._source_path is not None:
             path = self._source_path.parent / path
         return path.resolve()
@@ -908,6 +961,10 @@ def _model_args(tp: Any) -> Iterable[type[BaseModel]]:
 KNOWN_KEYS: frozenset[str] = frozenset(_field_names(ScenarioSpec, set()))
 
 
+#: The kind of the one union whose ``kind`` may be left out (``controller.model``).
+_IMPLIED_KIND = NominalModel.model_fields["kind"].default
+
+
 def _clean_loc(loc: tuple[Any, ...], data: Any) -> tuple[Any, ...]:
     """Drop pydantic's union tags from ``loc``: keep only steps into the raw data."""
     out: list[Any] = []
@@ -915,7 +972,7 @@ def _clean_loc(loc: tuple[Any, ...], data: Any) -> tuple[Any, ...]:
     for part in loc:
         if _has(node, part):
             node = node[part]
-        elif isinstance(node, dict) and part == node.get("kind"):
+        elif isinstance(node, dict) and part == node.get("kind", _IMPLIED_KIND):
             continue  # the discriminated-union member pydantic descended into
         else:
             out.append(part)  # a missing key (or a value inside a non-container)
@@ -975,7 +1032,8 @@ def _pick(members: list[type[BaseModel]], node: Any) -> type[BaseModel] | None:
     if len(members) == 1:
         return members[0]
     kind = node.get("kind") if isinstance(node, dict) else None
-    return next((m for m in members if _kind_of(m) == kind), None)
+    return next((m for m in members if _kind_of(m) == kind
+                 or (kind is None and not m.model_fields["kind"].is_required())), None)
 
 
 def _sections_at(root: type[BaseModel], path: tuple[Any, ...], data: Any
@@ -1150,6 +1208,16 @@ def load_scenario(
             key="plant.model",
             line=index.get(("plant", "model")),
         )
+    try:
+        nominal = scenario.nominal_mjcf
+        nominal_missing = nominal is not None and not nominal.is_file()
+    except (OSError, ValueError) as exc:
+        raise UserError(f"invalid MJCF path: {exc}", file=file, key="controller.model.mjcf",
+                        line=index.get(("controller", "model", "mjcf"))) from None
+    if nominal_missing:
+        raise UserError(f"no such MJCF file {str(nominal)!r}", file=file,
+                        key="controller.model.mjcf",
+                        line=index.get(("controller", "model", "mjcf")))
     return scenario
 
 
@@ -1165,13 +1233,17 @@ def _model_path_from_cwd(data: dict[str, Any], arguments: Mapping[tuple[Any, ...
                          ) -> None:
     """An MJCF path given by an override is relative to the working directory, where the
     user typed it, not to the scenario file (where a path written in the file is)."""
-    plant = data.get("plant")
-    if not isinstance(plant, dict) or not isinstance(plant.get("model"), str):
-        return
-    if ("plant", "model") in arguments or ("plant",) in arguments:
-        model = Path(plant["model"])
-        if not model.is_absolute():
-            plant["model"] = str(Path.cwd() / model)
+    for path in (("plant", "model"), ("controller", "model", "mjcf")):
+        section: Any = data
+        for part in path[:-1]:
+            section = section.get(part) if isinstance(section, dict) else None
+        key = path[-1]
+        if not isinstance(section, dict) or not isinstance(section.get(key), str):
+            continue
+        if any(path[:i] in arguments for i in range(1, len(path) + 1)):
+            model = Path(section[key])
+            if not model.is_absolute():
+                section[key] = str(Path.cwd() / model)
 
 
 def _deep_copy(value: Any) -> Any:

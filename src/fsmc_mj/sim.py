@@ -68,7 +68,8 @@ def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
                         file=_where(scenario), key="plant") from None
     if controller is None:
         try:
-            controller = make_controller(scenario.controller, scenario.period)
+            controller = make_controller(scenario.controller, scenario.period,
+                                         mjcf=scenario.nominal_mjcf)
         except (ValueError, TypeError) as exc:
             raise UserError(str(exc), file=_where(scenario),
                             key="controller.fractional.options") from None

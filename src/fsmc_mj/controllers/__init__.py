@@ -7,24 +7,31 @@ own controller subclasses `Controller`.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from fsmc_mj import scenario as sc
 from fsmc_mj.controllers.base import Command, Controller
 from fsmc_mj.controllers.fsmc import FSMC
 from fsmc_mj.controllers.pd import PD
 from fsmc_mj.controllers.smc import SMC
 from fsmc_mj.controllers.template import TemplateFSMC, TemplateSMC
-from fsmc_mj.model import ModelParams
+from fsmc_mj.dynamics import nominal_model
 
 __all__ = ["FSMC", "PD", "SMC", "Command", "Controller", "TemplateFSMC", "TemplateSMC",
            "make_controller"]
 
 
-def make_controller(cfg: sc.Controller, period: float) -> Controller:
-    """The controller for a scenario's ``controller:`` section."""
-    params = ModelParams(**cfg.model.model_dump())
+def make_controller(cfg: sc.Controller, period: float, mjcf: Path | None = None
+                    ) -> Controller:
+    """The controller for a scenario's ``controller:`` section.
+
+    ``mjcf`` is the file of a ``controller.model.kind: mujoco`` nominal model
+    (`fsmc_mj.scenario.Scenario.nominal_mjcf`; `fsmc_mj.dynamics.nominal_model`).
+    """
+    model = nominal_model(cfg.model, mjcf)
     match cfg:
         case sc.SmcConfig():
-            return SMC(period, lam=cfg.lambda_, k=cfg.k, params=params)
+            return SMC(period, lam=cfg.lambda_, k=cfg.k, model=model)
         case sc.FsmcConfig():
             return FSMC(
                 period,
@@ -36,19 +43,18 @@ def make_controller(cfg: sc.Controller, period: float) -> Controller:
                 method=cfg.fractional.method,
                 derivative=cfg.fractional.derivative,
                 options=cfg.fractional.options,
-                params=params,
+                model=model,
             )
         case sc.PdConfig():
-            return PD(period, kp=cfg.kp, kd=cfg.kd, params=params)
+            return PD(period, kp=cfg.kp, kd=cfg.kd, model=model)
         case sc.TemplateFsmcConfig():
             return TemplateFSMC(
                 period, alpha=cfg.alpha, C=cfg.C, K=cfg.K, eta=cfg.eta, phi=cfg.phi,
                 method=cfg.fractional.method, derivative=cfg.fractional.derivative,
                 options=cfg.fractional.options, nominal_scale=cfg.nominal_scale,
-                params=params, true_params=ModelParams(**cfg.true_model.model_dump()),
+                model=model, true_model=nominal_model(cfg.true_model),
             )
         case sc.TemplateSmcConfig():
             return TemplateSMC(period, C=cfg.C, eta=cfg.eta, nominal_scale=cfg.nominal_scale,
-                               params=params,
-                               true_params=ModelParams(**cfg.true_model.model_dump()))
+                               model=model, true_model=nominal_model(cfg.true_model))
     raise TypeError(f"unknown controller config {cfg!r}")

@@ -9,15 +9,15 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
-from fsmc_mj.model import PAPER, ModelParams, computed_torque
+from fsmc_mj.dynamics import PAPER_DYNAMICS, DynamicsModel
 from fsmc_mj.references import ReferenceSample
 
 
 class Command(NamedTuple):
     """What a controller returns each control period.
 
-    ``tau``: commanded joint torques, shape ``controller.shape`` ((2,), or
-    (batch, 2) for a stacked controller). ``s``: the sliding variable (zeros for
+    ``tau``: commanded joint torques, shape ``controller.shape`` ((n,), or
+    (batch, n) for a stacked controller). ``s``: the sliding variable (zeros for
     controllers without one), same shape.
     """
 
@@ -31,12 +31,13 @@ class Controller(ABC):
     Subclasses implement `compute`; state that must persist between periods
     (fractional memory) lives in the object and is cleared by `reset`. A
     controller sees only the measured state, the reference and its own nominal
-    model `params` (the paper's eq. 8 with its own coefficients), never the
-    simulator's internals.
+    model `model` (`fsmc_mj.dynamics.DynamicsModel`: by default the paper's eq. 8),
+    never the simulator's internals.
 
     The laws of fsmc-mj are also vectorised over a leading batch axis: their
-    per-joint gains (`gains`) may have shape (batch, 2), and `compute` then takes
-    ``q`` and ``qdot`` of shape (batch, 2) and returns torques of that shape. Row
+    per-joint gains (`gains`) may have shape (batch, n) (n = ``model.n`` joints), and
+    `compute` then takes ``q`` and ``qdot`` of shape (batch, n) and returns torques of
+    that shape. Row
     ``b`` is the controller built with row ``b`` of each gain, computed with the
     same floating-point operations; `stack` builds one from single controllers
     (the batched engine, `fsmc_mj.batch`).
@@ -46,22 +47,22 @@ class Controller(ABC):
     period : float
         Control period, s: the scenario's (`fsmc_mj.sim.check_controller`), since the
         gains and fractional memory are discretised for it.
-    params : ModelParams
+    model : DynamicsModel
         The controller's nominal model.
     """
 
     #: Whether `stack` can combine this controller with others (user controllers: no).
     batchable: bool = False
-    #: Names of the per-joint gain attributes, shape (2,) or (batch, 2).
+    #: Names of the per-joint gain attributes, shape (n,) or (batch, n).
     gains: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, period: float, params: ModelParams = PAPER) -> None:
+    def __init__(self, period: float, model: DynamicsModel = PAPER_DYNAMICS) -> None:
         if not period > 0:
             raise ValueError(f"period must be > 0, got {period}")
         self.period = float(period)
-        self.params = params
-        #: Shape of q, qdot and of the torque: (2,), or (batch, 2) when stacked.
-        self.shape: tuple[int, ...] = (2,)
+        self.model = model
+        #: Shape of q, qdot and of the torque: (n,), or (batch, n) when stacked.
+        self.shape: tuple[int, ...] = (model.n,)
 
     @abstractmethod
     def compute(
@@ -73,24 +74,26 @@ class Controller(ABC):
         """Forget all memory (start of a new run)."""
 
     def torque_for(self, q: np.ndarray, qdot: np.ndarray, accel: np.ndarray) -> np.ndarray:
-        """τ = M(q) a + B(q, q̇) q̇ + G(q) from the nominal model (eq. 7)."""
-        return computed_torque(q, qdot, accel, self.params)
+        """τ = M(q) a + b(q, q̇) − f_p(q, q̇) from the nominal model
+        (`fsmc_mj.dynamics.DynamicsModel.computed_torque`)."""
+        return self.model.computed_torque(q, qdot, accel)
 
     # ------------------------------------------------------------------ batching
 
     def _set_gains(self, **values: Any) -> None:
         """Store the per-joint gains and derive `shape` from them.
 
-        A gain of one value per joint (shape (2,)) is shared by every row; a gain of
-        shape (batch, 2) gives each row its own. Then `_allocate` sizes the state.
+        A gain of one value per joint (shape (n,)) is shared by every row; a gain of
+        shape (batch, n) gives each row its own. Then `_allocate` sizes the state.
         """
+        n = self.model.n
         arrays = {}
         for name, value in values.items():
             array = np.asarray(value, dtype=float)
-            arrays[name] = array.reshape(2) if array.ndim <= 1 else array
+            arrays[name] = array.reshape(n) if array.ndim <= 1 else array
         shape = np.broadcast_shapes(*(a.shape for a in arrays.values()))
-        if len(shape) > 2 or shape[-1:] != (2,):
-            raise ValueError(f"gains must have shape (2,) or (batch, 2), got {shape}")
+        if len(shape) > 2 or shape[-1:] != (n,):
+            raise ValueError(f"gains must have shape ({n},) or (batch, {n}), got {shape}")
         self.shape = shape
         for name, array in arrays.items():
             setattr(self, name, np.broadcast_to(array, shape).copy())
@@ -105,7 +108,7 @@ class Controller(ABC):
 
     def batch_key(self) -> tuple[Hashable, ...]:
         """Controllers with equal keys can be combined by `stack`."""
-        return (type(self), self.period, self.params, *self._structure())
+        return (type(self), self.period, self.model, *self._structure())
 
     @classmethod
     def stack(cls, controllers: Sequence[Controller]) -> Controller:
@@ -114,13 +117,13 @@ class Controller(ABC):
         Parameters
         ----------
         controllers : sequence of Controller
-            Single (shape (2,)) controllers of one `batchable` class with equal
+            Single (shape (n,)) controllers of one `batchable` class with equal
             `batch_key`.
 
         Returns
         -------
         Controller
-            Of shape (len(controllers), 2), freshly reset.
+            Of shape (len(controllers), n), freshly reset.
 
         Raises
         ------
@@ -130,7 +133,7 @@ class Controller(ABC):
         first = controllers[0]
         key = first.batch_key()
         if not first.batchable or any(
-            c.shape != (2,) or c.batch_key() != key for c in controllers
+            len(c.shape) != 1 or c.batch_key() != key for c in controllers
         ):
             raise ValueError("only single controllers of one batchable kind and structure "
                              "can be stacked")

@@ -8,8 +8,8 @@ from typing import Any, Literal
 import numpy as np
 
 from fsmc_mj.controllers.base import Command, Controller
+from fsmc_mj.dynamics import PAPER_DYNAMICS, DynamicsModel
 from fsmc_mj.fractional import Caputo
-from fsmc_mj.model import PAPER, ModelParams
 from fsmc_mj.references import ReferenceSample
 
 
@@ -119,7 +119,7 @@ class FSMC(Controller):
         How D^(1+α) e is formed.
     options : dict
         Options of the fractional operator.
-    params : ModelParams
+    model : DynamicsModel
         Nominal model.
     """
 
@@ -142,9 +142,9 @@ class FSMC(Controller):
         method: str = "soe",
         derivative: Literal["caputo", "difference"] = "caputo",
         options: dict[str, Any] | None = None,
-        params: ModelParams = PAPER,
+        model: DynamicsModel = PAPER_DYNAMICS,
     ) -> None:
-        super().__init__(period, params)
+        super().__init__(period, model)
         self.alpha = float(alpha)
         self.derivative = derivative
         self.method = method

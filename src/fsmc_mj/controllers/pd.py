@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fsmc_mj.controllers.base import Command, Controller
-from fsmc_mj.model import PAPER, ModelParams
+from fsmc_mj.dynamics import PAPER_DYNAMICS, DynamicsModel
 from fsmc_mj.references import ReferenceSample
 
 
@@ -26,7 +26,7 @@ class PD(Controller):
         Control period, s.
     kp, kd : array_like, shape (2,) or (batch, 2)
         Gains per joint (per row of a batch).
-    params : ModelParams
+    model : DynamicsModel
         Nominal model.
     """
 
@@ -34,8 +34,8 @@ class PD(Controller):
     gains = ("kp", "kd")
 
     def __init__(self, period: float, kp=(400.0, 400.0), kd=(40.0, 40.0),
-                 params: ModelParams = PAPER) -> None:
-        super().__init__(period, params)
+                 model: DynamicsModel = PAPER_DYNAMICS) -> None:
+        super().__init__(period, model)
         self._set_gains(kp=kp, kd=kd)
 
     def _allocate(self) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fsmc_mj.controllers.base import Command, Controller
-from fsmc_mj.model import PAPER, ModelParams
+from fsmc_mj.dynamics import PAPER_DYNAMICS, DynamicsModel
 from fsmc_mj.references import ReferenceSample
 
 
@@ -28,7 +28,7 @@ class SMC(Controller):
         Control period, s.
     lam, k : array_like, shape (2,) or (batch, 2)
         Surface slope λ and switching gain k per joint (per row of a batch).
-    params : ModelParams
+    model : DynamicsModel
         Nominal model.
     """
 
@@ -36,8 +36,8 @@ class SMC(Controller):
     gains = ("lam", "k")
 
     def __init__(self, period: float, lam=(1.0, 1.0), k=(1.0, 1.0),
-                 params: ModelParams = PAPER) -> None:
-        super().__init__(period, params)
+                 model: DynamicsModel = PAPER_DYNAMICS) -> None:
+        super().__init__(period, model)
         self._set_gains(lam=lam, k=k)
 
     def compute(self, t, q, qdot, ref: ReferenceSample) -> Command:

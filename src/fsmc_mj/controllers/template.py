@@ -8,9 +8,11 @@ gain computed from a bound of the model error, not the gamma function
 (docs/paper-origin.md, docs/reproduction.md "The template profile").
 
 Both laws use the controller's own nominal model only — ``nominal_scale`` times
-the coefficients ``params`` (the template: 0.8) — and, for the gain Γ, the model
-the error bound is taken against, ``true_params`` (default: eq. 8 with the paper's
-values): an explicit option, never read from the simulator.
+the eq. (8) model ``model`` (the template: 0.8) — and, for the gain Γ, the model
+the error bound is taken against, ``true_model`` (default: eq. 8 with the paper's
+values): an explicit option, never read from the simulator. Both are
+`fsmc_mj.dynamics.PaperDynamics`: the term :math:`B_0 v_r` needs the Coriolis matrix
+itself, not only :math:`B\\dot q`.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 
 from fsmc_mj.controllers.base import Command, Controller
 from fsmc_mj.controllers.fsmc import FractionalTerms
-from fsmc_mj.model import PAPER, ModelParams, coriolis_matrix, gravity, mass_matrix
+from fsmc_mj.dynamics import PAPER_DYNAMICS, PaperDynamics
 from fsmc_mj.references import ReferenceSample
 
 
@@ -44,9 +46,10 @@ class TemplateSMC(Controller):
 
     where :math:`M_0 = \\sigma M(q; p_0)`, :math:`B_0`, :math:`G_0` likewise
     (:math:`\\sigma` = ``nominal_scale``, 0.8 in the template), :math:`\\Delta M =
-    M_0 - M(q; p)` etc. against the bound's model :math:`p` (``true_params``),
+    M_0 - M(q; p)` etc. against the bound's model :math:`p` (``true_model``),
     and :math:`|\\cdot|` is element-wise. :math:`G_0` is the nominal torque that
-    holds the arm (`fsmc_mj.model.gravity`): in the template's gravity convention
+    holds the arm (`fsmc_mj.dynamics.PaperDynamics.gravity`): in the template's gravity
+    convention
     it is the template's :math:`-w_0`. This is the paper's eq. (13) decoded
     (docs/reproduction.md) without its fractional terms, and the law its
     conventional SMC (eq. 10) stands for in the `template` profile.
@@ -64,22 +67,24 @@ class TemplateSMC(Controller):
         Surface gain and the margin η of Γ per joint.
     nominal_scale : float
         Factor σ on the nominal model (template: 0.8).
-    params : ModelParams
-        Coefficients of the nominal model before σ.
-    true_params : ModelParams
+    model : PaperDynamics
+        The nominal model before σ.
+    true_model : PaperDynamics
         The model the error bound Γ is computed against.
     """
 
+    model: PaperDynamics
+
     def __init__(self, period: float, C=(20.0, 20.0), eta=(0.1, 0.1),
-                 nominal_scale: float = 0.8, params: ModelParams = PAPER,
-                 true_params: ModelParams = PAPER) -> None:
-        super().__init__(period, params)
+                 nominal_scale: float = 0.8, model: PaperDynamics = PAPER_DYNAMICS,
+                 true_model: PaperDynamics = PAPER_DYNAMICS) -> None:
+        super().__init__(period, model)
         if not nominal_scale > 0:
             raise ValueError(f"nominal_scale must be > 0, got {nominal_scale}")
         self.C = np.asarray(C, dtype=float).reshape(2)
         self.eta = np.asarray(eta, dtype=float).reshape(2)
         self.nominal_scale = float(nominal_scale)
-        self.true_params = true_params
+        self.true_model = true_model
 
     def _fractional(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(D^α e, D^(1+α) e) added to the surface; zero for the integer-order law."""
@@ -95,20 +100,20 @@ class TemplateSMC(Controller):
 
     def nominal(self, q: np.ndarray, qdot: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The nominal model :math:`(M_0, B_0, G_0)` at (q, q̇): σ times ``params``'s."""
-        sigma, p0 = self.nominal_scale, self.params
-        return (sigma * mass_matrix(q, p0), sigma * coriolis_matrix(q, qdot, p0),
-                sigma * gravity(q, p0))
+        """The nominal model :math:`(M_0, B_0, G_0)` at (q, q̇): σ times ``model``'s."""
+        sigma, m0 = self.nominal_scale, self.model
+        return (sigma * m0.mass_matrix(q), sigma * m0.coriolis_matrix(q, qdot),
+                sigma * m0.gravity(q))
 
     def bound(self, q: np.ndarray, qdot: np.ndarray, a_r: np.ndarray,
               v_r: np.ndarray) -> np.ndarray:
         """The switching gain Γ: the element-wise bound of the model error's torque,
         :math:`|\\Delta M|\\,|a_r| + |\\Delta B|\\,|v_r| + |\\Delta G| + \\eta`."""
         m0, b0, g0 = self.nominal(q, qdot)
-        p = self.true_params
-        return (_abs_matvec(m0 - mass_matrix(q, p), a_r)
-                + _abs_matvec(b0 - coriolis_matrix(q, qdot, p), v_r)
-                + np.abs(g0 - gravity(q, p)) + self.eta)
+        p = self.true_model
+        return (_abs_matvec(m0 - p.mass_matrix(q), a_r)
+                + _abs_matvec(b0 - p.coriolis_matrix(q, qdot), v_r)
+                + np.abs(g0 - p.gravity(q)) + self.eta)
 
     def compute(self, t, q, qdot, ref: ReferenceSample) -> Command:
         e = ref.q - q
@@ -155,7 +160,7 @@ class TemplateFSMC(TemplateSMC):
         How D^(1+α) e is formed.
     options : dict
         Options of the fractional operator.
-    nominal_scale, params, true_params
+    nominal_scale, model, true_model
         As for `TemplateSMC`.
     """
 
@@ -163,9 +168,10 @@ class TemplateFSMC(TemplateSMC):
                  eta=(0.1, 0.1), phi=(1.0, 1.0), method: str = "soe",
                  derivative: Literal["caputo", "difference"] = "caputo",
                  options: dict[str, Any] | None = None, nominal_scale: float = 0.8,
-                 params: ModelParams = PAPER, true_params: ModelParams = PAPER) -> None:
-        super().__init__(period, C=C, eta=eta, nominal_scale=nominal_scale, params=params,
-                         true_params=true_params)
+                 model: PaperDynamics = PAPER_DYNAMICS,
+                 true_model: PaperDynamics = PAPER_DYNAMICS) -> None:
+        super().__init__(period, C=C, eta=eta, nominal_scale=nominal_scale, model=model,
+                         true_model=true_model)
         self.alpha = float(alpha)
         self.K = np.asarray(K, dtype=float).reshape(2)
         self.phi = np.asarray(phi, dtype=float).reshape(2)
