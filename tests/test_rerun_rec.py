@@ -19,6 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+import rerun as rr
 import rerun.chunk as rc
 import rerun_cli
 
@@ -28,6 +29,7 @@ from fsmc_mj.recorders.rerun_rec import (
     EYE_FOV_Y,
     EYE_MIN_ASPECT,
     FAULT_LANE_STEP,
+    FILE_WRITER_FAILED,
     SERIES,
     RerunRecorder,
     _code_block,
@@ -36,7 +38,7 @@ from fsmc_mj.recorders.rerun_rec import (
     replay,
 )
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
-from tests.conftest import make_run_info, quat_matrix
+from tests.conftest import cli, make_run_info, quat_matrix
 
 # The binary itself: the `rerun` wrapper script runs it as a child that outlives a kill.
 RERUN_BIN = Path(rerun_cli.__file__).with_name("rerun")
@@ -549,3 +551,49 @@ def test_unreachable_viewer_costs_a_warning_not_the_file(
         feed(rec, info, result.window(0, 500))
     assert_verifies(path)
     assert Rrd(path).rows["/plots/error/joint1"] == 500
+
+
+def _failing_file_writer(self, **_: object) -> None:
+    # What Rerun's flush raises when its file writer stopped on a failed write (seen on
+    # a full tmpfs: "No space left on device" from the writer thread).
+    raise RuntimeError(FILE_WRITER_FAILED)
+
+
+def test_failed_file_writer_fails_the_recording(
+    tmp_path: Path, info: RunInfo, result: RunResult, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(rr.RecordingStream, "flush", _failing_file_writer)
+    path = tmp_path / "run.rrd"
+    with pytest.raises(OSError, match="could not write the recording") as exc:
+        feed(RerunRecorder(rrd_path=path), info, result.window(0, 500))
+    assert exc.value.filename == str(path)
+    assert list(tmp_path.iterdir()) == []  # neither the .rrd nor its .part
+
+
+def test_run_with_a_failed_rrd_is_one_line_and_exit_2(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(rr.RecordingStream, "flush", _failing_file_writer)
+    code, _, err = cli("run", "paper/cgf_40", "--set", "duration=3.1", "--rerun", "save",
+                       "--out", tmp_path)
+    assert code == 2
+    assert err.count("\n") == 1 and "could not write the recording" in err, err
+    assert not list(tmp_path.glob("*.rrd*"))
+
+
+def test_a_recording_without_its_footer_is_not_kept(
+    tmp_path: Path, info: RunInfo, result: RunResult, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A full disk can fail only the last write, the footer at close, which Rerun logs
+    # but does not raise: the file is then cut off.
+    def cut_off(self) -> None:
+        real_disconnect(self)
+        part = path.with_name(path.name + ".part")
+        part.write_bytes(part.read_bytes()[:-100])
+
+    real_disconnect = rr.RecordingStream.disconnect
+    monkeypatch.setattr(rr.RecordingStream, "disconnect", cut_off)
+    path = tmp_path / "run.rrd"
+    with pytest.raises(OSError, match="no footer"):
+        feed(RerunRecorder(rrd_path=path), info, result.window(0, 500))
+    assert list(tmp_path.iterdir()) == []

@@ -56,6 +56,7 @@ recording properties.
 
 from __future__ import annotations
 
+import errno
 import math
 import re
 import socket
@@ -105,6 +106,10 @@ TIMELINE = "sim_time"
 DEFAULT_GRPC_PORT = 9876
 #: Longest wait for the sinks in `RerunRecorder.finish`, s.
 FLUSH_TIMEOUT_S = 30.0
+#: Rerun's flush error when its file writer stopped (a failed write: full disk, ...).
+FILE_WRITER_FAILED = "File-writer thread shut down prematurely"
+#: The magic of the footer that ends a complete ``.rrd`` (RRD format 2).
+RRD_FOOTER_MAGIC = b"RRF2FOOT"
 #: Longest wait for a viewer to accept a connection in `check_viewer`, s.
 PROBE_TIMEOUT_S = 3.0
 #: Port of a gRPC URL that names none, per scheme (as Rerun reads it).
@@ -562,11 +567,12 @@ class RerunRecorder:
     ----------
     rrd_path : Path, optional
         Save to this ``.rrd``. The recording is written to ``rrd_path`` + ``.part``
-        and renamed in `finish` (replacing an existing file); `abort` deletes it.
+        and renamed in `finish` (replacing an existing file); `abort` deletes it, as
+        does `finish` when the file cannot be written (an `OSError`).
     connect : str, optional
         Stream live to the gRPC server of a viewer (or ``rerun --serve-grpc``),
         e.g. ``rerun+http://127.0.0.1:9876/proxy``. An unreachable viewer costs a
-        warning in `finish`, never the run.
+        warning in `finish`, never the run or the file.
     serve : bool, default False
         Host a gRPC server (all interfaces) that viewers connect to at `serve_uri`.
         It buffers the whole run and stays up after `finish` until `close` or
@@ -737,7 +743,14 @@ class RerunRecorder:
     def finish(self, result: RunResult) -> None:
         """Send samples of ``result`` not yet written, the status, metrics and (for a run
         that did not end ``ok``) an event; flush, rename the ``.part`` to `rrd_path` and
-        close the stream, unless serving."""
+        close the stream, unless serving.
+
+        Raises
+        ------
+        OSError
+            If the file sink failed (full disk, vanished folder); the ``.part`` is
+            deleted, no ``.rrd`` is written.
+        """
         rec = self._require_stream()
         self._pending.add_rest(result, self._written)
         self._send()
@@ -745,7 +758,12 @@ class RerunRecorder:
         try:
             rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except RuntimeError as exc:
-            # Raised for a viewer that cannot be reached: the file sink has every row.
+            if self._file_failed(exc):
+                # A full disk or a vanished folder: the .part is cut off, never an .rrd.
+                self.abort()
+                raise OSError(errno.EIO, f"Rerun could not write the recording ({exc})",
+                              str(self.rrd_path)) from None
+            # A viewer that cannot be reached (or went away): the file sink has every row.
             warnings.warn(f"Rerun: {exc}", RuntimeWarning, stacklevel=2)
         if self.serve:
             # Writes the footer and closes the file only: the server stays up for viewers.
@@ -754,10 +772,21 @@ class RerunRecorder:
             self.close()
         if self.part_path is not None:
             try:
+                if not _has_footer(self.part_path):
+                    # Rerun only logs a failed last write (the footer, at close).
+                    raise OSError(errno.EIO, "Rerun could not write the recording (it has "
+                                  "no footer)", str(self.rrd_path))
                 commit_path(self.part_path, self.rrd_path)  # fsync, rename, fsync the dir
             except BaseException:
                 self.part_path.unlink(missing_ok=True)  # as abort: no partial .rrd
                 raise
+
+    def _file_failed(self, exc: RuntimeError) -> bool:
+        """Whether a flush error is the file sink's: any error when the file is the only
+        sink, else Rerun's message for its file writer stopping."""
+        if self.part_path is None:
+            return False
+        return (self.connect is None and not self.serve) or FILE_WRITER_FAILED in str(exc)
 
     def _log_outcome(self, rec: rr.RecordingStream, result: RunResult) -> None:
         duration = float(result.t[-1] - result.t[0]) if len(result) else 0.0
@@ -812,6 +841,13 @@ class RerunRecorder:
         if self._rec is None:
             raise RuntimeError("RerunRecorder is not started (or already finished)")
         return self._rec
+
+
+def _has_footer(path: Path) -> bool:
+    """Whether the ``.rrd`` at ``path`` ends with Rerun's footer (written last, at close)."""
+    with path.open("rb") as f:
+        f.seek(max(path.stat().st_size - 64, 0))
+        return RRD_FOOTER_MAGIC in f.read()
 
 
 def check_viewer(url: str, option: str, timeout: float = PROBE_TIMEOUT_S) -> None:
