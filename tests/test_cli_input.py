@@ -197,6 +197,24 @@ def test_an_unreachable_ray_cluster_is_one_line_and_writes_nothing(
     assert files(tmp_path) == {sweep}
 
 
+@pytest.mark.parametrize(("address", "what"), [
+    ("127.0.0.1", "not host:port"),
+    ("not an address", "not host:port"),
+    ("host:notaport", "port 'notaport' is not a number"),
+    ("127.0.0.1:99999", "port '99999' is not a number"),
+    ("http://127.0.0.1:8265", "a dashboard URL, not a cluster address"),
+    ("grpc://127.0.0.1:6379", "unknown scheme grpc://"),
+])
+def test_a_malformed_ray_address_is_one_line_before_the_out_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, address: str, what: str) -> None:
+    pytest.importorskip("ray")
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    sweep = _sweep_file(tmp_path)
+    code, _, err = cli("sweep", sweep, "--executor", "ray", "--out", tmp_path / "out")
+    assert code == 2 and what in one_line(err, f"RAY_ADDRESS={address}")
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_ray_cluster_that_refuses_the_token_is_one_line_and_writes_nothing(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     ray = pytest.importorskip("ray")

@@ -559,15 +559,43 @@ def _local(jobs: list[Job], workers: int) -> Iterator[list[dict[str, Any]]]:
 RAY_PROBE_TIMEOUT_S = 3.0
 
 
+def _ray_host_port(address: str) -> tuple[str, int] | None:
+    """The host and port of ``RAY_ADDRESS`` (``host:port`` or ``ray://host:port``), or
+    None for ``auto``/``local`` (Ray looks the cluster up itself and fails fast).
+
+    Raises
+    ------
+    UserError
+        For any other form, naming what is wrong (Ray itself answers with a traceback).
+    """
+    if address in ("auto", "local"):
+        return None
+    scheme, sep, rest = address.partition("://")
+    if sep and scheme in ("http", "https"):
+        raise UserError(f"RAY_ADDRESS={address}: a dashboard URL, not a cluster address "
+                        "(give host:port of the head, e.g. 127.0.0.1:6379, or "
+                        "ray://host:10001)")
+    if sep and scheme != "ray":
+        raise UserError(f"RAY_ADDRESS={address}: unknown scheme {scheme}:// (expected "
+                        "host:port, ray://host:port, auto or local)")
+    host, colon, port = (rest if sep else address).rpartition(":")
+    if not colon or not host.strip("[]") or " " in host:
+        raise UserError(f"RAY_ADDRESS={address}: not host:port (expected host:port, "
+                        "ray://host:port, auto or local)")
+    if not (port.isascii() and port.isdigit() and 0 < int(port) < 65536):
+        raise UserError(f"RAY_ADDRESS={address}: port {port!r} is not a number from 1 to "
+                        "65535")
+    return host.strip("[]"), int(port)
+
+
 def _ray_probe(address: str) -> None:
-    """A `UserError` unless the ``host:port`` (or ``ray://host:port``) of ``address``
-    accepts a TCP connection: Ray itself retries an unreachable cluster for minutes."""
-    host, sep, port = address.removeprefix("ray://").rpartition(":")
-    if not sep or not port.isdigit():
-        return  # "auto", "local": Ray looks the cluster up itself and fails fast
+    """A `UserError` unless the ``host:port`` of ``address`` accepts a TCP connection:
+    Ray itself retries an unreachable cluster for minutes."""
+    host_port = _ray_host_port(address)
+    if host_port is None:
+        return
     try:
-        socket.create_connection((host.strip("[]"), int(port)),
-                                 timeout=RAY_PROBE_TIMEOUT_S).close()
+        socket.create_connection(host_port, timeout=RAY_PROBE_TIMEOUT_S).close()
     except OSError as exc:
         reason = "timed out" if isinstance(exc, TimeoutError) else exc.strerror or str(exc)
         raise UserError(f"RAY_ADDRESS={address}: no Ray cluster reachable ({reason})") from None
@@ -616,13 +644,16 @@ EXECUTORS = {"local": _local, "ray": _ray}
 
 
 def check_options(engine: str, executor: str) -> None:
-    """A `UserError` for an unknown engine or executor, or Ray missing for ``ray``."""
+    """A `UserError` for an unknown engine or executor, or, for ``ray``, Ray missing or
+    a malformed ``RAY_ADDRESS``."""
     if engine not in ENGINES:
         raise UserError(f"unknown engine {engine!r} (expected {' or '.join(ENGINES)})")
     if executor not in EXECUTORS:
         raise UserError(f"unknown executor {executor!r} (expected {' or '.join(EXECUTORS)})")
     if executor == "ray" and importlib.util.find_spec("ray") is None:
         raise UserError("--executor ray needs Ray: pip install 'fsmc-mj[ray]'")
+    if executor == "ray" and os.environ.get("RAY_ADDRESS"):
+        _ray_host_port(os.environ["RAY_ADDRESS"])
 
 
 def _columns(axis_keys: list[str], rows: Iterable[dict[str, Any]]) -> list[str]:
