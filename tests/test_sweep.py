@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -338,3 +340,14 @@ def test_sweep_command_takes_engine_and_executor(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)
     code, err = cli("--executor", "ray")
     assert code == 2 and err.count("\n") == 1 and "pip install 'fsmc-mj[ray]'" in err
+
+
+def test_the_console_script_exits_1_when_a_point_diverged(tmp_path):
+    sweep = write(tmp_path, "axes:\n  - {key: controller, values: [{kind: pd, kp: 1.0, "
+                  "kd: 1.0}, {kind: pd, kp: 1.0e300, kd: 1.0e300}]}\n")
+    done = subprocess.run([sys.executable, "-m", "fsmc_mj.cli", "sweep", str(sweep), "--out",
+                           str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1, done.stderr
+    assert "runs not ok: diverged" in done.stdout
+    assert [r["status"] for r in read_table(tmp_path / "out" / "sweep.csv")[1]] == [
+        "ok", "diverged"]
