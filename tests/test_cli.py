@@ -60,13 +60,16 @@ def test_rerun_save_beside_the_log_and_replay(tmp_path, capsys):
     assert (tmp_path / "again.rrd").stat().st_size > 1000
 
 
-def test_spawn_without_display_says_so_and_runs_headless(tmp_path, capsys, monkeypatch):
+def test_spawn_without_display_is_refused_before_the_run(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    code, _, err = _cli(capsys, "run", CDF, "--out", str(tmp_path), *SHORT, "--rerun", "spawn")
-    assert code == 0
+    code, _, err = _cli(capsys, "run", CDF, "--out", str(tmp_path / "out"), *SHORT,
+                        "--rerun", "spawn")
+    assert code == 2
     assert err.strip().splitlines() == [
-        "fsmc-mj: no display: not spawning a Rerun viewer, running headless"]
+        "fsmc-mj: error: --rerun spawn needs a display (DISPLAY or WAYLAND_DISPLAY); use "
+        "--rerun save or --rerun connect"]
+    assert not (tmp_path / "out").exists()  # nothing run, nothing written
 
 
 def test_recover_a_truncated_part(tmp_path, capsys):

@@ -95,16 +95,18 @@ def _has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def _spawn_viewer() -> bool:
-    """Start a Rerun viewer if a display exists; otherwise say so in one line."""
+def _require_display(option: str, instead: str) -> None:
+    """A `UserError` naming ``option`` (and the options to use ``instead``) unless a
+    display exists to spawn a viewer on: refused before any work, not run headless."""
     if not _has_display():
-        print("fsmc-mj: no display: not spawning a Rerun viewer, running headless",
-              file=sys.stderr)
-        return False
+        raise UserError(f"{option} needs a display (DISPLAY or WAYLAND_DISPLAY); use {instead}")
+
+
+def _spawn_viewer() -> None:
+    """Start a Rerun viewer (`_require_display` checked that it can show)."""
     import rerun as rr
 
     rr.spawn(connect=False)
-    return True
 
 
 def _rerun_recorders(mode: RerunMode | None, url: str, mcap_path) -> list:
@@ -115,8 +117,8 @@ def _rerun_recorders(mode: RerunMode | None, url: str, mcap_path) -> list:
 
     if mode is RerunMode.save:
         return [RerunRecorder(rrd_path=lambda: mcap_path().with_suffix(".rrd"))]
-    if mode is RerunMode.spawn and not _spawn_viewer():
-        return []
+    if mode is RerunMode.spawn:
+        _spawn_viewer()
     return [RerunRecorder(connect=url)]
 
 
@@ -154,6 +156,8 @@ def run(
     from fsmc_mj.sim import simulate
 
     loaded = _load_all(scenarios, set_ or [])
+    if rerun is RerunMode.spawn:
+        _require_display("--rerun spawn", "--rerun save or --rerun connect")
     if rerun is RerunMode.connect:
         from fsmc_mj.recorders.rerun_rec import check_viewer
 
@@ -534,16 +538,16 @@ def replay(
     if save is None and connect is None and not spawn and ros2 is None:
         raise UserError("replay needs --save OUT.rrd, --connect URL, --spawn or "
                         "--ros2 OUT.mcap", file=str(log))
-    if spawn and not _has_display():
-        raise UserError("--spawn needs a display (DISPLAY or WAYLAND_DISPLAY); use --save "
-                        "OUT.rrd or --connect URL")
+    if spawn:
+        _require_display("--spawn", "--save OUT.rrd or --connect URL")
     if connect is not None:
         check_viewer(connect, "--connect")
     if save is not None:
         save = output_file(save)
     if ros2 is not None:
         _convert_to_ros2(log, ros2)
-    if spawn and _spawn_viewer():
+    if spawn:
+        _spawn_viewer()
         connect = connect or DEFAULT_RERUN_URL
     if save is None and connect is None:
         return
