@@ -601,3 +601,31 @@ def test_a_full_disk_is_one_line_and_keeps_the_logs_before(
     rescued = load_log(recover(part))
     assert flushed <= len(rescued) <= len(reference)
     assert same_bits(rescued, reference.window(0, len(rescued)))
+
+
+def _forked_children(proc: subprocess.Popen[str]) -> list[str]:
+    """The children of ``proc`` that are forks of it (its process pool's workers), not
+    the programs it runs (git)."""
+    own = Path(f"/proc/{proc.pid}/cmdline").read_bytes()
+    kids = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    with contextlib.suppress(OSError):  # a child that ended meanwhile
+        return [k for k in kids if Path(f"/proc/{k}/cmdline").read_bytes() == own]
+    return []
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_sigterm_ends_a_calibration_in_one_line_without_a_profile(tmp_path: Path) -> None:
+    pytest.importorskip("optuna")
+    profile = tmp_path / "calibrated.yaml"
+    with fsmc_mj_process("calibrate", "--trials", 30, "--workers", 2, "--out",
+                         profile) as proc:
+        deadline = time.monotonic() + 60
+        while not _forked_children(proc):  # the first trial's pool: a trial is under way
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.02)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert err.splitlines() == [f"fsmc-mj: interrupted: no profile written to {profile}"]
+    assert list(tmp_path.iterdir()) == []

@@ -135,7 +135,9 @@ def calibrate(trials: int = 60, seed: int = 0, workers: int | None = None,
                                workers=workers)
         return objective(runs, expected)
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    # A trial's exception ends the study and reaches the caller (an interruption: one
+    # line from the CLI); Optuna's warning with its traceback would only repeat it.
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
     study = optuna.create_study(direction="minimize",
                                 sampler=optuna.samplers.TPESampler(seed=seed))
     callbacks = [progress] if progress else []

@@ -488,8 +488,14 @@ def calibrate(
             bar.update(1)
             bar.set_postfix(best=f"{study.best_value:.4g}")
 
-        profile = calibrate_mod.calibrate(trials=trials, seed=seed, workers=workers,
-                                          progress=tick, reading=fault_reading)
+        try:
+            profile = calibrate_mod.calibrate(trials=trials, seed=seed, workers=workers,
+                                              progress=tick, reading=fault_reading)
+        except KeyboardInterrupt:  # exits 128 + the signal (`main`)
+            bar.close()
+            print(f"fsmc-mj: interrupted: no profile written to {path}",
+                  file=sys.stderr)
+            raise
     calibrate_mod.write_profile(profile, path)
     console.print(f"fit objective {profile.fit['fit_objective']:.4g}, held-out "
                   f"{profile.fit['held_out_objective']:.4g}")
