@@ -12,7 +12,7 @@ import pytest
 
 from fsmc_mj.errors import UserError
 from fsmc_mj.sweep import load_sweep, plot_sweep, read_table, run_sweep
-from tests.conftest import ROOT, SCENARIOS
+from tests.conftest import ROOT, SCENARIOS, cli
 
 BASE = SCENARIOS / "paper" / "cgf_40.yaml"
 #: Short runs: 0.3 s, steady-state window the second half.
@@ -351,3 +351,26 @@ def test_the_console_script_exits_1_when_a_point_diverged(tmp_path):
     assert "runs not ok: diverged" in done.stdout
     assert [r["status"] for r in read_table(tmp_path / "out" / "sweep.csv")[1]] == [
         "ok", "diverged"]
+
+
+@pytest.mark.parametrize(("cell", "value", "expected"), [
+    ("status", "bogus", r"sweep.csv:3: status 'bogus' is not one of ok, diverged, interrupted"),
+    ("joint1.rmse", "notanumber", r"sweep.csv:3: joint1.rmse 'notanumber' is not a number"),
+    ("status_time", "soon", r"sweep.csv:3: status_time 'soon' is not a number"),
+    ("faults.0.value", "notanumber", r"sweep.csv: run \w+: faults.0.value is 'notanumber', "
+                                     r"the sweep's point has '0\.[26]'"),
+])
+def test_resume_refuses_a_damaged_row(tmp_path, cell, value, expected):
+    path = write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.6]}]\n")
+    table = run_sweep(path, out_dir=tmp_path / "out")
+    columns = read_table(table)[0]
+    lines = table.read_text().splitlines(keepends=True)
+    cells = lines[2].split(",")
+    cells[columns.index(cell)] = value
+    lines[2] = ",".join(cells)
+    table.write_text("".join(lines))
+    damaged = table.read_text()
+    code, _, err = cli("sweep", path, "--out", tmp_path / "out")
+    assert code == 2
+    assert len(err.splitlines()) == 1 and re.search(expected, err), err
+    assert table.read_text() == damaged

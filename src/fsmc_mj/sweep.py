@@ -45,7 +45,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
 from fsmc_mj.io import output_dir, write_atomic, writing
-from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.result import JOINT_ARRAYS, STATUSES, RunResult
 from fsmc_mj.scenario import (
     Real,
     Scenario,
@@ -389,7 +389,8 @@ def read_table(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
     ------
     UserError
         Naming the file and line of what is not a row of a sweep table (text that is
-        not UTF-8 or not CSV, a row whose cell count is not the header's).
+        not UTF-8 or not CSV, a row whose cell count is not the header's, a status that
+        is not a run's, a status time or metric that is not a number).
     """
     file = str(path)
     try:
@@ -410,10 +411,24 @@ def read_table(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
             if len(r) != len(columns):
                 raise UserError(f"a row of {len(r)} cells; the header has {len(columns)}",
                                 file=file, line=reader.line_num)
-            rows.append({c: _parse_cell(c, t) for c, t in zip(columns, r, strict=True)})
+            row = {c: _parse_cell(c, t) for c, t in zip(columns, r, strict=True)}
+            _check_row(row, columns, file, reader.line_num)
+            rows.append(row)
     except csv.Error as exc:
         raise UserError(f"not a sweep table: {exc}", file=file, line=reader.line_num) from None
     return columns, rows
+
+
+def _check_row(row: dict[str, Any], columns: list[str], file: str, line: int) -> None:
+    """A `UserError` for a row whose status is not a run's, or whose status time or a
+    metric is not a number (or empty)."""
+    if row["status"] not in STATUSES:
+        raise UserError(f"status {row['status']!r} is not one of {', '.join(STATUSES)}",
+                        file=file, line=line)
+    status_index = columns.index(STATUS_COLUMNS[0])
+    for column in ["status_time", *columns[status_index + len(STATUS_COLUMNS) : -1]]:
+        if isinstance(row[column], str):  # a number, a flag or empty parse as one
+            raise UserError(f"{column} {row[column]!r} is not a number", file=file, line=line)
 
 
 def axis_columns(columns: list[str]) -> list[str]:
@@ -670,12 +685,20 @@ def _done_rows(sweep: Sweep, table: Path) -> list[dict[str, Any]]:
     if axis_columns(columns) != sweep.axis_keys:
         raise UserError(f"not the table of this sweep (axes {sweep.axis_keys}); "
                         "choose another output directory", file=str(table))
-    sha = {p.run_id: p.scenario_sha for p in sweep.points}
+    points = {p.run_id: p for p in sweep.points}
     for row in rows:
-        if row[ID_COLUMN] in sha and sha[row[ID_COLUMN]] != row[SCENARIO_COLUMN]:
+        point = points.get(row[ID_COLUMN])
+        if point is None:
+            continue
+        if point.scenario_sha != row[SCENARIO_COLUMN]:
             raise UserError(f"run {row[ID_COLUMN]} was made from a different scenario "
                             "(base or overrides changed); choose another output directory",
                             file=str(table))
+        values = _normal(point.values)
+        for key in sweep.axis_keys:
+            if row[key] != values[key]:
+                raise UserError(f"run {row[ID_COLUMN]}: {key} is {_cell(row[key])!r}, the "
+                                f"sweep's point has {_cell(values[key])!r}", file=str(table))
     return rows
 
 
