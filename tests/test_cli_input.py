@@ -137,6 +137,19 @@ def test_recover_on_a_finished_log_writes_nothing(tmp_path: Path,
     assert files(tmp_path) == {log}
 
 
+def test_recover_twice_names_the_log_of_the_first(tmp_path: Path,
+                                                  recorded: tuple[Path, Path]) -> None:
+    part = tmp_path / "cut.mcap.part"
+    data = recorded[0].read_bytes()
+    part.write_bytes(data[: int(len(data) * 0.8)])
+    (tmp_path / "cut.mcap").write_bytes(data)  # another log of that name: kept, not it
+    assert cli("recover", part)[0] == 0
+    assert files(tmp_path) == {part, tmp_path / "cut.mcap", tmp_path / "cut-1.mcap"}
+    code, _, err = cli("recover", part)
+    assert code == 2 and "already recovered into cut-1.mcap" in one_line(err, part.name)
+    assert files(tmp_path) == {part, tmp_path / "cut.mcap", tmp_path / "cut-1.mcap"}
+
+
 def test_an_unfinished_log_names_the_file_once(tmp_path: Path,
                                                recorded: tuple[Path, Path]) -> None:
     part = tmp_path / "cut.mcap.part"

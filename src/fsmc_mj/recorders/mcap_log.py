@@ -956,7 +956,7 @@ def recover(part_path: Path) -> Path:
     ``recovered`` and the sample count, duration and time of the last complete sample. The
     output is written to ``NAME.mcap.recover.part`` and renamed; ``part_path`` is
     left untouched. An existing ``NAME.mcap`` is never overwritten (a counter
-    suffix is added).
+    suffix is added); a log already recovered from this part is not written again.
 
     Parameters
     ----------
@@ -972,13 +972,17 @@ def recover(part_path: Path) -> Path:
     ------
     UserError
         If ``part_path`` is not an unfinished fsmc-mj log (a finished one included: it
-        is refused, nothing is written) or holds no complete message.
+        is refused, nothing is written), holds no complete message, or was recovered
+        already (naming that log).
     """
     part_path = Path(part_path)
     with open_for_reading(part_path) as src:
         records = list(_complete_records(src))
     _check_part(records, part_path)
     stem = part_path.name.removesuffix(PART).removesuffix(".mcap")
+    done = _recovered_log(records, part_path.parent, stem)
+    if done is not None:
+        raise UserError(f"already recovered into {done.name}", file=str(part_path))
     final, out = create_part(part_path.parent, stem, ".mcap", ".recover" + PART)
     try:
         _copy_records(records, Writer(out))
@@ -987,6 +991,25 @@ def recover(part_path: Path) -> Path:
         discard(out)
         raise
     return final
+
+
+def _recovered_log(records: list[McapRecord], directory: Path, stem: str) -> Path | None:
+    """The log `recover` already wrote from the part of ``records``, if any: a
+    ``stem[-k].mcap`` in ``directory`` with status ``recovered`` and the part's
+    `RUN_START_METADATA` record."""
+    start = next(dict(r.metadata) for r in records
+                 if isinstance(r, Metadata) and r.name == RUN_START_METADATA)
+    name = re.compile(rf"{re.escape(stem)}(-\d+)?\.mcap")
+    for path in sorted(p for p in directory.iterdir() if name.fullmatch(p.name)):
+        try:
+            with open_for_reading(path) as f:
+                meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+        except (OSError, McapError):
+            continue  # not a log recover wrote
+        if (meta.get(RUN_METADATA, {}).get("status") == RECOVERED
+                and meta.get(RUN_START_METADATA) == start):
+            return path
+    return None
 
 
 def _check_part(records: list[McapRecord], path: Path) -> None:
