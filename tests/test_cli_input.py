@@ -351,7 +351,10 @@ def test_a_damaged_sweep_table_is_one_line_on_resume(tmp_path: Path, damage: str
 
 @pytest.mark.parametrize(("axes", "metric", "message"), [
     ("  - {key: controller.alpha, values: [0.3, 0.7]}\n", "bogus",
-     "--metric: no metric 'bogus'"),
+     "--metric: no metric 'bogus' (the metrics: joint1.max_abs_error, "
+     "joint1.max_steady_error, joint1.rmse, "),
+    ("  - {key: controller.alpha, values: [0.3, 0.7]}\n", "joint1.rms",
+     "--metric: no metric 'joint1.rms' (did you mean 'joint1.rmse'? the metrics: "),
     ("  - {key: controller.alpha, values: [0.3]}\n  - {key: controller.C, values: [10]}\n"
      "  - {key: faults.0.value, values: [0.5]}\n", "joint1.rmse",
      "--plot draws one or two axes, the sweep has 3"),

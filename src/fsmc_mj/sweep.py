@@ -822,8 +822,9 @@ def _check_plot(metric: str, metrics: list[str], n_axes: int, file: str) -> None
     other than one or two axes: what `plot_sweep` cannot draw."""
     if metric not in metrics:
         close = difflib.get_close_matches(metric, metrics, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise UserError(f"--metric: no metric {metric!r}{hint}", file=file)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise UserError(f"--metric: no metric {metric!r} ({hint}the metrics: "
+                        f"{', '.join(metrics)})", file=file)
     if n_axes not in (1, 2):
         raise UserError(f"--plot draws one or two axes, the sweep has {n_axes}", file=file)
 
