@@ -664,6 +664,9 @@ def _warning_line(message: Warning | str, category: type[Warning], filename: str
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``fsmc-mj`` console script."""
     warnings.showwarning = _warning_line
+    # Rerun's Rust logger (set up when rerun is imported) prints its own lines for what the
+    # CLI reports in one (a failed .rrd write, an unreachable viewer); a RUST_LOG set wins.
+    os.environ.setdefault("RUST_LOG", "off")
     if not (sys.argv[1:] if argv is None else argv):
         argv = ["--help"]  # no arguments: the help, and exit 0
     try:
