@@ -137,6 +137,19 @@ def test_recover_on_a_finished_log_writes_nothing(tmp_path: Path,
     assert files(tmp_path) == {log}
 
 
+def test_recover_twice_names_the_log_of_the_first(tmp_path: Path,
+                                                  recorded: tuple[Path, Path]) -> None:
+    part = tmp_path / "cut.mcap.part"
+    data = recorded[0].read_bytes()
+    part.write_bytes(data[: int(len(data) * 0.8)])
+    (tmp_path / "cut.mcap").write_bytes(data)  # another log of that name: kept, not it
+    assert cli("recover", part)[0] == 0
+    assert files(tmp_path) == {part, tmp_path / "cut.mcap", tmp_path / "cut-1.mcap"}
+    code, _, err = cli("recover", part)
+    assert code == 2 and "already recovered into cut-1.mcap" in one_line(err, part.name)
+    assert files(tmp_path) == {part, tmp_path / "cut.mcap", tmp_path / "cut-1.mcap"}
+
+
 def test_an_unfinished_log_names_the_file_once(tmp_path: Path,
                                                recorded: tuple[Path, Path]) -> None:
     part = tmp_path / "cut.mcap.part"
@@ -195,6 +208,24 @@ def test_an_unreachable_ray_cluster_is_one_line_and_writes_nothing(
     assert time.monotonic() - start < 10
     assert code == 2 and "no Ray cluster reachable" in one_line(err, address)
     assert files(tmp_path) == {sweep}
+
+
+@pytest.mark.parametrize(("address", "what"), [
+    ("127.0.0.1", "not host:port"),
+    ("not an address", "not host:port"),
+    ("host:notaport", "port 'notaport' is not a number"),
+    ("127.0.0.1:99999", "port '99999' is not a number"),
+    ("http://127.0.0.1:8265", "a dashboard URL, not a cluster address"),
+    ("grpc://127.0.0.1:6379", "unknown scheme grpc://"),
+])
+def test_a_malformed_ray_address_is_one_line_before_the_out_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, address: str, what: str) -> None:
+    pytest.importorskip("ray")
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    sweep = _sweep_file(tmp_path)
+    code, _, err = cli("sweep", sweep, "--executor", "ray", "--out", tmp_path / "out")
+    assert code == 2 and what in one_line(err, f"RAY_ADDRESS={address}")
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_ray_cluster_that_refuses_the_token_is_one_line_and_writes_nothing(
@@ -320,7 +351,10 @@ def test_a_damaged_sweep_table_is_one_line_on_resume(tmp_path: Path, damage: str
 
 @pytest.mark.parametrize(("axes", "metric", "message"), [
     ("  - {key: controller.alpha, values: [0.3, 0.7]}\n", "bogus",
-     "--metric: no metric 'bogus'"),
+     "--metric: no metric 'bogus' (the metrics: joint1.max_abs_error, "
+     "joint1.max_steady_error, joint1.rmse, "),
+    ("  - {key: controller.alpha, values: [0.3, 0.7]}\n", "joint1.rms",
+     "--metric: no metric 'joint1.rms' (did you mean 'joint1.rmse'? the metrics: "),
     ("  - {key: controller.alpha, values: [0.3]}\n  - {key: controller.C, values: [10]}\n"
      "  - {key: faults.0.value, values: [0.5]}\n", "joint1.rmse",
      "--plot draws one or two axes, the sweep has 3"),

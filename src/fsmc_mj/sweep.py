@@ -45,7 +45,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
 from fsmc_mj.io import output_dir, write_atomic, writing
-from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.result import JOINT_ARRAYS, STATUSES, RunResult
 from fsmc_mj.scenario import (
     Real,
     Scenario,
@@ -389,7 +389,8 @@ def read_table(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
     ------
     UserError
         Naming the file and line of what is not a row of a sweep table (text that is
-        not UTF-8 or not CSV, a row whose cell count is not the header's).
+        not UTF-8 or not CSV, a row whose cell count is not the header's, a status that
+        is not a run's, a status time or metric that is not a number).
     """
     file = str(path)
     try:
@@ -410,10 +411,24 @@ def read_table(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
             if len(r) != len(columns):
                 raise UserError(f"a row of {len(r)} cells; the header has {len(columns)}",
                                 file=file, line=reader.line_num)
-            rows.append({c: _parse_cell(c, t) for c, t in zip(columns, r, strict=True)})
+            row = {c: _parse_cell(c, t) for c, t in zip(columns, r, strict=True)}
+            _check_row(row, columns, file, reader.line_num)
+            rows.append(row)
     except csv.Error as exc:
         raise UserError(f"not a sweep table: {exc}", file=file, line=reader.line_num) from None
     return columns, rows
+
+
+def _check_row(row: dict[str, Any], columns: list[str], file: str, line: int) -> None:
+    """A `UserError` for a row whose status is not a run's, or whose status time or a
+    metric is not a number (or empty)."""
+    if row["status"] not in STATUSES:
+        raise UserError(f"status {row['status']!r} is not one of {', '.join(STATUSES)}",
+                        file=file, line=line)
+    status_index = columns.index(STATUS_COLUMNS[0])
+    for column in ["status_time", *columns[status_index + len(STATUS_COLUMNS) : -1]]:
+        if isinstance(row[column], str):  # a number, a flag or empty parse as one
+            raise UserError(f"{column} {row[column]!r} is not a number", file=file, line=line)
 
 
 def axis_columns(columns: list[str]) -> list[str]:
@@ -559,15 +574,43 @@ def _local(jobs: list[Job], workers: int) -> Iterator[list[dict[str, Any]]]:
 RAY_PROBE_TIMEOUT_S = 3.0
 
 
+def _ray_host_port(address: str) -> tuple[str, int] | None:
+    """The host and port of ``RAY_ADDRESS`` (``host:port`` or ``ray://host:port``), or
+    None for ``auto``/``local`` (Ray looks the cluster up itself and fails fast).
+
+    Raises
+    ------
+    UserError
+        For any other form, naming what is wrong (Ray itself answers with a traceback).
+    """
+    if address in ("auto", "local"):
+        return None
+    scheme, sep, rest = address.partition("://")
+    if sep and scheme in ("http", "https"):
+        raise UserError(f"RAY_ADDRESS={address}: a dashboard URL, not a cluster address "
+                        "(give host:port of the head, e.g. 127.0.0.1:6379, or "
+                        "ray://host:10001)")
+    if sep and scheme != "ray":
+        raise UserError(f"RAY_ADDRESS={address}: unknown scheme {scheme}:// (expected "
+                        "host:port, ray://host:port, auto or local)")
+    host, colon, port = (rest if sep else address).rpartition(":")
+    if not colon or not host.strip("[]") or " " in host:
+        raise UserError(f"RAY_ADDRESS={address}: not host:port (expected host:port, "
+                        "ray://host:port, auto or local)")
+    if not (port.isascii() and port.isdigit() and 0 < int(port) < 65536):
+        raise UserError(f"RAY_ADDRESS={address}: port {port!r} is not a number from 1 to "
+                        "65535")
+    return host.strip("[]"), int(port)
+
+
 def _ray_probe(address: str) -> None:
-    """A `UserError` unless the ``host:port`` (or ``ray://host:port``) of ``address``
-    accepts a TCP connection: Ray itself retries an unreachable cluster for minutes."""
-    host, sep, port = address.removeprefix("ray://").rpartition(":")
-    if not sep or not port.isdigit():
-        return  # "auto", "local": Ray looks the cluster up itself and fails fast
+    """A `UserError` unless the ``host:port`` of ``address`` accepts a TCP connection:
+    Ray itself retries an unreachable cluster for minutes."""
+    host_port = _ray_host_port(address)
+    if host_port is None:
+        return
     try:
-        socket.create_connection((host.strip("[]"), int(port)),
-                                 timeout=RAY_PROBE_TIMEOUT_S).close()
+        socket.create_connection(host_port, timeout=RAY_PROBE_TIMEOUT_S).close()
     except OSError as exc:
         reason = "timed out" if isinstance(exc, TimeoutError) else exc.strerror or str(exc)
         raise UserError(f"RAY_ADDRESS={address}: no Ray cluster reachable ({reason})") from None
@@ -616,13 +659,16 @@ EXECUTORS = {"local": _local, "ray": _ray}
 
 
 def check_options(engine: str, executor: str) -> None:
-    """A `UserError` for an unknown engine or executor, or Ray missing for ``ray``."""
+    """A `UserError` for an unknown engine or executor, or, for ``ray``, Ray missing or
+    a malformed ``RAY_ADDRESS``."""
     if engine not in ENGINES:
         raise UserError(f"unknown engine {engine!r} (expected {' or '.join(ENGINES)})")
     if executor not in EXECUTORS:
         raise UserError(f"unknown executor {executor!r} (expected {' or '.join(EXECUTORS)})")
     if executor == "ray" and importlib.util.find_spec("ray") is None:
         raise UserError("--executor ray needs Ray: pip install 'fsmc-mj[ray]'")
+    if executor == "ray" and os.environ.get("RAY_ADDRESS"):
+        _ray_host_port(os.environ["RAY_ADDRESS"])
 
 
 def _columns(axis_keys: list[str], rows: Iterable[dict[str, Any]]) -> list[str]:
@@ -639,12 +685,20 @@ def _done_rows(sweep: Sweep, table: Path) -> list[dict[str, Any]]:
     if axis_columns(columns) != sweep.axis_keys:
         raise UserError(f"not the table of this sweep (axes {sweep.axis_keys}); "
                         "choose another output directory", file=str(table))
-    sha = {p.run_id: p.scenario_sha for p in sweep.points}
+    points = {p.run_id: p for p in sweep.points}
     for row in rows:
-        if row[ID_COLUMN] in sha and sha[row[ID_COLUMN]] != row[SCENARIO_COLUMN]:
+        point = points.get(row[ID_COLUMN])
+        if point is None:
+            continue
+        if point.scenario_sha != row[SCENARIO_COLUMN]:
             raise UserError(f"run {row[ID_COLUMN]} was made from a different scenario "
                             "(base or overrides changed); choose another output directory",
                             file=str(table))
+        values = _normal(point.values)
+        for key in sweep.axis_keys:
+            if row[key] != values[key]:
+                raise UserError(f"run {row[ID_COLUMN]}: {key} is {_cell(row[key])!r}, the "
+                                f"sweep's point has {_cell(values[key])!r}", file=str(table))
     return rows
 
 
@@ -768,8 +822,9 @@ def _check_plot(metric: str, metrics: list[str], n_axes: int, file: str) -> None
     other than one or two axes: what `plot_sweep` cannot draw."""
     if metric not in metrics:
         close = difflib.get_close_matches(metric, metrics, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise UserError(f"--metric: no metric {metric!r}{hint}", file=file)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise UserError(f"--metric: no metric {metric!r} ({hint}the metrics: "
+                        f"{', '.join(metrics)})", file=file)
     if n_axes not in (1, 2):
         raise UserError(f"--plot draws one or two axes, the sweep has {n_axes}", file=file)
 
