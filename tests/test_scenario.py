@@ -393,3 +393,10 @@ def test_a_sweep_or_profile_file_given_as_a_scenario_says_what_it_is():
                               "`fsmc-mj sweep`")
     with pytest.raises(UserError, match="not a scenario but a paper profile"):
         load_scenario(profile)
+
+
+def test_a_name_that_cannot_name_a_file_says_which_characters_it_may_have():
+    with pytest.raises(UserError) as err:
+        load_scenario(SCENARIOS / "paper" / "cgf_40.yaml", ["name=my run é"])
+    assert str(err.value) == ("--set name=my run é: must be letters, digits, '_', '.' and '-' "
+                              "only (it names files), got 'my run é'")

@@ -989,6 +989,9 @@ def _describe(err: dict[str, Any]) -> str:
         return "unknown key"
     if kind == "missing":
         return "missing required key"
+    if kind == "string_pattern_mismatch" and ctx.get("pattern") == NAME_PATTERN:
+        return (f"must be letters, digits, '_', '.' and '-' only (it names files), "
+                f"got {err.get('input')!r}")
     if kind == "union_tag_invalid":
         expected = ctx.get("expected_tags", "")
         return f"unknown kind {ctx.get('tag')!r} (expected one of {expected})"

@@ -760,7 +760,11 @@ class RerunRecorder:
         except RuntimeError as exc:
             if self._file_failed(exc):
                 # A full disk or a vanished folder: the .part is cut off, never an .rrd.
-                self.abort()
+                # The stream is dropped, not disconnected: Rerun's disconnect can wait
+                # for its failed file writer forever.
+                self._rec = None
+                if self.part_path is not None:
+                    self.part_path.unlink(missing_ok=True)
                 raise OSError(errno.EIO, f"Rerun could not write the recording ({exc})",
                               str(self.rrd_path)) from None
             # A viewer that cannot be reached (or went away): the file sink has every row.
