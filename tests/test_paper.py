@@ -250,6 +250,29 @@ def test_a_log_folder_not_written_by_paper_is_refused_before_any_run(tmp_path, m
     assert list(tmp_path.iterdir()) == [log_dir]
 
 
+@pytest.mark.parametrize(("names", "replaced"), [
+    # Logs of a paper run from before the marker: replaced.
+    (["cdf_100-20261215T015701_171563.mcap", "cgf_60-20261215T015701_547207-1.mcap"], True),
+    # A sweep's logs (the run id between name and stamp), or one stray file: kept.
+    (["cgf_40-0317ca4d4cd4-20261215T024448_056126.mcap"], False),
+    (["cdf_100-20261215T015701_171563.mcap", "notes.txt"], False),
+])
+def test_an_unmarked_folder_is_replaced_only_if_it_holds_paper_logs(tmp_path, monkeypatch,
+                                                                   names, replaced):
+    log_dir = tmp_path / "mcap"
+    log_dir.mkdir()
+    for name in names:
+        (log_dir / name).write_bytes(b"")
+    monkeypatch.setattr(paper, "run_cells", lambda *a, **k: [])
+    if replaced:
+        paper.run_replacing_logs(paper.all_cells()[:1], SHORT_PROFILE, log_dir, workers=1)
+        assert [p.name for p in log_dir.iterdir()] == [paper.LOG_MARKER]
+    else:
+        with pytest.raises(paper.UserError, match="is not a log folder of `fsmc-mj paper`"):
+            paper.run_replacing_logs(paper.all_cells()[:1], SHORT_PROFILE, log_dir, workers=1)
+        assert sorted(p.name for p in log_dir.iterdir()) == sorted(names)
+
+
 def _dead_pid() -> int:
     import subprocess
     import sys

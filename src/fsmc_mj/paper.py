@@ -34,6 +34,7 @@ import json
 import math
 import multiprocessing
 import os
+import re
 import shutil
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -408,6 +409,18 @@ def run_cells(
     return runs
 
 
+def _written_by_paper(log_dir: Path) -> bool:
+    """Whether ``log_dir`` holds a paper run's logs: it has `LOG_MARKER`, or (written before
+    the marker existed) nothing but logs named as the suite names them, ``CELL-STAMP.mcap``
+    (a sweep's have the run id between: ``cgf_40-0317ca4d4cd4-STAMP.mcap``)."""
+    if (log_dir / LOG_MARKER).is_file():
+        return True
+    cells = "|".join(sorted({s for row in EXPERIMENTS.values() for s in row.values()}))
+    log = re.compile(rf"(?:{cells})-\d{{8}}T\d{{6}}_\d{{6}}(?:-\d+)?\.mcap(?:\.part)?")
+    entries = list(log_dir.iterdir())
+    return bool(entries) and all(e.is_file() and log.fullmatch(e.name) for e in entries)
+
+
 def run_replacing_logs(cells: Sequence[Cell], profile: Profile, log_dir: Path,
                        **kwargs: Any) -> list[CellRun]:
     """`run_cells` with one log per cell in ``log_dir``, replacing the logs there.
@@ -421,9 +434,10 @@ def run_replacing_logs(cells: Sequence[Cell], profile: Profile, log_dir: Path,
     Raises
     ------
     UserError
-        ``log_dir`` exists without `LOG_MARKER` (not written here: its files stay).
+        ``log_dir`` exists and was not written by a paper run (`_written_by_paper`): its
+        files stay.
     """
-    if log_dir.exists() and not (log_dir / LOG_MARKER).is_file():
+    if log_dir.exists() and not _written_by_paper(log_dir):
         raise UserError(f"is not a log folder of `fsmc-mj paper` (it has no {LOG_MARKER}), "
                         "which the run would replace: give another --out", file=str(log_dir))
     tmp = _fresh_dir(log_dir.parent, f".{log_dir.name}-new-")
