@@ -223,7 +223,8 @@ def test_a_profile_name_follows_the_scenario_name_rule(tmp_path):
     for bad in ("../../escape", '""', "a/b"):
         path = tmp_path / "p.yaml"
         path.write_text(f"name: {bad}\n")
-        with pytest.raises(UserError, match=r"p\.yaml:1: name: String should"):
+        with pytest.raises(UserError, match=r"p\.yaml:1: name: (must be letters, digits|"
+                                            r"must have at least 1 character)"):
             paper.load_profile(str(path))
     unnamed = tmp_path / "my fit é.yaml"
     unnamed.write_text("description: no name\n")
@@ -261,3 +262,17 @@ def test_calibrate_out_is_a_folder_unless_named_yaml(tmp_path, monkeypatch, caps
     code, _, err = _cli(capsys, "calibrate", "--out", out)
     assert code == 0, err
     assert paper.load_profile(str(tmp_path / written)) == _fast_fit()
+
+
+def test_a_profile_file_is_checked_like_a_scenario_file(tmp_path):
+    """Profiles go through the scenario files' toolkit: located, worded, with suggestions."""
+    path = tmp_path / "p.yaml"
+    path.write_text("name: mine\noverides: {}\n")
+    with pytest.raises(UserError) as info:
+        paper.load_profile(str(path))
+    assert str(info.value) == f"{path}:2: overides: unknown key (did you mean 'overrides'?)"
+    path.write_text("name: mine\nreading: {rho_on: modle}\n")
+    with pytest.raises(UserError) as info:
+        paper.load_profile(str(path))
+    assert str(info.value) == (f"{path}:2: reading.rho_on: must be 'applied', 'model' or "
+                               "'both', got 'modle'")

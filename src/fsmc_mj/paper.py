@@ -42,8 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
+from pydantic import Field, PrivateAttr
 
 from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
@@ -53,14 +52,17 @@ from fsmc_mj.result import RunResult
 from fsmc_mj.scenario import (
     NAME_MAX,
     NAME_PATTERN,
+    M,
     OffsetOn,
     OverrideError,
     RhoOn,
+    Strict,
     error_at,
     line_index,
-    load_yaml,
     name_from_file,
+    parse_yaml,
     read_text,
+    validated,
 )
 
 CONTROLLERS: tuple[str, ...] = ("smc", "fsmc", "pd")
@@ -100,14 +102,10 @@ def paper_dir() -> Path:
 # ------------------------------------------------------------------ data files
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
-
-
 JointValues = dict[Literal["joint1", "joint2"], float]
 
 
-class LooserCell(_Strict):
+class LooserCell(Strict):
     """A cell held to a looser tolerance, and why."""
 
     cell: str = Field(pattern=r"^table[12]\.\w+\.(SMC|FSMC)\.joint[12]$")
@@ -115,7 +113,7 @@ class LooserCell(_Strict):
     reason: str = Field(min_length=10)
 
 
-class Expected(_Strict):
+class Expected(Strict):
     """scenarios/paper/check/expected.yaml: the paper's values and the check's tolerances."""
 
     metric: dict[Literal["table1", "table2"], str]
@@ -141,7 +139,7 @@ class Expected(_Strict):
         return next((x.tolerance for x in self.exceptions if x.cell == cell), self.tolerance)
 
 
-class Reading(_Strict):
+class Reading(Strict):
     """A fault-model reading of the paper (docs/reproduction.md "Fault-model readings").
 
     ``rho_on``: where a gain fault's ρ enters (``applied`` torque — the paper's text
@@ -189,7 +187,7 @@ def profile_label(profile: Profile) -> str:
     return profile.name if name == "paper_text" else f"{profile.name}.{name}"
 
 
-class Profile(_Strict):
+class Profile(Strict):
     """A reproduction profile: scenario overrides per group (`GROUPS`) and a `Reading`.
 
     ``name`` follows the rule of scenario names (it names the report folder and the
@@ -210,25 +208,18 @@ class Profile(_Strict):
     _shipped: bool = PrivateAttr(default=False)
 
 
-def _read_yaml(path: Path) -> Any:
-    try:
-        return load_yaml(read_text(path))
-    except yaml.YAMLError as exc:
-        raise UserError(f"invalid YAML: {exc}", file=str(path)) from None
-
-
-def _validated(model: type[BaseModel], data: Any, path: Path) -> Any:
-    try:
-        return model.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        index = line_index(read_text(path), str(path))
-        raise error_at(err["msg"], str(path), index, tuple(err["loc"])) from None
+def _read(model: type[M], path: Path, defaults: dict[str, Any] | None = None) -> M:
+    """A data file of the paper application, read and validated like a scenario file
+    (``defaults`` fill keys the file leaves out)."""
+    data, index = parse_yaml(read_text(path), str(path))
+    if isinstance(data, dict) and defaults:
+        data = {**defaults, **data}
+    return validated(model, data, index, str(path))
 
 
 def load_expected(path: Path | None = None) -> Expected:
     path = path or paper_dir() / "check" / "expected.yaml"
-    return _validated(Expected, _read_yaml(path), path)
+    return _read(Expected, path)
 
 
 def profile_names() -> list[str]:
@@ -263,10 +254,7 @@ def load_profile(name: str, directory: Path | None = None) -> Profile:
             raise UserError(f"unknown profile {name!r} (expected a profile file or one of "
                             f"{', '.join(profile_names())})")
         path = found
-    data = _read_yaml(path)
-    if isinstance(data, dict) and "name" not in data:
-        data = {"name": name_from_file(path), **data}
-    profile = _validated(Profile, data, path)
+    profile = _read(Profile, path, {"name": name_from_file(path)})
     _check_overrides(profile, path)
     profile._shipped = directory is None and given is None
     return profile

@@ -18,7 +18,7 @@ import sys
 import unicodedata
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args, get_origin
+from typing import Annotated, Any, Literal, TypeVar, get_args, get_origin
 
 import yaml
 from pydantic import (
@@ -959,6 +959,8 @@ def _model_args(tp: Any) -> Iterable[type[BaseModel]]:
 
 
 KNOWN_KEYS: frozenset[str] = frozenset(_field_names(ScenarioSpec, set()))
+#: A configuration class (`validated`).
+M = TypeVar("M", bound=BaseModel)
 
 
 #: The kind of the one union whose ``kind`` may be left out (``controller.model``).
@@ -999,6 +1001,7 @@ def _describe(err: dict[str, Any]) -> str:
         return "missing key 'kind'"
     msg = str(err["msg"]).removeprefix("Value error, ")
     msg = msg.replace("Input should be", "must be").replace("Input should", "must")
+    msg = msg.replace("String should", "must").replace("List should", "must")
     value = err.get("input")
     if "got" not in msg and isinstance(value, int | float | str | bool) and value is not None:
         msg = f"{msg}, got {value!r}"
@@ -1106,6 +1109,19 @@ def validation_error(exc: ValidationError, data: Any, index: dict, file: str,
     if given:
         return OverrideError(message, key=dotted(loc) or None, overrides=(given[-1],))
     return error_at(message, file, index, loc)
+
+
+def validated(model: type[M], data: Any, index: dict, file: str) -> M:
+    """``data`` (parsed from ``file`` by `parse_yaml`) validated as ``model``: the first
+    mistake is one located `UserError` (`validation_error`). Scenario, sweep and profile
+    files are all checked this way."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise validation_error(exc, data, index, file, _field_names(model, set()),
+                               model) from None
+    except RecursionError:
+        raise UserError("nesting is too deep", file=file) from None
 
 
 class OverrideError(UserError):

@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
@@ -54,7 +54,7 @@ from fsmc_mj.scenario import (
     load_scenario,
     parse_yaml,
     read_text,
-    validation_error,
+    validated,
 )
 
 #: Columns before the axis values, and between them and the metrics.
@@ -189,7 +189,6 @@ class SweepSpec(Strict):
     seed: int = Field(default=0, ge=0)
 
 
-_KNOWN_KEYS = sorted({*SweepSpec.model_fields, *Axis.model_fields, *Span.model_fields})
 
 
 @dataclass(frozen=True)
@@ -265,10 +264,7 @@ def load_sweep(path: str | Path) -> Sweep:
     data, index = parse_yaml(read_text(path), file)
     if not isinstance(data, dict):
         raise UserError("a sweep must be a mapping of keys", file=file)
-    try:
-        spec = SweepSpec.model_validate(data)
-    except ValidationError as exc:
-        raise validation_error(exc, data, index, file, _KNOWN_KEYS) from None
+    spec = validated(SweepSpec, data, index, file)
     keys = [axis.key for axis in spec.axes]
     for i, key in enumerate(keys):
         if key in keys[:i]:
