@@ -607,12 +607,35 @@ def test_a_full_disk_is_one_line_and_keeps_the_logs_before(
 
 def _forked_children(proc: subprocess.Popen[str]) -> list[str]:
     """The children of ``proc`` that are forks of it (its process pool's workers), not
-    the programs it runs (git)."""
+    the programs it runs (git): a fork that is still one 0.3 s later (a program's fork
+    carries the parent's command line only until its exec)."""
     own = Path(f"/proc/{proc.pid}/cmdline").read_bytes()
-    kids = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
-    with contextlib.suppress(OSError):  # a child that ended meanwhile
-        return [k for k in kids if Path(f"/proc/{k}/cmdline").read_bytes() == own]
-    return []
+
+    def forks() -> set[str]:
+        kids = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+        with contextlib.suppress(OSError):  # a child that ended meanwhile
+            return {k for k in kids if Path(f"/proc/{k}/cmdline").read_bytes() == own}
+        return set()
+
+    first = forks()
+    if not first:
+        return []
+    time.sleep(0.3)
+    return sorted(first & forks())
+
+
+def test_a_signal_before_the_command_starts_is_one_line(monkeypatch, capsys) -> None:
+    from fsmc_mj import cli as cli_mod
+
+    def interrupted(**_kwargs):  # as a SIGTERM while typer builds the command
+        raise interrupts.Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(cli_mod, "app", interrupted)
+    monkeypatch.setattr(interrupts, "_last", None)  # restored after: the signal is this test's
+    with pytest.raises(SystemExit) as info:
+        cli_mod.main(["calibrate"])
+    assert info.value.code == 143
+    assert capsys.readouterr().err == "fsmc-mj: interrupted\n"
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")

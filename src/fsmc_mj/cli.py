@@ -682,9 +682,9 @@ def main(argv: list[str] | None = None) -> None:
     except UserError as exc:
         print(f"fsmc-mj: error: {exc}", file=sys.stderr)
         sys.exit(2)
-    except typer.Abort:
+    except (typer.Abort, KeyboardInterrupt):  # also a signal before the command started
         print("fsmc-mj: interrupted", file=sys.stderr)
-        sys.exit(130)
+        sys.exit(128 + interrupts.last_signal())
     except typer.TyperException as exc:  # usage errors: bad option, missing argument
         print(f"fsmc-mj: error: {' '.join(exc.format_message().split())}", file=sys.stderr)
         sys.exit(2)
