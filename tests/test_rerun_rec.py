@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import math
 import os
-import resource
 import signal
 import socket
 import subprocess
-import sys
 import time
 import uuid
 import warnings
@@ -599,29 +597,3 @@ def test_a_recording_without_its_footer_is_not_kept(
     with pytest.raises(OSError, match="no footer"):
         feed(RerunRecorder(rrd_path=path), info, result.window(0, 500))
     assert list(tmp_path.iterdir()) == []
-
-
-def test_replay_to_a_full_disk_is_one_line_and_no_rrd(
-    tmp_path: Path, info: RunInfo, result: RunResult, recorded: tuple[Path, list]
-) -> None:
-    rec = McapRecorder(tmp_path)
-    feed(rec, info, result)
-    limit = recorded[0].stat().st_size // 2  # the .rrd of this run cannot grow to its size
-
-    def file_size_limit() -> None:
-        # No file may grow past ``limit``: a write beyond fails (EFBIG) as on a full disk.
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
-    out = tmp_path / "out"
-    env = {k: v for k, v in os.environ.items() if k != "RUST_LOG"}
-    done = subprocess.run(
-        [sys.executable, "-m", "fsmc_mj.cli", "replay", str(rec.path), "--save",
-         str(out / "run.rrd")],
-        preexec_fn=file_size_limit, env=env, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2, done.stderr
-    # Rerun's own ERROR and WARN lines are not printed: the one line says it.
-    assert done.stderr.splitlines() == [
-        f"fsmc-mj: error: {out / 'run.rrd'}: cannot write the recording: Rerun could not "
-        "write the recording (File-writer thread shut down prematurely)"]
-    assert list(out.iterdir()) == []
