@@ -7,7 +7,6 @@ SIGHUP exits 128 + the signal's number (130, 143, 129; `fsmc_mj.interrupts`).
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import warnings
@@ -21,7 +20,7 @@ from rich.table import Table
 
 from fsmc_mj import interrupts
 from fsmc_mj.errors import UserError
-from fsmc_mj.io import jsonable as _jsonable
+from fsmc_mj.io import json_text
 from fsmc_mj.metrics import format_value
 from fsmc_mj.plant import JOINT_NAMES
 
@@ -179,7 +178,7 @@ def run(
         if result.status == "interrupted":
             break
     if as_json:
-        print(json.dumps(_jsonable(rows), indent=2))
+        print(json_text(rows), end="")
     else:
         table = Table(title="fsmc-mj run")
         for col in ("scenario", "status", "joint", *SUMMARY_METRICS.values()):
@@ -360,7 +359,7 @@ def paper(
         failures = paper_mod.check(report, expected) if check else None
         paper_mod.write_outputs(report, out, failures)
         if json_file is not None:
-            write_atomic(json_file, paper_mod.report_json(report))
+            write_atomic(json_file, json_text(report))
         if not figures:
             paper_mod.remove_figures(out)
         else:
@@ -437,9 +436,7 @@ def sweep(
     """Run a grid or Monte-Carlo sweep into one resumable table (CSV, Parquet)."""
     from fsmc_mj import sweep as sweep_mod
 
-    sweep_mod.check_options(engine, executor)
-    if ros2 and not logs:
-        raise UserError("--ros2 is the flavour of the logs: it needs --logs")
+    sweep_mod.check_options(engine, executor, logs, ros2)
     loaded = sweep_mod.load_sweep(sweep_file)  # validate before creating anything
     if plot:
         sweep_mod.check_plot(loaded, metric)
@@ -589,7 +586,7 @@ def bench(
         raise UserError(str(exc)) from None
     console.print(bench_mod.format_results(results))
     if json_file is not None:
-        write_atomic(json_file, json.dumps(_jsonable(results), indent=2) + "\n")
+        write_atomic(json_file, json_text(results))
 
 
 def _convert_to_ros2(log: Path, out: Path) -> None:
@@ -613,7 +610,7 @@ def info(
 
     summary = log_summary(log)
     if as_json:
-        print(json.dumps(_jsonable(summary), indent=2, default=str))
+        print(json_text(summary), end="")
         return
     status = summary["status"]
     if summary.get("status_time") is not None:

@@ -22,6 +22,7 @@ command whose outputs name its input or each other.
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import os
 import stat
@@ -38,6 +39,7 @@ __all__ = [
     "create_part",
     "discard",
     "distinct",
+    "json_text",
     "jsonable",
     "open_for_reading",
     "open_for_writing",
@@ -261,6 +263,12 @@ def distinct(inputs: Mapping[str, Path], outputs: Mapping[str, Path]) -> None:
             if _same(Path(path), earlier):
                 raise UserError(f"{other} and {what} name the same file", file=str(path))
         seen.append((what, Path(path)))
+
+
+def json_text(value: object) -> str:
+    """``value`` as the strict JSON text every ``--json`` output and report.json hold
+    (`jsonable`; anything else JSON has no type for, such as a path, as its string)."""
+    return json.dumps(jsonable(value), indent=2, allow_nan=False, default=str) + "\n"
 
 
 def jsonable(value: object) -> object:

@@ -46,7 +46,7 @@ from pydantic import Field, PrivateAttr
 
 from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
-from fsmc_mj.io import jsonable, write_atomic
+from fsmc_mj.io import json_text, write_atomic
 from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
 from fsmc_mj.scenario import (
@@ -494,7 +494,7 @@ def _swap_in(new: Path, target: Path) -> None:
 
 def _value(x: float) -> float | None:
     """A metric for the report: None when missing or NaN; ±inf kept (a band never
-    reached), shown as ``inf`` in the tables and ``"inf"`` in the JSON (`report_json`)."""
+    reached), shown as ``inf`` in the tables and ``"inf"`` in the JSON (`fsmc_mj.io.json_text`)."""
     return None if x is None or math.isnan(x) else float(x)
 
 
@@ -731,11 +731,6 @@ def markdown(report: dict[str, Any], failures: Sequence[str] | None = None) -> s
     return "\n\n".join(p for p in parts if p) + "\n"
 
 
-def report_json(report: dict[str, Any]) -> str:
-    """The report as strict JSON: an infinite value as ``"inf"``, a missing one null."""
-    return json.dumps(jsonable(report), indent=2, allow_nan=False) + "\n"
-
-
 def write_outputs(report: dict[str, Any], out: Path, failures: Sequence[str] | None) -> list[Path]:
     """`REPORT_FILES` (report.md, report.json, cells.csv) in ``out``, each written then
     renamed."""
@@ -744,7 +739,7 @@ def write_outputs(report: dict[str, Any], out: Path, failures: Sequence[str] | N
     w = csv.writer(cells)
     w.writerow(["table", *TABLE_HEADER])
     w.writerows(rows)
-    texts = (markdown(report, failures), report_json(report), cells.getvalue())
+    texts = (markdown(report, failures), json_text(report), cells.getvalue())
     return [write_atomic(out / name, text) for name, text in zip(REPORT_FILES, texts, strict=True)]
 
 

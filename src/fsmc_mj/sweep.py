@@ -654,9 +654,11 @@ ENGINES = ("batch", "single")
 EXECUTORS = {"local": _local, "ray": _ray}
 
 
-def check_options(engine: str, executor: str) -> None:
-    """A `UserError` for an unknown engine or executor, or, for ``ray``, Ray missing or
-    a malformed ``RAY_ADDRESS``."""
+def check_options(engine: str, executor: str, logs: bool = False, ros2: bool = False) -> None:
+    """A `UserError` for an unknown engine or executor, for ``ray``, Ray missing or a
+    malformed ``RAY_ADDRESS``, or ``ros2`` (the logs' flavour) without ``logs``."""
+    if ros2 and not logs:
+        raise UserError("--ros2 is the flavour of the logs: it needs --logs")
     if engine not in ENGINES:
         raise UserError(f"unknown engine {engine!r} (expected {' or '.join(ENGINES)})")
     if executor not in EXECUTORS:
@@ -748,9 +750,7 @@ def run_sweep(
     KeyboardInterrupt
         After saving every finished run, if a run was interrupted (it is not recorded).
     """
-    check_options(engine, executor)
-    if ros2 and not logs:
-        raise UserError("--ros2 is the flavour of the logs: it needs --logs")
+    check_options(engine, executor, logs, ros2)
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
     out_dir = Path(out_dir)
