@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -244,3 +246,12 @@ def test_a_variant_logs_its_own_mjcf():
     # The attached text rebuilds the model that ran.
     rebuilt = mujoco.MjModel.from_xml_string(heavy.mjcf_xml)
     assert rebuilt.body_mass.sum() == pytest.approx(heavy.model.body_mass.sum())
+
+
+def test_the_joint_names_are_the_plant_files():
+    from fsmc_mj.plant import file_joints, joint_names
+
+    chain = Path(__file__).parent / "models" / "three_link.xml"
+    assert file_joints(chain) == ("joint1", "joint2", "joint3")
+    assert load_scenario({"name": "x", "duration": 1.0}).joint_names == ("joint1", "joint2")
+    assert joint_names(mujoco.MjModel.from_xml_path(str(chain)))[2] == "joint3"

@@ -10,6 +10,7 @@ and integrator. `model_check` compares MuJoCo's dynamics with the paper's eq. (8
 from __future__ import annotations
 
 import dataclasses
+import functools
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +40,29 @@ PAYLOAD_BODY = "payload"
 def default_model_path() -> Path:
     """models/two_link.xml, where `fsmc_mj.shipped` finds the shipped files."""
     return shipped.path("models", "two_link.xml")
+
+
+def joint_names(model: mujoco.MjModel) -> tuple[str, ...]:
+    """The arm's joints by name, in the order of q, q̇ and every per-joint array."""
+    return tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+                 for j in range(model.njnt))
+
+
+@functools.lru_cache(maxsize=64)
+def _file_joints(path: Path, stamp: tuple[int, int]) -> tuple[str, ...]:
+    return joint_names(_compile(lambda: mujoco.MjModel.from_xml_path(str(path)), str(path)))
+
+
+def file_joints(path: Path) -> tuple[str, ...]:
+    """`joint_names` of the MJCF file ``path`` (compiled once per file version).
+
+    Raises
+    ------
+    UserError
+        If the file does not compile.
+    """
+    stat = path.stat()
+    return _file_joints(path, (stat.st_mtime_ns, stat.st_size))
 
 
 def build_model(scenario: Scenario) -> mujoco.MjModel:

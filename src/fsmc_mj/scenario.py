@@ -756,6 +756,14 @@ class Scenario(ScenarioSpec):
         return self._from_file(self.plant.model)
 
     @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The plant's joints, from its MJCF (`fsmc_mj.plant.file_joints`): their count
+        is the length of every per-joint array of a run."""
+        from fsmc_mj.plant import file_joints
+
+        return file_joints(self.plant_path)
+
+    @property
     def nominal_mjcf(self) -> Path | None:
         """The MJCF of a ``controller.model.kind: mujoco`` nominal model (relative to the
         scenario file; default `plant_path`), None for ``kind: paper``."""
