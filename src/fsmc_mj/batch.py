@@ -64,7 +64,7 @@ _PER_RUN = ("name", "description", "seed", "initial", "controller", "faults", "m
             "divergence")
 #: Signals that are the same for every run of a group (one array, shared).
 _SHARED = ("q_ref", "qdot_ref", "qddot_ref", "disturbance")
-#: Per-run (N, 2) signals.
+#: Per-run (N, n) signals.
 _OWN = ("q", "qdot", "tau_cmd", "tau_applied", "s", "fault_gain", "fault_offset")
 
 
@@ -188,8 +188,9 @@ def _lockstep(setups: Sequence[Setup], nthread: int) -> list[RunResult]:
 
     vmax = np.array([s.scenario.divergence.max_velocity for s in setups])
     widths = [len(s.scenario.faults) for s in setups]
-    shared = {"t": np.empty(n), **{name: np.empty((n, 2)) for name in _SHARED}}
-    own = {name: np.empty((size, n, 2)) for name in _OWN}
+    joints = models[0].nu
+    shared = {"t": np.empty(n), **{name: np.empty((n, joints)) for name in _SHARED}}
+    own = {name: np.empty((size, n, joints)) for name in _OWN}
     own["fault_active"] = np.empty((size, n, max(widths)), dtype=bool)
     t_buf, qref_buf, qdref_buf, qddref_buf, dist_buf = (
         shared[k] for k in ("t", *_SHARED))
@@ -206,7 +207,7 @@ def _lockstep(setups: Sequence[Setup], nthread: int) -> list[RunResult]:
     live = np.ones(size, dtype=bool)
     stop = np.full(size, n)
     status, status_time, reason = ["ok"] * size, [None] * size, [""] * size
-    tau, s = np.empty((size, 2)), np.empty((size, 2))
+    tau, s = np.empty((size, joints)), np.empty((size, joints))
     k = 0
 
     def finish(i: int, why: str, when: float, samples: int) -> None:
@@ -259,7 +260,7 @@ def _lockstep(setups: Sequence[Setup], nthread: int) -> list[RunResult]:
 
             # The runs `divergence` may end, found at once; it gives each one's reason.
             suspect = live & (counts.any(axis=1) | (np.abs(qvel).max(axis=1) > vmax)
-                              | ~np.isfinite(qpos[:, 0] + qpos[:, 1] + qvel[:, 0] + qvel[:, 1]))
+                              | ~np.isfinite(qpos.sum(axis=1) + qvel.sum(axis=1)))
             for i in np.flatnonzero(suspect):
                 why = divergence(qpos[i], qvel[i], counts[i], infos[i], vmax[i])
                 if why:

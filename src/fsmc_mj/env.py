@@ -137,8 +137,10 @@ class TrackingTask(base.Task):
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
         """Faults and disturbance of the period starting now, then the commanded torques."""
         action = np.asarray(action, dtype=float)
-        if action.shape != (2,):
-            raise ValueError(f"action must be 2 joint torques, shape (2,), got {action.shape}")
+        joints = physics.model.nu
+        if action.shape != (joints,):
+            raise ValueError(f"action must be {joints} joint torques, shape ({joints},), "
+                             f"got {action.shape}")
         state = None
         if self._faults.needs_state:
             q, qdot = physics.data.qpos.copy(), physics.data.qvel.copy()
@@ -184,16 +186,17 @@ class TrackingTask(base.Task):
 
     def action_spec(self, physics: Physics) -> specs.Array:
         """Commanded joint torques, N·m: bounded by ``plant.torque_limit`` when set."""
-        limit = self.scenario.plant.torque_limit
+        shape, limit = (physics.model.nu,), self.scenario.plant.torque_limit
         if limit is None:
-            return specs.Array((2,), np.float64, name="tau")
+            return specs.Array(shape, np.float64, name="tau")
         bound = np.asarray(limit, dtype=float)
-        return specs.BoundedArray((2,), np.float64, -bound, bound, name="tau")
+        return specs.BoundedArray(shape, np.float64, -bound, bound, name="tau")
 
     def observation_spec(self, physics: Physics) -> collections.OrderedDict[str, specs.Array]:
-        """Float64 arrays: (2,) per joint quantity, (1,) for t."""
+        """Float64 arrays: (n,) per joint quantity, (1,) for t."""
+        joints = (physics.model.nu,)
         return collections.OrderedDict(
-            (key, specs.Array((1,) if key == "t" else (2,), np.float64, name=key))
+            (key, specs.Array((1,) if key == "t" else joints, np.float64, name=key))
             for key in OBSERVATION_KEYS
         )
 

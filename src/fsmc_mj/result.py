@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-#: Names of the (N, 2) per-joint arrays, in the order recorders write them.
+#: Names of the (N, n) per-joint arrays, in the order recorders write them.
 JOINT_ARRAYS: tuple[str, ...] = (
     "q",
     "qdot",
@@ -44,21 +44,21 @@ class RunResult:
     ----------
     t : ndarray, shape (N,)
         Simulation time of each sample, s.
-    q, qdot : ndarray, shape (N, 2)
+    q, qdot : ndarray, shape (N, n)
         Measured joint angles (rad) and rates (rad/s).
-    q_ref, qdot_ref, qddot_ref : ndarray, shape (N, 2)
+    q_ref, qdot_ref, qddot_ref : ndarray, shape (N, n)
         Reference :math:`q_d, \\dot q_d, \\ddot q_d`.
-    e, edot : ndarray, shape (N, 2)
+    e, edot : ndarray, shape (N, n)
         Tracking error :math:`e = q_d - q` (the paper's sign) and its rate.
-    tau_cmd : ndarray, shape (N, 2)
+    tau_cmd : ndarray, shape (N, n)
         Torque commanded by the controller, N·m.
-    tau_applied : ndarray, shape (N, 2)
+    tau_applied : ndarray, shape (N, n)
         Torque the actuator applied (MuJoCo's ``actuator_force``), N·m.
-    s : ndarray, shape (N, 2)
+    s : ndarray, shape (N, n)
         The controller's sliding variable (zeros for controllers without one).
-    disturbance : ndarray, shape (N, 2)
+    disturbance : ndarray, shape (N, n)
         External generalized force ω of eq. (7), N·m.
-    fault_gain, fault_offset : ndarray, shape (N, 2)
+    fault_gain, fault_offset : ndarray, shape (N, n)
         Active actuator gain ρ and offset :math:`T_{off}` per joint.
     fault_active : ndarray of bool, shape (N, F)
         Which of the scenario's F ``faults:`` entries is active in each control period
@@ -100,10 +100,13 @@ class RunResult:
         n = self.t.shape[0]
         if self.t.ndim != 1:
             raise ValueError(f"t must have shape (N,), got {self.t.shape}")
+        if self.q.ndim != 2:
+            raise ValueError(f"q must have shape (N, n), got {self.q.shape}")
+        shape = (n, self.joints)
         for name in JOINT_ARRAYS:
             arr = getattr(self, name)
-            if arr.shape != (n, 2):
-                raise ValueError(f"{name} must have shape ({n}, 2), got {arr.shape}")
+            if arr.shape != shape:
+                raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
         if self.fault_active is None:
             self.fault_active = np.zeros((n, 0), dtype=bool)
         if self.fault_active.ndim != 2 or self.fault_active.shape[0] != n:
@@ -114,6 +117,11 @@ class RunResult:
             raise ValueError(f"fault_active must be boolean, got {self.fault_active.dtype}")
         if self.status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
+
+    @property
+    def joints(self) -> int:
+        """Number of joints n (columns of every per-joint array)."""
+        return int(self.q.shape[1])
 
     def __len__(self) -> int:
         return int(self.t.shape[0])

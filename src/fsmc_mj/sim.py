@@ -189,11 +189,12 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
     mujoco.mj_forward(model, data)
 
     n, period, substeps = sc.n_samples, sc.period, sc.substeps
+    joints = model.nu
     vmax = sc.divergence.max_velocity
     # Measured signals; e and ė are derived from them in _window (same arithmetic).
     buf = {
         "t": np.empty(n),
-        **{name: np.empty((n, 2)) for name in _MEASURED},
+        **{name: np.empty((n, joints)) for name in _MEASURED},
         "fault_active": np.empty((n, len(sc.faults)), dtype=bool),
     }
     t_buf, q_buf, qdot_buf = buf["t"], buf["q"], buf["qdot"]
@@ -212,12 +213,8 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
             q, qdot = data.qpos.copy(), data.qvel.copy()
             ref = reference(t)
             tau, s = controller.compute(t, q, qdot, ref)
-            try:
-                tau0, tau1 = tau
-            except (TypeError, ValueError):  # a user's controller: say what it returned
-                raise UserError(f"{type(controller).__name__}.compute returned the torque "
-                                f"{tau!r}: expected 2 values, one per joint") from None
-            if not (math.isfinite(tau0) and math.isfinite(tau1)):
+            tau = _torque(tau, controller, joints)
+            if not np.isfinite(tau).all():
                 status, status_time, reason = "diverged", t, f"controller torque {tau}"
                 break
             state = state_of(t, q, qdot, ref.q - q, tau) if faults.needs_state else None
@@ -256,6 +253,19 @@ def _loop(setup: Setup, recorders: Sequence[Recorder]) -> RunResult:
     result.status, result.status_time, result.status_reason = status, status_time, reason
     result.metrics = metrics_mod.compute(result, sc)
     return result
+
+
+def _torque(tau: object, controller: Controller, joints: int) -> np.ndarray:
+    """A controller's torque as an (n,) array; a user's controller that returns anything
+    else is told what it returned."""
+    try:
+        array = np.asarray(tau, dtype=float)
+    except (TypeError, ValueError):
+        array = None
+    if array is None or array.shape != (joints,):
+        raise UserError(f"{type(controller).__name__}.compute returned the torque "
+                        f"{tau!r}: expected {joints} values, one per joint") from None
+    return array
 
 
 _MEASURED = tuple(name for name in JOINT_ARRAYS if name not in ("e", "edot"))
@@ -308,10 +318,10 @@ def divergence(qpos: np.ndarray, qvel: np.ndarray, counts: Sequence[int],
         return "; ".join(f"MuJoCo warning {_WARNING_NAMES[i]}: "
                          f"{mujoco.mju_warningText(i, int(infos[i]))}"
                          for i, count in enumerate(counts) if count)
-    v0, v1 = qvel
-    if not math.isfinite(qpos[0] + qpos[1] + v0 + v1):
+    speeds = qvel.tolist()
+    if not math.isfinite(sum(qpos.tolist()) + sum(speeds)):
         return "non-finite state"
-    if abs(v0) > max_velocity or abs(v1) > max_velocity:
+    if max(map(abs, speeds)) > max_velocity:
         return f"joint speed above {max_velocity:g} rad/s"
     return ""
 
