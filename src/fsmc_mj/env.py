@@ -4,11 +4,10 @@ Layered as dm_control's suite (``suite/reacher.py``): `Physics` adds the arm's
 read-outs to ``dm_control.mujoco.Physics``, `TrackingTask` (a ``suite.base.Task``)
 turns a scenario into observations, reward and termination, and `make_env` joins
 them in a ``dm_control.rl.control.Environment``. One agent step is one control
-period and applies the action exactly as `fsmc_mj.simulate` applies a controller's
-torque: the scenario's fault layer (`fsmc_mj.faults.ActuatorFaults`, written into
-the physics' actuators) and disturbance (``qfrc_applied``) act on it, then MuJoCo
-takes ``scenario.substeps`` physics steps; a step that diverges ends the episode, as
-`simulate` ends the run (`fsmc_mj.sim.divergence`). `policy_from` makes any
+period of `fsmc_mj.period.Lockstep`, the one `fsmc_mj.simulate` runs: the action
+takes the controller's place, the scenario's fault layer and disturbance act on it,
+MuJoCo takes ``scenario.substeps`` physics steps, and a step that diverges ends the
+episode where `simulate` ends the run (`fsmc_mj.period.divergence`). `policy_from` makes any
 `fsmc_mj.controllers.Controller` a policy. See docs/env.md.
 """
 
@@ -24,12 +23,11 @@ import numpy as np
 from dm_env import specs
 
 from fsmc_mj.controllers import Controller
-from fsmc_mj.disturbances import make_disturbance
-from fsmc_mj.faults import ActuatorFaults, state_of
+from fsmc_mj.period import Lockstep, OneRun, stepping
 from fsmc_mj.plant import build_model
-from fsmc_mj.references import ReferenceSample, make_reference
+from fsmc_mj.references import ReferenceSample
 from fsmc_mj.scenario import Scenario
-from fsmc_mj.sim import check_controller, divergence, initial_state, stepping
+from fsmc_mj.sim import check_controller
 
 with warnings.catch_warnings():
     # dm_control probes for a display when imported; a headless run needs none.
@@ -59,7 +57,7 @@ class Physics(dm_mujoco.Physics):
 
     @contextlib.contextmanager
     def check_invalid_state(self) -> Iterator[None]:
-        """Steps run in `fsmc_mj.sim.stepping`: MuJoCo's warnings end the episode
+        """Steps run in `fsmc_mj.period.stepping`: MuJoCo's warnings end the episode
         (`TrackingTask.get_termination`) instead of raising dm_control's ``PhysicsError``
         from `env.step`, and MuJoCo neither prints them nor writes ``MUJOCO_LOG.TXT``."""
         with stepping():
@@ -80,7 +78,7 @@ class TrackingTask(base.Task):
 
     The episode ends (discount 1) after the scenario's ``n_samples`` control
     periods, as `simulate`, or (discount 0) when the step diverged as `simulate`'s run
-    would (`fsmc_mj.sim.divergence`: a MuJoCo warning, a non-finite state, a joint
+    would (`fsmc_mj.period.divergence`: a MuJoCo warning, a non-finite state, a joint
     faster than ``divergence.max_velocity``); `status` and `status_reason` then say
     so, as a `RunResult`'s do.
 
@@ -97,90 +95,87 @@ class TrackingTask(base.Task):
                  ) -> None:
         super().__init__(random=random)
         self.scenario = scenario
-        self._reference = make_reference(scenario.reference)
         self._healthy: tuple[np.ndarray, ...] | None = None
-        self._faults: ActuatorFaults | None = None
-        self._t = 0.0
-        self._ref = self._reference(0.0)
+        self._lockstep: Lockstep | None = None
+        self._k = 0
+        self._acting = False
         #: ``"diverged"`` once a step of this episode diverged, else ``"ok"``.
         self.status = "ok"
         #: Why the episode diverged (as `RunResult.status_reason`), else empty.
         self.status_reason = ""
+        #: When it diverged (as `RunResult.status_time`), else None.
+        self.status_time: float | None = None
 
     def sample_time(self, physics: Physics) -> float:
-        """The control instant t_k nearest to the physics time, s."""
-        period = self.scenario.period
-        return round(physics.time() / period) * period
+        """The control instant t_k of the current sample, s."""
+        return self._k * self.scenario.period
 
     def initialize_episode(self, physics: Physics) -> None:
         """Put the arm in the scenario's initial state and heal the actuators."""
         model = physics.model.ptr
-        # ActuatorFaults remembers the gains (and force ranges) it finds as the healthy
-        # ones: give each episode's layer the actuators as built, not as the last
-        # episode left them.
-        params = ("actuator_gainprm", "actuator_biasprm", "actuator_forcelimited",
-                  "actuator_forcerange")
+        # ActuatorFaults remembers the actuators it finds as the healthy ones: give each
+        # episode's layer the actuators as built, not as the last episode left them.
+        params = ("actuator_gainprm", "actuator_biasprm", "actuator_biastype",
+                  "actuator_forcelimited", "actuator_forcerange")
         if self._healthy is None:
             self._healthy = tuple(getattr(model, name).copy() for name in params)
         else:
             for name, healthy in zip(params, self._healthy, strict=True):
                 getattr(model, name)[:] = healthy
-        self._faults = ActuatorFaults(self.scenario.faults, model, self.scenario.seed)
-        # A fresh disturbance each episode: a noise stream restarts as in `simulate`.
-        self._disturbance = make_disturbance(self.scenario.disturbance, self.scenario.seed,
-                                             self.scenario.period)
-        physics.data.qpos[:], physics.data.qvel[:] = initial_state(self.scenario,
-                                                                    self._reference)
-        self.status, self.status_reason = "ok", ""
+        # A fresh lockstep each episode: the fault layer, a noise disturbance's stream
+        # and the state restart as in `simulate`. dm_control steps the physics.
+        self._lockstep = Lockstep([self.scenario], [model], OneRun(model, physics.data.ptr),
+                                  keep=False)
+        self._lockstep.start()
+        self._k, self._acting = 0, False
+        self.status, self.status_reason, self.status_time = "ok", "", None
         super().initialize_episode(physics)  # calls after_step: samples t_0
 
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
-        """Faults and disturbance of the period starting now, then the commanded torques."""
+        """Begin the control period: the action through the fault layer into the
+        actuators, and the disturbance (`fsmc_mj.period.Lockstep.actuate`)."""
         action = np.asarray(action, dtype=float)
         joints = physics.model.nu
         if action.shape != (joints,):
             raise ValueError(f"action must be {joints} joint torques, shape ({joints},), "
                              f"got {action.shape}")
-        state = None
-        if self._faults.needs_state:
-            q, qdot = physics.data.qpos.copy(), physics.data.qvel.copy()
-            state = state_of(self._t, q, qdot, self._ref.q - q, action)
-        self._faults.update(self._t, action, physics.data.actuator_force, state)
-        physics.data.qfrc_applied[:] = self._disturbance(self._t)
+        self._lockstep.actuate(self._k, action[None], np.zeros((1, joints)))
+        self._acting = True
         super().before_step(action, physics)
 
     def after_step(self, physics: Physics) -> None:
-        """Sample the reference at the new control instant."""
-        self._t = self.sample_time(physics)
-        self._ref = self._reference(self._t)
+        """End the period that `before_step` began (`fsmc_mj.period.Lockstep.settle`:
+        a divergence ends the episode), then sample the next control instant."""
+        lockstep = self._lockstep
+        if self._acting:
+            lockstep.settle(self._k)
+            self._k += 1
+            lockstep.recycle(self._k)  # only the current sample is needed here
+            self._acting = False
+            self.status, self.status_reason, self.status_time = (
+                lockstep.status[0], lockstep.status_reason[0], lockstep.status_time[0])
+        lockstep.measure(self._k)
         super().after_step(physics)
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict[str, np.ndarray]:
         """q, q̇ and the reference q_d, q̇_d, q̈_d at t_k, and t_k itself."""
-        ref = self._ref
+        t, q, qdot, ref = self._lockstep.measured
         return collections.OrderedDict(
-            q=physics.joint_angles(),
-            qdot=physics.joint_velocities(),
-            q_d=ref.q.copy(),
-            qdot_d=ref.qdot.copy(),
-            qddot_d=ref.qddot.copy(),
-            t=np.array([self._t]),
+            q=q[0], qdot=qdot[0], q_d=ref.q.copy(), qdot_d=ref.qdot.copy(),
+            qddot_d=ref.qddot.copy(), t=np.array([t]),
         )
 
     def get_reward(self, physics: Physics) -> float:
         """−‖q_d − q‖² at t_k."""
-        e = self._ref.q - physics.data.qpos
+        _, q, _, ref = self._lockstep.measured
+        e = ref.q - q[0]
         return -float(e @ e)
 
     def get_termination(self, physics: Physics) -> float | None:
         """0 on divergence, 1 after the scenario's last control period, else None."""
-        data = physics.data
-        reason = divergence(data.qpos, data.qvel, data.warning.number, data.warning.lastinfo,
-                            self.scenario.divergence.max_velocity)
-        if reason:
-            self.status, self.status_reason = "diverged", reason
+        if self.status != "ok":
             return 0.0
-        if round(physics.time() / self.scenario.period) >= self.scenario.n_samples:
+        if self._k >= self.scenario.n_samples:
             return 1.0
         return None
 
