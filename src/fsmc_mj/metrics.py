@@ -1,6 +1,7 @@
 """Numbers from a `RunResult` (never from a recorder). Defined in docs/metrics.md.
 
-Per joint (``metrics["joint1"]``, ``metrics["joint2"]``):
+Per joint, keyed by the plant's joint names (`Scenario.joint_names`, e.g.
+``metrics["joint1"]``):
 
 - ``max_abs_error``: max |e| over the run.
 - ``max_steady_error``: max |e| for t ≥ the steady-state start (Table 1's quantity).
@@ -26,51 +27,27 @@ For the run (``metrics["run"]``):
   0 when the reaching condition holds everywhere outside the layer.
 - ``complete``: False when the run diverged or was interrupted (the metrics then
   cover only its first ``samples`` samples).
+
+Every metric is computed online by an `Accumulator` fed the run's samples block by
+block; `compute` is that accumulator fed a whole run.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
 import numpy as np
 
 from fsmc_mj import scenario as sc
-from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
 
-
-def band_times(t: np.ndarray, e: np.ndarray, at: float, size: float, band: float
-               ) -> tuple[float, float]:
-    """First entry into and last exit from ``|e| ≤ band·size`` after ``at``, relative to it.
-
-    Parameters
-    ----------
-    t : ndarray, shape (N,)
-    e : ndarray, shape (N,)
-        Error of one joint.
-    at, size, band : float
-        Step time, step size |final − initial|, band fraction.
-
-    Returns
-    -------
-    entry, settling : float
-        ``nan`` when ``size`` is 0 or no sample follows the step; ``inf`` when the
-        error is never inside the band (entry) or still outside at the end (settling).
-    """
-    after = t >= at
-    if size == 0 or not after.any():
-        return math.nan, math.nan
-    tt, inside = t[after], np.abs(e[after]) <= band * size
-    if not inside.any():
-        return math.inf, math.inf
-    entry = float(tt[np.argmax(inside)] - at)
-    if not inside[-1]:
-        return entry, math.inf
-    outside = np.flatnonzero(~inside)
-    # Settled from the sample after the last one outside the band (or from the step).
-    settling = float(tt[outside[-1] + 1] - at) if outside.size else 0.0
-    return entry, settling
+#: Samples per internal block. The accumulator cuts the samples it is fed into blocks
+#: of this size counted from the run's first sample, sums within a block with NumPy
+#: (pairwise) and across blocks with a compensated sum, so its numbers do not depend
+#: on how the caller cuts the run.
+BLOCK = 4096
 
 
 def hf_power_share(x: np.ndarray, dt: float, cutoff: float) -> float:
@@ -81,17 +58,6 @@ def hf_power_share(x: np.ndarray, dt: float, cutoff: float) -> float:
     freq = np.fft.rfftfreq(len(x), dt)
     total = power[1:].sum()
     return float(power[freq > cutoff].sum() / total) if total > 0 else 0.0
-
-
-def lyapunov_violation_share(s: np.ndarray, layer: float) -> float:
-    """Share of samples outside the boundary layer at which V = ½ sᵀs increases."""
-    if len(s) < 2:
-        return math.nan
-    v = 0.5 * np.sum(s**2, axis=1)
-    outside = np.abs(s[:-1]).max(axis=1) > layer
-    if not outside.any():
-        return 0.0
-    return float(np.mean(np.diff(v)[outside] > 0))
 
 
 def format_value(value: Any) -> str:
@@ -106,52 +72,242 @@ def format_value(value: Any) -> str:
     return str(value)
 
 
+class _Sum:
+    """A running sum per joint, compensated across blocks (Neumaier's variant of
+    Kahan summation): its error does not grow with the number of blocks."""
+
+    def __init__(self, n: int) -> None:
+        self.total = np.zeros(n)
+        self.compensation = np.zeros(n)
+
+    def add(self, x: np.ndarray) -> None:
+        total = self.total + x
+        self.compensation = self.compensation + np.where(
+            np.abs(self.total) >= np.abs(x), (self.total - total) + x, (x - total) + self.total)
+        self.total = total
+
+    def value(self) -> np.ndarray:
+        # Once a sum overflows (or meets a NaN) its compensation is NaN: the sum is the
+        # answer, inf or nan.
+        return np.where(np.isfinite(self.total), self.total + self.compensation, self.total)
+
+
+class _Totals:
+    """What the metrics keep of the samples folded so far: counts, maxima, sums, the
+    band's entry and last exit, the last sample (for the differences).
+
+    Arrays are per joint, shape (n,). Times of the band are ``nan`` until known.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.samples = 0
+        self.steady_samples = 0
+        self.max_abs_error = np.full(n, -np.inf)
+        self.max_steady_error = np.full(n, -np.inf)
+        self.peak_torque = np.full(n, -np.inf)
+        self.squared_error, self.abs_error, self.itae = _Sum(n), _Sum(n), _Sum(n)
+        self.variation, self.energy = _Sum(n), _Sum(n)
+        self.last_torque: np.ndarray | None = None
+        # Band: any sample after the step; first time inside; first time inside after
+        # the last sample outside (nan while the last sample is outside); any outside.
+        self.after_step = False
+        self.entry = np.full(n, np.nan)
+        self.settled_from = np.full(n, np.nan)
+        self.left_band = np.zeros(n, dtype=bool)
+        # Lyapunov monitor: V and "outside the layer" of the last sample, and counts of
+        # the samples outside the layer that have a successor, and of those where V grew.
+        self.last_v: float | None = None
+        self.last_outside = False
+        self.outside = 0
+        self.violations = 0
+
+
+class Accumulator:
+    """The metrics of one run, computed online from its consecutive sample blocks.
+
+    Memory does not grow with the run's length except for the commanded torque of the
+    steady-state window, which `hf_power_share`'s FFT needs: 8·n bytes per sample of
+    that window. Samples are re-cut into blocks of `BLOCK` from the run's start, so the
+    numbers are the same bit for bit however the caller cuts the run.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario: its joints, control period, steady-state start, fault
+        onset, reference and ``metrics:`` settings.
+
+    Feed it with `add`, block after block, and ask `metrics` for the numbers.
+    """
+
+    def __init__(self, scenario: sc.Scenario) -> None:
+        self.names = scenario.joint_names
+        n = len(self.names)
+        cfg = scenario.metrics
+        self.dt = scenario.period
+        self.steady_from = scenario.steady_state_from
+        self.onset = min((f.start for f in scenario.faults), default=0.0)
+        ref = scenario.reference
+        self.step: tuple[float, np.ndarray] | None = None
+        if isinstance(ref, sc.StepReference):
+            size = np.abs(np.subtract(ref.final, ref.initial, dtype=float))
+            if size.shape != (n,):
+                raise ValueError(f"a step reference of {size.size} joints for {n} joints")
+            self.step = (ref.at, size)
+        self.band = cfg.band
+        self.cutoff = cfg.chatter_cutoff
+        self.layer = cfg.boundary_layer
+        self._t = np.empty(BLOCK)
+        # Per joint rows, so that each joint's sum is NumPy's pairwise sum over a row.
+        self._e, self._tau, self._s = (np.empty((n, BLOCK)) for _ in range(3))
+        self._fill = 0
+        self._totals = _Totals(n)
+        self._steady: list[np.ndarray] = []
+
+    def add(self, block: RunResult) -> None:
+        """Fold the next consecutive samples of the run (any number, 0 included)."""
+        if block.joints != len(self.names):
+            raise ValueError(f"a block of {block.joints} joints for {len(self.names)} joints")
+        start = 0
+        while start < len(block):
+            k = min(BLOCK - self._fill, len(block) - start)
+            rows, cols = slice(start, start + k), slice(self._fill, self._fill + k)
+            self._t[cols] = block.t[rows]
+            self._e[:, cols] = block.e[rows].T
+            self._tau[:, cols] = block.tau_cmd[rows].T
+            self._s[:, cols] = block.s[rows].T
+            self._fill += k
+            start += k
+            if self._fill == BLOCK:
+                self._fold(self._totals, self._steady)
+                self._fill = 0
+
+    def metrics(self, status: str = "ok") -> dict[str, Any]:
+        """The metrics of the samples added so far (see the module docstring), for a run
+        that ended with ``status``; the accumulator is left as it was."""
+        totals, steady = copy.deepcopy(self._totals), list(self._steady)
+        self._fold(totals, steady)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._metrics(totals, steady, status)
+
+    def _metrics(self, totals: _Totals, steady: list[np.ndarray], status: str
+                 ) -> dict[str, Any]:
+        n, dt = totals.samples, self.dt
+        rms = np.sqrt(totals.squared_error.value() / max(n, 1))
+        iae, itae = totals.abs_error.value() * dt, totals.itae.value() * dt
+        tv = totals.variation.value() / max(n * dt, dt)
+        energy = totals.energy.value() * dt
+        out: dict[str, Any] = {}
+        for j, name in enumerate(self.names):
+            entry, settle = self._band_times(totals, j)
+            torque = np.concatenate([c[j] for c in steady]) if steady else np.zeros(0)
+            out[name] = {
+                "max_abs_error": float(totals.max_abs_error[j]) if n else math.nan,
+                "max_steady_error": (float(totals.max_steady_error[j])
+                                     if totals.steady_samples else math.nan),
+                "rmse": float(rms[j]) if n else math.nan,
+                "iae": float(iae[j]),
+                "itae": float(itae[j]),
+                "tv_per_s": float(tv[j]),
+                "hf_power_share": hf_power_share(torque, dt, self.cutoff),
+                "control_energy": float(energy[j]),
+                "peak_torque": float(totals.peak_torque[j]) if n else math.nan,
+                "band_entry_time": entry,
+                "settling_time": settle,
+            }
+        if n < 2:
+            lyapunov = math.nan
+        else:
+            lyapunov = totals.violations / totals.outside if totals.outside else 0.0
+        out["run"] = {
+            "lyapunov_violation_share": lyapunov,
+            # A diverged or interrupted run is measured over a prefix: say so beside the numbers.
+            "complete": status == "ok",
+            "samples": n,
+        }
+        return out
+
+    def _band_times(self, totals: _Totals, j: int) -> tuple[float, float]:
+        """Band entry and settling time of joint ``j``, relative to the step."""
+        if self.step is None:
+            return math.nan, math.nan
+        at, size = self.step
+        if size[j] == 0 or not totals.after_step:
+            return math.nan, math.nan
+        if math.isnan(totals.entry[j]):
+            return math.inf, math.inf
+        entry = float(totals.entry[j] - at)
+        if math.isnan(totals.settled_from[j]):
+            return entry, math.inf
+        # Settled from the sample after the last one outside the band (or from the step).
+        return entry, float(totals.settled_from[j] - at) if totals.left_band[j] else 0.0
+
+    def _fold(self, totals: _Totals, steady: list[np.ndarray]) -> None:
+        """Fold the buffered samples into ``totals`` and ``steady``."""
+        m = self._fill
+        if m == 0:
+            return
+        t, err, tau, s = self._t[:m], np.abs(self._e[:, :m]), self._tau[:, :m], self._s[:, :m]
+        with np.errstate(over="ignore", invalid="ignore"):
+            totals.samples += m
+            totals.max_abs_error = np.maximum(totals.max_abs_error, err.max(axis=1))
+            totals.peak_torque = np.maximum(totals.peak_torque, np.abs(tau).max(axis=1))
+            totals.squared_error.add((err**2).sum(axis=1))
+            totals.abs_error.add(err.sum(axis=1))
+            totals.energy.add((tau**2).sum(axis=1))
+            after_fault = t >= self.onset
+            totals.itae.add(((t[after_fault] - self.onset) * err[:, after_fault]).sum(axis=1))
+            since = tau if totals.last_torque is None else np.concatenate(
+                [totals.last_torque[:, None], tau], axis=1)
+            totals.variation.add(np.abs(np.diff(since, axis=1)).sum(axis=1))
+            totals.last_torque = tau[:, -1].copy()
+            in_steady = t >= self.steady_from
+            if in_steady.any():
+                totals.steady_samples += int(in_steady.sum())
+                totals.max_steady_error = np.maximum(
+                    totals.max_steady_error, err[:, in_steady].max(axis=1))
+                steady.append(tau[:, in_steady].copy())
+            if self.step is not None:
+                self._fold_band(totals, t, err, *self.step)
+            self._fold_lyapunov(totals, s)
+
+    def _fold_band(self, totals: _Totals, t: np.ndarray, err: np.ndarray, at: float,
+                   size: np.ndarray) -> None:
+        after = t >= at
+        if not after.any():
+            return
+        totals.after_step = True
+        tt = t[after]
+        inside = err[:, after] <= self.band * size[:, None]
+        first = np.isnan(totals.entry) & inside.any(axis=1)
+        totals.entry[first] = tt[np.argmax(inside[first], axis=1)]
+        outside = ~inside
+        left = outside.any(axis=1)
+        last_out = outside.shape[1] - 1 - np.argmax(outside[:, ::-1], axis=1)
+        # Inside from the sample after the last one outside, nan when that is the block's end.
+        later = np.append(tt, np.nan)[last_out + 1]
+        totals.settled_from = np.where(
+            left, later, np.where(np.isnan(totals.settled_from), tt[0], totals.settled_from))
+        totals.left_band |= left
+
+    def _fold_lyapunov(self, totals: _Totals, s: np.ndarray) -> None:
+        v = 0.5 * np.sum(s**2, axis=0)
+        outside = np.abs(s).max(axis=0) > self.layer
+        if totals.last_v is not None:
+            v = np.concatenate([[totals.last_v], v])
+            outside = np.concatenate([[totals.last_outside], outside])
+        counted = outside[:-1]
+        totals.outside += int(counted.sum())
+        totals.violations += int((counted & (np.diff(v) > 0)).sum())
+        totals.last_v, totals.last_outside = float(v[-1]), bool(outside[-1])
+
+
 def compute(result: RunResult, scenario: sc.Scenario) -> dict[str, Any]:
-    """Metrics of one run: ``{"joint1": {...}, "joint2": {...}, "run": {...}}``.
+    """Metrics of one run: ``{joint name: {...} for each joint, "run": {...}}``, an
+    `Accumulator` fed the whole run.
 
     A diverged or interrupted run is measured over the samples it has; where its
     values overflow (a torque of 1e200 squared), a metric is ``inf`` or ``nan``.
     """
-    with np.errstate(over="ignore", invalid="ignore"):
-        return _compute(result, scenario)
-
-
-def _compute(result: RunResult, scenario: sc.Scenario) -> dict[str, Any]:
-    t, e, tau = result.t, result.e, result.tau_cmd
-    cfg = scenario.metrics
-    dt = scenario.period
-    span = max(len(t) * dt, dt)
-    steady = t >= scenario.steady_state_from
-    onset = min((f.start for f in scenario.faults), default=0.0)
-    after_fault = t >= onset
-    ref = scenario.reference
-    out: dict[str, Any] = {}
-    for j, name in enumerate(JOINT_NAMES):
-        ej, tj = np.abs(e[:, j]), tau[:, j]
-        has = len(ej) > 0
-        row: dict[str, float] = {
-            "max_abs_error": float(ej.max()) if has else math.nan,
-            "max_steady_error": float(ej[steady].max()) if steady.any() else math.nan,
-            "rmse": float(np.sqrt(np.mean(ej**2))) if has else math.nan,
-            "iae": float(ej.sum() * dt),
-            "itae": float(((t[after_fault] - onset) * ej[after_fault]).sum() * dt),
-            "tv_per_s": float(np.abs(np.diff(tj)).sum() / span),
-            "hf_power_share": hf_power_share(tj[steady], dt, cfg.chatter_cutoff),
-            "control_energy": float((tj**2).sum() * dt),
-            "peak_torque": float(np.abs(tj).max()) if has else math.nan,
-        }
-        if isinstance(ref, sc.StepReference):
-            size = abs(ref.final[j] - ref.initial[j])
-            entry, settle = band_times(t, e[:, j], ref.at, size, cfg.band)
-        else:
-            entry, settle = math.nan, math.nan
-        row["band_entry_time"] = entry
-        row["settling_time"] = settle
-        out[name] = row
-    out["run"] = {
-        "lyapunov_violation_share": lyapunov_violation_share(result.s, cfg.boundary_layer),
-        # A diverged or interrupted run is measured over a prefix: say so beside the numbers.
-        "complete": result.status == "ok",
-        "samples": len(result),
-    }
-    return out
+    acc = Accumulator(scenario)
+    acc.add(result)
+    return acc.metrics(result.status)
