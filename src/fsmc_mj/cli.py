@@ -156,7 +156,7 @@ def run(
         recorder = McapRecorder(out_dir, ros2=ros2)
         sinks = [recorder, *_rerun_recorders(rerun, rerun_url, lambda r=recorder: r.path)]
         try:
-            result = simulate(scenario, recorders=sinks)
+            result = simulate(scenario, recorders=sinks, keep=False)
         except OSError as exc:
             # A full disk or a vanished directory mid-run: one line, exit 2. Logs of the
             # runs before are finished; this run's flushed chunks stay in its .part.

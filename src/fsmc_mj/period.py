@@ -41,7 +41,6 @@ from fsmc_mj.controllers import Controller
 from fsmc_mj.disturbances import make_disturbance
 from fsmc_mj.errors import UserError
 from fsmc_mj.faults import ActuatorFaults, state_of
-from fsmc_mj.recorders import Recorder
 from fsmc_mj.references import ReferenceSample, make_reference
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.scenario import Scenario
@@ -329,6 +328,7 @@ class Lockstep:
         self._vmax = [s.divergence.max_velocity for s in scenarios]
         self._vmax_array = np.array(self._vmax)
 
+        self.keep = keep
         rows = self.n if keep else min(self.n, CHUNK)
         size, joints = self.size, self.joints
         self._widths = [len(s.faults) for s in scenarios]
@@ -448,11 +448,13 @@ class Lockstep:
 
     def window(self, i: int, start: int, stop: int) -> RunResult:
         """Samples ``start:stop`` of run i (held in the buffers) as a `RunResult`, with
-        e = q_d − q, ė = q̇_d − q̇."""
+        e = q_d − q, ė = q̇_d − q̇. Its arrays are views of the buffers where these keep
+        every sample, else copies (a recorder may hold a block while the buffers go on)."""
         rows = slice(start - self.base, stop - self.base)
-        own = {name: array[i, rows] for name, array in self.own.items()}
+        take = (lambda a: a) if self.keep else np.copy
+        own = {name: take(array[i, rows]) for name, array in self.own.items()}
         own["fault_active"] = own["fault_active"][:, : self._widths[i]]
-        shared = {name: array[rows] for name, array in self.shared.items()}
+        shared = {name: take(array[rows]) for name, array in self.shared.items()}
         return RunResult(
             **shared, **own,
             e=shared["q_ref"] - own["q"],
@@ -462,9 +464,9 @@ class Lockstep:
 
     def result(self, i: int) -> RunResult:
         """Run i as a `RunResult` with its status (metrics not yet computed): every sample
-        when the buffers keep them, else none."""
-        kept = int(self.stop[i]) if self._rows == self.n else self.base
-        result = self.window(i, self.base, kept)
+        when the lockstep keeps them, else none."""
+        result = self.window(i, 0, int(self.stop[i])) if self.keep else self.window(
+            i, self.base, self.base)
         result.status = self.status[i]
         result.status_time = self.status_time[i]
         result.status_reason = self.status_reason[i]
@@ -477,14 +479,15 @@ class Lockstep:
             self.base = k
 
 
-Sinks = Sequence[Sequence[Recorder]]
+#: Per run, what takes its samples block by block (`Recorder.write`, an online metric).
+Sinks = Sequence[Sequence[Callable[[RunResult], None]]]
 
 
 def drive(lockstep: Lockstep, controllers: Controllers, sinks: Sinks = ()) -> None:
     """Run the lockstep's control periods until every run has ended or has its samples.
 
-    ``sinks[i]`` are run i's recorders: they are written the samples in blocks of
-    `CHUNK`, and the rest once the runs ended.
+    ``sinks[i]`` take run i's samples in consecutive blocks of `CHUNK`, and the rest once
+    the runs ended.
     """
     physics, substeps, n = lockstep.physics, lockstep.substeps, lockstep.n
     recording = any(sinks)
@@ -518,9 +521,9 @@ def drive(lockstep: Lockstep, controllers: Controllers, sinks: Sinks = ()) -> No
 
 def _flush(lockstep: Lockstep, sinks: Sinks, start: int, stop: int) -> None:
     """Samples ``start:stop`` of each run (as far as it has them) to its sinks."""
-    for i, recorders in enumerate(sinks):
+    for i, takers in enumerate(sinks):
         end = min(stop, int(lockstep.stop[i]))
-        if recorders and end > start:
+        if takers and end > start:
             chunk = lockstep.window(i, start, end)
-            for rec in recorders:
-                rec.write(chunk)
+            for take in takers:
+                take(chunk)

@@ -111,6 +111,7 @@ def simulate(
     scenario: Scenario,
     recorders: Sequence[Recorder] = (),
     controller: Controller | None = None,
+    keep: bool = True,
 ) -> RunResult:
     """Run one scenario.
 
@@ -122,11 +123,15 @@ def simulate(
         Sinks fed with the samples as they are produced (e.g. the MCAP log).
     controller : Controller, optional
         Use this controller instead of the scenario's ``controller:`` section.
+    keep : bool
+        Return every sample (``False``: the samples go to the recorders and the metrics
+        only, and memory does not grow with the run's duration; docs/performance.md).
 
     Returns
     -------
     RunResult
-        Sampled once per control period, with ``status`` and ``metrics``.
+        Sampled once per control period, with ``status`` and ``metrics`` (no samples with
+        ``keep=False``).
     """
     setup = prepare(scenario, controller)
     info = run_info(setup) if recorders else None
@@ -136,7 +141,7 @@ def simulate(
             for rec in recorders:
                 rec.start(info)
                 open_.append(rec)
-            result = run(setup, recorders)
+            result = run(setup, recorders, keep)
             with interrupts.held():
                 while open_:
                     open_[0].finish(result)
@@ -151,15 +156,19 @@ def simulate(
     return result
 
 
-def run(setup: Setup, recorders: Sequence[Recorder] = ()) -> RunResult:
+def run(setup: Setup, recorders: Sequence[Recorder] = (), keep: bool = True) -> RunResult:
     """The control periods of one prepared run (inside `fsmc_mj.period.stepping`), its
-    samples written to ``recorders`` as they come; the result with its metrics."""
+    samples written to ``recorders`` as they come; the result with its metrics, which
+    are computed as the samples come when they are not kept."""
     sc = setup.scenario
     physics = OneRun(setup.model)
-    lockstep = Lockstep([sc], [setup.model], physics)
+    lockstep = Lockstep([sc], [setup.model], physics, keep=keep)
     lockstep.start()
     physics.forward()
-    drive(lockstep, Controllers([setup.controller], setup.model.nu), [recorders])
+    online = None if keep else metrics_mod.Accumulator(sc)
+    takers = [rec.write for rec in recorders] + ([] if online is None else [online.add])
+    drive(lockstep, Controllers([setup.controller], setup.model.nu), [takers])
     result = lockstep.result(0)
-    result.metrics = metrics_mod.compute(result, sc)
+    result.metrics = (metrics_mod.compute(result, sc) if online is None
+                      else online.metrics(result.status))
     return result
