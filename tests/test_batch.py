@@ -129,3 +129,25 @@ def test_only_equal_structures_stack() -> None:
     assert Controller.stack([FSMC(1e-3), FSMC(1e-3, C=(1.0, 2.0))]).shape == (2, 2)
     with pytest.raises(ValueError, match="shape"):
         SMC(1e-3, lam=np.ones((2, 3)))
+
+
+def test_runs_in_lockstep_write_the_logs_they_write_alone(tmp_path) -> None:
+    from mcap.reader import make_reader
+
+    from fsmc_mj import load_log
+    from fsmc_mj.recorders.mcap_log import McapRecorder
+
+    def messages(path):
+        with open(path, "rb") as f:
+            return [(c.topic, m.log_time, m.data)
+                    for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+
+    scenarios = [load_scenario(CGF, [*SHORT, *MIXED[name]]) for name in
+                 ("fsmc", "smc", "pd", "fsmc l1 (alone)")]
+    together = [[McapRecorder(tmp_path / "batch")] for _ in scenarios]
+    results = simulate_batch(scenarios, recorders=together)
+    for scenario, result, (recorder,) in zip(scenarios, results, together, strict=True):
+        alone = McapRecorder(tmp_path / "alone")
+        assert simulate(scenario, recorders=[alone]).equal_arrays(result)
+        assert load_log(recorder.path).equal_arrays(result)
+        assert messages(recorder.path) == messages(alone.path)

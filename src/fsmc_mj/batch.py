@@ -14,8 +14,8 @@ keeps its own fault layer, and a run that diverges ends alone while the others g
 What runs alone (`fsmc_mj.sim.simulate`), transparently: a run that no other run
 shares a group with, and a run whose controller is not `Controller.batchable` (user
 controllers, the template laws, a controller wrapped by ``rho_on: model`` faults; FSMC
-with a fractional method other than ``soe``). Recorders are not
-supported here: `fsmc_mj.sweep` runs a sweep with ``logs`` on the single-run path.
+with a fractional method other than ``soe``). Each run's recorders are written
+exactly what they are written alone (`fsmc_mj.paper` logs its cells this way).
 """
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ from collections.abc import Sequence
 from fsmc_mj import metrics as metrics_mod
 from fsmc_mj import scenario as sc
 from fsmc_mj.period import Controllers, Lockstep, ManyRuns, drive, stepping
+from fsmc_mj.recorders import Recorder
 from fsmc_mj.result import RunResult
 from fsmc_mj.scenario import Scenario
-from fsmc_mj.sim import Setup, prepare, simulate
+from fsmc_mj.sim import Recording, Setup, prepare, simulate
 
 __all__ = ["physics_key", "simulate_batch"]
 
@@ -53,7 +54,8 @@ def physics_key(scenario: Scenario) -> str:
     return json.dumps(resolved, sort_keys=True)
 
 
-def simulate_batch(scenarios: Sequence[Scenario], nthread: int = 1) -> list[RunResult]:
+def simulate_batch(scenarios: Sequence[Scenario], nthread: int = 1,
+                   recorders: Sequence[Sequence[Recorder]] | None = None) -> list[RunResult]:
     """Run many scenarios, in lockstep where they share a `physics_key`.
 
     Parameters
@@ -62,6 +64,9 @@ def simulate_batch(scenarios: Sequence[Scenario], nthread: int = 1) -> list[RunR
         Any scenarios, in any order.
     nthread : int
         Threads of each `mujoco.batch.Batch` (1: the caller parallelises over processes).
+    recorders : sequence of sequences of Recorder, optional
+        Per scenario, its recorders: they are written exactly what ``simulate(scenario,
+        recorders)`` writes them.
 
     Returns
     -------
@@ -73,6 +78,7 @@ def simulate_batch(scenarios: Sequence[Scenario], nthread: int = 1) -> list[RunR
     UserError
         As `fsmc_mj.sim.prepare`, for a scenario whose plant or controller cannot be built.
     """
+    sinks = list(recorders) if recorders is not None else [()] * len(scenarios)
     results: list[RunResult | None] = [None] * len(scenarios)
     groups: dict[str, list[int]] = {}
     for i, scenario in enumerate(scenarios):
@@ -84,23 +90,28 @@ def simulate_batch(scenarios: Sequence[Scenario], nthread: int = 1) -> list[RunR
             together = []
         for j, setup in enumerate(setups):
             if j not in together:
-                results[members[j]] = simulate(setup.scenario)
+                results[members[j]] = simulate(setup.scenario, sinks[members[j]])
         if together:
-            with stepping():
-                lockstep = _lockstep([setups[j] for j in together], nthread)
-            for j, result in zip(together, lockstep, strict=True):
+            group = [setups[j] for j in together]
+            own = [sinks[members[j]] for j in together]
+            with stepping(), Recording(group, own) as recording:
+                done = _lockstep(group, nthread, own)
+                recording.finish(done)
+            for j, result in zip(together, done, strict=True):
                 results[members[j]] = result
     return results  # type: ignore[return-value]
 
 
-def _lockstep(setups: Sequence[Setup], nthread: int) -> list[RunResult]:
+def _lockstep(setups: Sequence[Setup], nthread: int,
+              recorders: Sequence[Sequence[Recorder]]) -> list[RunResult]:
     """The runs of one group (equal `physics_key`, batchable controllers), in one Batch."""
     models = [s.model for s in setups]
     physics = ManyRuns(models, nthread)
     lockstep = Lockstep([s.scenario for s in setups], models, physics)
     lockstep.start()
     physics.forward()
-    drive(lockstep, Controllers([s.controller for s in setups], models[0].nu))
+    drive(lockstep, Controllers([s.controller for s in setups], models[0].nu),
+          [[rec.write for rec in recs] for recs in recorders])
     results = []
     for i, setup in enumerate(setups):
         result = lockstep.result(i)

@@ -347,16 +347,47 @@ class CellRun:
     log: str | None
 
 
-def _run_cell(args: tuple[Cell, list[str], str, str | None, bool]) -> CellRun:
+def _run_cells(args: tuple[list[tuple[Cell, list[str]]], str, str | None, bool]
+               ) -> list[CellRun]:
+    """One job: cells that share a time base, plant and reference run in lockstep
+    (`fsmc_mj.batch.simulate_batch`), each with its own log."""
+    from fsmc_mj.batch import simulate_batch
     from fsmc_mj.recorders.mcap_log import McapRecorder
     from fsmc_mj.scenario import load_scenario
-    from fsmc_mj.sim import simulate
 
-    cell, overrides, directory, log_dir, ros2 = args
-    scenario = load_scenario(Path(directory) / f"{cell.scenario}.yaml", overrides)
-    recorders = [McapRecorder(Path(log_dir), ros2=ros2)] if log_dir else []
-    result = simulate(scenario, recorders=recorders)
-    return CellRun(cell, result, str(recorders[0].path) if recorders else None)
+    cells, directory, log_dir, ros2 = args
+    scenarios = [load_scenario(Path(directory) / f"{cell.scenario}.yaml", overrides)
+                 for cell, overrides in cells]
+    recorders = [[McapRecorder(Path(log_dir), ros2=ros2)] if log_dir else [] for _ in cells]
+    results = simulate_batch(scenarios, recorders=recorders)
+    return [CellRun(cell, result, str(recs[0].path) if recs else None)
+            for (cell, _), result, recs in zip(cells, results, recorders, strict=True)]
+
+
+def _jobs(keys: Sequence[str], samples: Sequence[int], workers: int) -> list[list[int]]:
+    """Cells cut into jobs for ``workers`` processes, as lists of cell indices.
+
+    Cells of one physics key (`fsmc_mj.batch.physics_key`) run together in lockstep: a
+    period costs about the same for few runs as for many, so a key is one job, and the
+    largest job (in samples) is halved only while there are fewer jobs than workers.
+    The largest come first.
+    """
+    by_key: dict[str, list[int]] = {}
+    for i, key in enumerate(keys):
+        by_key.setdefault(key, []).append(i)
+    jobs = list(by_key.values())
+
+    def work(job: list[int]) -> int:
+        return sum(samples[i] for i in job)
+
+    while len(jobs) < workers:
+        largest = max(jobs, key=work)
+        if len(largest) < 2:
+            break
+        jobs.remove(largest)
+        half = len(largest) // 2
+        jobs += [largest[:half], largest[half:]]
+    return sorted(jobs, key=work, reverse=True)
 
 
 def run_cells(
@@ -370,31 +401,46 @@ def run_cells(
     extra: Callable[[Cell], list[str]] | None = None,
     ros2: bool = False,
 ) -> list[CellRun]:
-    """Run cells in parallel over ``workers`` processes (default: all cores).
+    """Run cells in parallel over ``workers`` processes (default: all cores), those that
+    share a physics key in lockstep (`_jobs`).
 
     ``extra(cell)`` adds overrides after the profile's (the sensitivity studies).
     ``ros2`` writes the logs into ``log_dir`` in the all-ROS 2 flavour.
     Results do not depend on the worker count: every run is independent and
-    deterministic. Returned in the order of ``cells``.
+    deterministic, alone or in lockstep. Returned in the order of ``cells``.
     """
-    directory = directory or paper_dir()
-    jobs = [(c, cell_overrides(c, profile) + (extra(c) if extra else []), str(directory),
-             str(log_dir) if log_dir else None, ros2) for c in cells]
-    # Validate every cell before starting any, so bad overrides write nothing.
+    from fsmc_mj.batch import physics_key
     from fsmc_mj.scenario import load_scenario
 
-    for cell, overrides, *_ in jobs:
-        load_scenario(directory / f"{cell.scenario}.yaml", overrides)
-    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    directory = directory or paper_dir()
+    given = [(c, cell_overrides(c, profile) + (extra(c) if extra else [])) for c in cells]
+    # Validate every cell before starting any, so bad overrides write nothing.
+    scenarios = [load_scenario(directory / f"{cell.scenario}.yaml", overrides)
+                 for cell, overrides in given]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(given)))
+    indices = _jobs([physics_key(s) for s in scenarios], [s.n_samples for s in scenarios],
+                    workers)
+    jobs = [([given[i] for i in job], str(directory), str(log_dir) if log_dir else None, ros2)
+            for job in indices]
+    runs: list[CellRun | None] = [None] * len(given)
+
+    def placed(done: Iterable[list[CellRun]]) -> Iterable[CellRun]:
+        for job, job_runs in zip(indices, done, strict=True):
+            for i, run in zip(job, job_runs, strict=True):
+                runs[i] = run
+                yield run
+
     if workers == 1:
-        done: Iterable[CellRun] = map(_run_cell, jobs)
-        runs = list(progress(done, len(jobs)) if progress else done)
+        done = placed(map(_run_cells, jobs))
+        for _ in progress(done, len(given)) if progress else done:
+            pass
     else:
         context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
         with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            done = pool.map(_run_cell, jobs)
-            runs = list(progress(done, len(jobs)) if progress else done)
-    return runs
+            done = placed(pool.map(_run_cells, jobs))
+            for _ in progress(done, len(given)) if progress else done:
+                pass
+    return runs  # type: ignore[return-value]
 
 
 def _written_by_paper(log_dir: Path) -> bool:

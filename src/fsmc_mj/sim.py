@@ -134,26 +134,63 @@ def simulate(
         ``keep=False``).
     """
     setup = prepare(scenario, controller)
-    info = run_info(setup) if recorders else None
-    open_ = []  # recorders started and not yet finished, to abort if anything fails
-    with stepping():
-        try:
-            for rec in recorders:
-                rec.start(info)
-                open_.append(rec)
-            result = run(setup, recorders, keep)
-            with interrupts.held():
-                while open_:
-                    open_[0].finish(result)
-                    open_.pop(0)
-        except BaseException:
-            for rec in open_:
-                # An abort that fails too (the disk is still full) must neither hide the
-                # first error nor keep the other recorders from closing their files.
-                with contextlib.suppress(Exception):
-                    rec.abort()
-            raise
+    with stepping(), Recording([setup], [recorders]) as recording:
+        result = run(setup, recorders, keep)
+        recording.finish([result])
     return result
+
+
+class Recording:
+    """The recorders of one or more runs, as a context: each run's recorders are started
+    on entry (`run_info`) and finished with its result by `finish`; if anything fails
+    before, those not finished are aborted (the MCAP log keeps its ``.part`` for
+    ``fsmc-mj recover``).
+
+    Parameters
+    ----------
+    setups : sequence of Setup
+        The runs.
+    recorders : sequence of sequences of Recorder
+        Per run, its recorders (may be empty).
+    """
+
+    def __init__(self, setups: Sequence[Setup], recorders: Sequence[Sequence[Recorder]]
+                 ) -> None:
+        self._setups, self._recorders = setups, recorders
+        self._open: list[tuple[int, Recorder]] = []  # started, not yet finished
+
+    def __enter__(self) -> Recording:
+        try:
+            for i, (setup, recorders) in enumerate(zip(self._setups, self._recorders,
+                                                       strict=True)):
+                info = run_info(setup) if recorders else None
+                for rec in recorders:
+                    rec.start(info)
+                    self._open.append((i, rec))
+        except BaseException:
+            self._abort()
+            raise
+        return self
+
+    def finish(self, results: Sequence[RunResult]) -> None:
+        """Finish each run's recorders with its result (signals wait until all are)."""
+        with interrupts.held():
+            while self._open:
+                i, rec = self._open[0]
+                rec.finish(results[i])
+                self._open.pop(0)
+
+    def __exit__(self, kind: type[BaseException] | None, *_: object) -> None:
+        if kind is not None:
+            self._abort()
+
+    def _abort(self) -> None:
+        for _, rec in self._open:
+            # An abort that fails too (the disk is still full) must neither hide the
+            # first error nor keep the other recorders from closing their files.
+            with contextlib.suppress(Exception):
+                rec.abort()
+        self._open.clear()
 
 
 def run(setup: Setup, recorders: Sequence[Recorder] = (), keep: bool = True) -> RunResult:
