@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from fsmc_mj.conditions import NAMES, parse
+from fsmc_mj.conditions import names, parse
 
-STATE = dict.fromkeys(NAMES, 0.0) | {"q1": -0.9, "qdot2": 2.0, "e1": 0.01, "t": 1.5}
+STATE = dict.fromkeys(names(2), 0.0) | {"q1": -0.9, "qdot2": 2.0, "e1": 0.01, "t": 1.5}
 
 
 @pytest.mark.parametrize(("text", "expected"), [
@@ -20,7 +20,7 @@ STATE = dict.fromkeys(NAMES, 0.0) | {"q1": -0.9, "qdot2": 2.0, "e1": 0.01, "t": 
     ("  tau1 < .5  ", True),
 ])
 def test_conditions_evaluate(text, expected):
-    assert parse(text)(STATE) is expected
+    assert parse(text, 2)(STATE) is expected
 
 
 @pytest.mark.parametrize(("text", "message"), [
@@ -37,4 +37,4 @@ def test_conditions_evaluate(text, expected):
 ])
 def test_bad_conditions_say_what_was_expected(text, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
-        parse(text)
+        parse(text, 2)

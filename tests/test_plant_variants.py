@@ -197,8 +197,10 @@ BAD = [
     ("joint_damping: [-1, 0]", "plant.joint_damping: must be >= 0 for each joint"),
     ("joint_friction: -0.5", "plant.joint_friction: must be >= 0 for each joint"),
     ("torque_limit: 0", "plant.torque_limit: must be > 0 for each joint"),
-    ("torque_limit: [1, 2, 3]", "plant.torque_limit: must be a number or a list of 2 numbers"),
-    ("mass_scale: '2'", "plant.mass_scale: must be a number or a list of 2 numbers"),
+    ("torque_limit: [1, 2, 3]",
+     "plant.torque_limit: 3 values given, the plant has 2 joints (joint1, joint2)"),
+    ("mass_scale: '2'", "plant.mass_scale: must be a number or a list of 2 numbers (one per "
+                        "joint: joint1, joint2), got '2'"),
 ]
 
 

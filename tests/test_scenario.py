@@ -80,7 +80,8 @@ BAD = [
     (
         "unknown joint",
         GOOD.replace("joint: joint1", "joint: joint3"),
-        "bad.yaml:8: faults.0.joint: must be 'joint1' or 'joint2'",
+        "bad.yaml:8: faults.0.joint: must be one of the plant's joints (joint1, joint2), "
+        "got 'joint3'",
     ),
     (
         "unknown fault kind",
@@ -112,7 +113,7 @@ BAD = [
     (
         "per-joint list of 3",
         GOOD.replace("alpha: 0.5", "C: [1, 2, 3]"),
-        "bad.yaml:6: controller.C: must be a number or a list of 2 numbers",
+        "bad.yaml:6: controller.C: 3 values given, the plant has 2 joints (joint1, joint2)",
     ),
     ("not a mapping", "- 1\n- 2\n", "bad.yaml: a scenario must be a mapping"),
     ("empty file", "", "bad.yaml: empty scenario file"),
@@ -225,7 +226,8 @@ def test_a_bad_override_is_blamed_on_its_argument_not_on_a_line_of_the_file(tmp_
         "controller.alpha=7": "--set controller.alpha=7: must be in (0, 1), got 7.0",
         "faults.0.value=abc": "--set faults.0.value=abc: must be a valid number, got 'abc'",
         "controller={kind: pd, kp: x}": "--set controller={kind: pd, kp: x}: must be a number "
-                                        "or a list of 2 numbers (one per joint), got 'x'",
+                                        "or a list of 2 numbers (one per joint: joint1, "
+                                        "joint2), got 'x'",
     }
     for override, message in cases.items():
         with pytest.raises(UserError) as err:

@@ -5,11 +5,11 @@ A tiny, closed grammar parsed by hand (never ``eval``)::
     condition  := comparison (("and" | "or") comparison)*     # left to right
     comparison := term ("<" | "<=" | ">" | ">=") number
     term       := NAME | "abs(" NAME ")"
-    NAME       := q1 q2 qdot1 qdot2 e1 e2 tau1 tau2 t
+    NAME       := qi | qdoti | ei | taui | t       # i = 1 .. n, the plant's joints
 
 ``e`` is the tracking error q_d − q and ``tau`` the commanded torque of the period,
-all measured at the start of the control period. Anything else is a `ValueError`
-naming what was expected.
+all measured at the start of the control period; joint i is the i-th joint of the
+plant's MJCF. Anything else is a `ValueError` naming what was expected.
 """
 
 from __future__ import annotations
@@ -19,7 +19,16 @@ import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-NAMES: tuple[str, ...] = ("q1", "q2", "qdot1", "qdot2", "e1", "e2", "tau1", "tau2", "t")
+#: The per-joint signals a condition reads, as ``q1`` … ``qn`` name them.
+SIGNALS: tuple[str, ...] = ("q", "qdot", "e", "tau")
+
+
+def names(joints: int) -> tuple[str, ...]:
+    """The names a condition on an arm of ``joints`` joints may read: q1..qn, qdot1..qdotn,
+    e1..en, tau1..taun, t."""
+    return (*(f"{s}{i}" for s in SIGNALS for i in range(1, joints + 1)), "t")
+
+
 _OPS: dict[str, Callable[[float, float], bool]] = {
     "<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt,
 }
@@ -41,7 +50,7 @@ class _Comparison:
 
 @dataclass(frozen=True)
 class Condition:
-    """A parsed condition; call it with a state mapping of `NAMES` to floats."""
+    """A parsed condition; call it with a state mapping of its `names` to floats."""
 
     text: str
     comparisons: tuple[_Comparison, ...]
@@ -68,10 +77,12 @@ def _tokens(text: str) -> list[str]:
     return out
 
 
-def parse(text: str) -> Condition:
-    """Parse ``text``; raise `ValueError` with what was expected where."""
+def parse(text: str, joints: int) -> Condition:
+    """Parse ``text``, a condition on an arm of ``joints`` joints; raise `ValueError` with
+    what was expected where."""
     tokens = _tokens(text)
-    names = ", ".join(NAMES)
+    known = names(joints)
+    expected = ", ".join(f"{s}1..{s}{joints}" for s in SIGNALS) + " or t"
 
     def take(expected: str) -> str:
         if not tokens:
@@ -85,9 +96,9 @@ def parse(text: str) -> Condition:
             if take("'('") != "(":
                 raise ValueError(f"condition {text!r}: expected '(' after abs")
             word = take("a name")
-        if word not in NAMES:
-            raise ValueError(f"condition {text!r}: unknown name {word!r} (expected one of "
-                             f"{names})")
+        if word not in known:
+            raise ValueError(f"condition {text!r}: unknown name {word!r} (expected "
+                             f"{expected})")
         if absolute and take("')'") != ")":
             raise ValueError(f"condition {text!r}: expected ')' after abs({word}")
         op = take("a comparison (<, <=, >, >=)")

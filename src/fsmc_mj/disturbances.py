@@ -1,6 +1,7 @@
 """External disturbance ω of eq. (7): a generalized force added to the joints.
 
-``make_disturbance(cfg, seed, period)(t) -> ndarray (2,)``, applied through MuJoCo's
+``make_disturbance(cfg, seed, period)(t) -> ndarray (n,)``, one value per joint of the
+plant the section was validated for (`fsmc_mj.scenario.PerJoint`), applied through MuJoCo's
 ``qfrc_applied`` and held over each control period like the torque. It is called
 once per control period, in order: a noise disturbance draws one sample per call.
 """
@@ -31,9 +32,9 @@ def make_disturbance(cfg: sc.Disturbance, seed: int = 0, period: float = 1e-3
     period : float
         Control period, s (the default width of an impulse).
     """
-    zero = np.zeros(2)
     match cfg:
         case sc.NoDisturbance():
+            zero = np.zeros(cfg.joints)
             return lambda t: zero
         case sc.ConstantDisturbance():
             value = np.asarray(cfg.value, dtype=float)
@@ -44,14 +45,16 @@ def make_disturbance(cfg: sc.Disturbance, seed: int = 0, period: float = 1e-3
             return lambda t: wave(t).q
         case sc.StepDisturbance():
             value, at = np.asarray(cfg.value, dtype=float), cfg.at
+            zero = np.zeros_like(value)
             # The same rounding allowance as fault windows: t is k·T.
             return lambda t: value if t + 1e-9 >= at else zero
         case sc.ImpulseDisturbance():
             value, start = np.asarray(cfg.value, dtype=float), cfg.at
             end = start + (cfg.duration if cfg.duration is not None else period)
+            zero = np.zeros_like(value)
             return lambda t: value if start <= t + 1e-9 < end else zero
         case sc.NoiseDisturbance():
             rng = np.random.default_rng([seed, _STREAM])
             mean, std = np.asarray(cfg.mean, dtype=float), np.asarray(cfg.std, dtype=float)
-            return lambda t: mean + std * rng.standard_normal(2)
+            return lambda t: mean + std * rng.standard_normal(len(std))
     raise TypeError(f"unknown disturbance config {cfg!r}")

@@ -22,7 +22,7 @@ import numpy as np
 from fsmc_mj import model as eq8
 from fsmc_mj import scenario as sc
 from fsmc_mj.errors import UserError
-from fsmc_mj.plant import variant_mjcf
+from fsmc_mj.plant import joint_names, variant_mjcf
 
 
 class DynamicsModel(ABC):
@@ -269,7 +269,8 @@ def nominal_model(cfg: sc.NominalModel | sc.MujocoNominalModel,
     ------
     UserError
         If the MJCF of a ``kind: mujoco`` model does not compile, cannot carry its
-        scales or gravity, or does not have the plant's two degrees of freedom.
+        scales or gravity, or does not have the plant's n hinge or slide joints (n: the
+        length of the section's per-joint values, validated for the plant).
     TypeError
         If ``kind: mujoco`` is given without ``mjcf``.
     """
@@ -281,12 +282,15 @@ def nominal_model(cfg: sc.NominalModel | sc.MujocoNominalModel,
     where = str(mjcf)
     key = "controller.model.mjcf"
     model = _compile(lambda: mujoco.MjModel.from_xml_path(where), where, key)
-    variant = sc.Plant(mass_scale=cfg.mass_scale, length_scale=cfg.length_scale,
-                       gravity=cfg.gravity)
-    if variant != sc.Plant():
-        if model.njnt < 2 or [model.joint(i).name for i in range(2)] != ["joint1", "joint2"]:
-            raise UserError("controller.model mass_scale, length_scale and gravity need "
-                            "the joints 'joint1' and 'joint2'", file=where, key=key)
+    joints = len(cfg.mass_scale)
+    if model.nv != joints or model.nq != joints:
+        raise UserError(f"the nominal model needs the plant's {joints} hinge or slide joints, "
+                        f"the MJCF has nq = {model.nq}, nv = {model.nv}", file=where, key=key)
+    context = sc.joint_context(joint_names(model))
+    variant = sc.Plant.model_validate({"mass_scale": cfg.mass_scale,
+                                       "length_scale": cfg.length_scale,
+                                       "gravity": cfg.gravity}, context=context)
+    if variant != sc.Plant.model_validate({}, context=context):
         try:
             root = variant_mjcf(mjcf, variant, model)
         except UserError as exc:  # it names the plant's keys
@@ -294,9 +298,6 @@ def nominal_model(cfg: sc.NominalModel | sc.MujocoNominalModel,
         xml = root.to_xml_string()
         model = _compile(lambda: mujoco.MjModel.from_xml_string(xml, root.get_assets()),
                          where, key)
-    if model.nv != 2 or model.nq != 2:
-        raise UserError(f"the nominal model needs the plant's 2 hinge or slide joints, "
-                        f"the MJCF has nq = {model.nq}, nv = {model.nv}", file=where, key=key)
     return MujocoDynamics(model)
 
 

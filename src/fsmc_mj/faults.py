@@ -44,9 +44,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fsmc_mj import scenario as sc
+from fsmc_mj.conditions import SIGNALS
 from fsmc_mj.conditions import parse as parse_condition
 from fsmc_mj.controllers.base import Command, Controller
-from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.references import ReferenceSample
 
 # Fault times are compared with sample times k·T; this absorbs the rounding of k·T.
@@ -101,9 +101,9 @@ class _Hook:
     #: (False for kinds that override `varying` or `record`).
     steady: ClassVar[bool] = True
 
-    def __init__(self, cfg: sc.Fault) -> None:
+    def __init__(self, cfg: sc.Fault, joints: int) -> None:
         self.cfg = cfg
-        self.condition = parse_condition(cfg.when) if cfg.when is not None else None
+        self.condition = parse_condition(cfg.when, joints) if cfg.when is not None else None
         self.latched = False
 
     def active(self, t: float, state: Mapping[str, float]) -> bool:
@@ -196,8 +196,8 @@ class _Noise(_Hook):
     def varying(self, t: float) -> bool:
         return is_active(self.cfg, t)  # a new draw every period while active
 
-    def __init__(self, cfg: sc.NoiseFault, seed: np.random.SeedSequence) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: sc.NoiseFault, joints: int, seed: np.random.SeedSequence) -> None:
+        super().__init__(cfg, joints)
         self.rng = np.random.default_rng(seed)
 
     def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
@@ -212,8 +212,8 @@ class _Delay(_Hook):
     def varying(self, t: float) -> bool:
         return is_active(self.cfg, t)  # the delayed command changes every period
 
-    def __init__(self, cfg: sc.DelayFault) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: sc.DelayFault, joints: int) -> None:
+        super().__init__(cfg, joints)
         self.history: deque[tuple[float, float]] = deque()
 
     def record(self, t: float, command: float) -> None:
@@ -232,8 +232,8 @@ class _Intermittent(_Hook):
 
     steady = False
 
-    def __init__(self, cfg: sc.IntermittentFault, inner: _Hook) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: sc.IntermittentFault, joints: int, inner: _Hook) -> None:
+        super().__init__(cfg, joints)
         self.inner = inner
 
     def active(self, t: float, state: Mapping[str, float]) -> bool:
@@ -256,25 +256,26 @@ class _Intermittent(_Hook):
         self.inner.apply(act, t, onset, previous)
 
 
-def _hook(cfg: sc.Fault, seed: np.random.SeedSequence) -> _Hook:
-    """The hook of one fault entry; ``seed`` seeds its noise, if any."""
+def _hook(cfg: sc.Fault, joints: int, seed: np.random.SeedSequence) -> _Hook:
+    """The hook of one fault entry on an arm of ``joints`` joints (what its condition may
+    read); ``seed`` seeds its noise, if any."""
     match cfg:
         case sc.GainFault() | sc.OffsetFault() | sc.MixedFault():
-            return _Affine(cfg)
+            return _Affine(cfg, joints)
         case sc.FloatFault():
-            return _Float(cfg)
+            return _Float(cfg, joints)
         case sc.StuckFault():
-            return _Stuck(cfg)
+            return _Stuck(cfg, joints)
         case sc.SaturationFault():
-            return _Saturation(cfg)
+            return _Saturation(cfg, joints)
         case sc.DriftFault():
-            return _Drift(cfg)
+            return _Drift(cfg, joints)
         case sc.NoiseFault():
-            return _Noise(cfg, seed)
+            return _Noise(cfg, joints, seed)
         case sc.DelayFault():
-            return _Delay(cfg)
+            return _Delay(cfg, joints)
         case sc.IntermittentFault():
-            return _Intermittent(cfg, _hook(cfg.fault, seed))
+            return _Intermittent(cfg, joints, _hook(cfg.fault, joints, seed))
     raise TypeError(f"unknown fault {cfg!r}")
 
 
@@ -285,9 +286,12 @@ def _conditional(cfg: sc.Fault) -> bool:
 
 
 def state_of(t: float, q, qdot, e, tau) -> dict[str, float]:
-    """The measured state a ``when`` condition reads (`fsmc_mj.conditions.NAMES`)."""
-    return {"q1": q[0], "q2": q[1], "qdot1": qdot[0], "qdot2": qdot[1], "e1": e[0],
-            "e2": e[1], "tau1": tau[0], "tau2": tau[1], "t": t}
+    """The measured state a ``when`` condition reads (`fsmc_mj.conditions.names`), for
+    the n joints of ``q``: q1..qn, qdot1..qdotn, e1..en, tau1..taun and t."""
+    state = {f"{name}{i}": x for name, values in zip(SIGNALS, (q, qdot, e, tau), strict=True)
+             for i, x in enumerate(values, start=1)}
+    state["t"] = t
+    return state
 
 
 def label(index: int, cfg: sc.Fault) -> str:
@@ -316,8 +320,9 @@ class ActuatorFaults:
     faults : sequence of fault configs
         The scenario's ``faults:`` list.
     model : mujoco.MjModel
-        The plant; its actuators 0 and 1 drive joint1 and joint2. It is modified
-        in place (the healthy gains, biases and force ranges are remembered).
+        The plant; its actuator i drives joint i (`fsmc_mj.plant.check_arm`), the
+        joint a fault names is the one at its ``joint_index``. It is modified in
+        place (the healthy gains, biases and force ranges are remembered).
     seed : int
         The scenario's seed; entry ``i``'s noise is drawn from
         ``default_rng(SeedSequence([seed, i]))``, so two noise faults are independent.
@@ -326,20 +331,21 @@ class ActuatorFaults:
     def __init__(self, faults: Sequence[sc.Fault], model: mujoco.MjModel, seed: int = 0) -> None:
         self.faults = list(faults)
         self.model = model
-        self._joint = [JOINT_NAMES.index(f.joint) for f in self.faults]
-        self._hooks = [_hook(f, np.random.SeedSequence([seed, i]))
+        joints = self._joints = model.nu
+        self._joint = [f.joint_index for f in self.faults]
+        self._hooks = [_hook(f, joints, np.random.SeedSequence([seed, i]))
                        for i, f in enumerate(self.faults)]
         self._on = [False] * len(self._hooks)
         self._active = np.zeros(len(self._hooks), dtype=bool)
         #: Whether `update` needs the measured state (a fault has a ``when`` condition).
         self.needs_state = any(_conditional(f) for f in self.faults)
-        self._healthy_gain = model.actuator_gainprm[:2, 0].copy()
-        self._healthy_bias = model.actuator_biasprm[:2, 0].copy()
-        self._healthy_limited = model.actuator_forcelimited[:2].copy()
-        self._healthy_range = model.actuator_forcerange[:2].copy()
+        self._healthy_gain = model.actuator_gainprm[:, 0].copy()
+        self._healthy_bias = model.actuator_biasprm[:, 0].copy()
+        self._healthy_limited = model.actuator_forcelimited.copy()
+        self._healthy_range = model.actuator_forcerange.copy()
         # A motor's bias type is NONE, which ignores biasprm: make it affine. Its
         # length and velocity coefficients stay 0 (plant.check_arm requires motors).
-        model.actuator_biastype[:2] = mujoco.mjtBias.mjBIAS_AFFINE
+        model.actuator_biastype[:] = mujoco.mjtBias.mjBIAS_AFFINE
         #: The start and end times of the faults: between two, `update` changes the
         #: actuators only if the layer is not `steady`.
         self.events = sorted({f.start for f in self.faults} |
@@ -349,9 +355,9 @@ class ActuatorFaults:
         self.steady = not self.needs_state and all(h.steady for h in self._hooks)
         self._next_event = -np.inf
         self._varying = False
-        self.gain = np.ones(2)
-        self.offset = np.zeros(2)
-        self.limit = np.full(2, np.inf)
+        self.gain = np.ones(joints)
+        self.offset = np.zeros(joints)
+        self.limit = np.full(joints, np.inf)
         self._write()
 
     def update(self, t: float, command: ArrayLike, previous: ArrayLike,
@@ -367,24 +373,24 @@ class ActuatorFaults:
         ----------
         t : float
             Start of the control period, s.
-        command : array_like, shape (2,)
+        command : array_like, shape (n,)
             The torque u commanded for this period (what a delay fault remembers).
-        previous : array_like, shape (2,) or more
+        previous : array_like, shape (n,)
             The torque each actuator applied in the previous control period
             (``data.actuator_force``): what a stuck fault freezes at its onset.
         state : mapping, optional
-            The measured state of the period (`fsmc_mj.conditions.NAMES`), which
+            The measured state of the period (`state_of`), which
             state-triggered faults test; required when any fault has ``when``.
 
         Returns
         -------
-        gain, offset : ndarray, shape (2,)
+        gain, offset : ndarray, shape (n,)
             The gain and bias written per joint (ρ and T_off for the paper's kinds).
         """
         for joint, hook in zip(self._joint, self._hooks, strict=True):
             hook.record(t, float(command[joint]))
         if self._varying or t + _TIME_EPS >= self._next_event:
-            acts = [Actuator(), Actuator()]
+            acts = [Actuator() for _ in range(self._joints)]
             self._varying = False
             for i, (joint, hook) in enumerate(zip(self._joint, self._hooks, strict=True)):
                 on = hook.active(t, state or {})
@@ -409,20 +415,20 @@ class ActuatorFaults:
 
     def _write(self) -> None:
         model = self.model
-        model.actuator_gainprm[:2, 0] = self._healthy_gain * self.gain
-        model.actuator_biasprm[:2, 0] = self._healthy_bias + self.offset
+        model.actuator_gainprm[:, 0] = self._healthy_gain * self.gain
+        model.actuator_biasprm[:, 0] = self._healthy_bias + self.offset
         # forcerange clamps gain·ctrl + bias, so a saturation fault lives there too:
         # the narrower of the plant's own range and ±limit.
         limited = self._healthy_limited | np.isfinite(self.limit)
         own = np.where(self._healthy_limited[:, None], self._healthy_range, [-np.inf, np.inf])
         narrowed = np.clip(own, -self.limit[:, None], self.limit[:, None])
-        model.actuator_forcelimited[:2] = limited
-        model.actuator_forcerange[:2] = np.where(limited[:, None], narrowed, self._healthy_range)
+        model.actuator_forcelimited[:] = limited
+        model.actuator_forcerange[:] = np.where(limited[:, None], narrowed, self._healthy_range)
 
 
 def _model_entries(faults: Sequence[sc.Fault]) -> list[tuple[int, sc.GainFault | sc.MixedFault]]:
     """(joint index, fault) of the entries whose ρ enters the nominal model."""
-    return [(JOINT_NAMES.index(f.joint), f) for f in faults
+    return [(f.joint_index, f) for f in faults
             if getattr(f, "rho_on", "applied") in ("model", "both")]
 
 

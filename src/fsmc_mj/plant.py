@@ -22,7 +22,7 @@ import numpy as np
 from fsmc_mj import model as paper_model
 from fsmc_mj import shipped
 from fsmc_mj.errors import UserError
-from fsmc_mj.scenario import Plant, Scenario
+from fsmc_mj.scenario import Plant, Scenario, joint_context
 
 if TYPE_CHECKING:
     from dm_control import mjcf
@@ -50,16 +50,20 @@ def joint_names(model: mujoco.MjModel) -> tuple[str, ...]:
 
 @functools.lru_cache(maxsize=64)
 def _file_joints(path: Path, stamp: tuple[int, int]) -> tuple[str, ...]:
-    return joint_names(_compile(lambda: mujoco.MjModel.from_xml_path(str(path)), str(path)))
+    where = str(path)
+    model = _compile(lambda: mujoco.MjModel.from_xml_path(where), where)
+    check_arm(model, where)
+    return joint_names(model)
 
 
 def file_joints(path: Path) -> tuple[str, ...]:
-    """`joint_names` of the MJCF file ``path`` (compiled once per file version).
+    """`joint_names` of the MJCF file ``path`` (compiled and checked once per file
+    version).
 
     Raises
     ------
     UserError
-        If the file does not compile.
+        If the file does not compile or is not an arm (`check_arm`).
     """
     stat = path.stat()
     return _file_joints(path, (stat.st_mtime_ns, stat.st_size))
@@ -95,7 +99,8 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     model = _compile(lambda: mujoco.MjModel.from_xml_path(where), where)
     check_arm(model, where)
     xml = path.read_text()
-    if scenario.plant.model_copy(update={"model": None}) != Plant():
+    defaults = Plant.model_validate({}, context=joint_context(joint_names(model)))
+    if scenario.plant.model_copy(update={"model": None}) != defaults:
         root = variant_mjcf(path, scenario.plant, model)
         xml = root.to_xml_string()
         model = _compile(lambda: mujoco.MjModel.from_xml_string(xml, root.get_assets()), where)
@@ -131,7 +136,7 @@ def variant_mjcf(path: Path, plant: Plant, base: mujoco.MjModel) -> mjcf.RootEle
     uniformly about its frame origin, its mass fixed, then its mass and inertia
     are scaled together. Geom radii are kept (the geoms carry no mass here).
     ``payload_mass`` m adds a body at the (scaled) ``tip`` site with mass m and
-    zero inertia: a point mass welded to link 2. ``joint_damping`` and
+    zero inertia: a point mass welded to the tip's link. ``joint_damping`` and
     ``joint_friction`` are added to the joints' own ``damping`` and
     ``frictionloss``; ``torque_limit`` L sets each motor's
     ``forcerange = [-L, L]``, which MuJoCo applies to gain·ctrl + bias, i.e. to
@@ -168,12 +173,12 @@ def variant_mjcf(path: Path, plant: Plant, base: mujoco.MjModel) -> mjcf.RootEle
     except (KeyError, AttributeError, ValueError) as exc:
         raise UserError(f"plant variants need an MJCF that dm_control.mjcf reads: {exc}",
                         file=where, key="plant") from None
-    needs_inertial = (plant.payload_mass > 0 or plant.mass_scale != (1.0, 1.0)
-                      or plant.length_scale != (1.0, 1.0))
+    needs_inertial = (plant.payload_mass > 0 or set(plant.mass_scale) != {1.0}
+                      or set(plant.length_scale) != {1.0})
     if needs_inertial and root.compiler.inertiafromgeom == "true":
         raise UserError("payload and scales need explicit inertia: the MJCF sets "
                         "compiler inertiafromgeom='true'", file=where, key="plant")
-    for i, name in enumerate(JOINT_NAMES):
+    for i, name in enumerate(joint_names(base)):
         joint = root.find("joint", name)
         link = joint.parent
         mass_scale, length_scale = plant.mass_scale[i], plant.length_scale[i]
@@ -226,7 +231,7 @@ def _add_payload(root: mjcf.RootElement, mass: float, where: str) -> None:
     """Weld a point mass to the ``tip`` site's body, at the site."""
     tip = root.find("site", "tip")
     if tip is None:
-        raise UserError("payload_mass needs a site named 'tip' on link 2", file=where,
+        raise UserError("payload_mass needs a site named 'tip' (where it is welded)", file=where,
                         key="plant.payload_mass")
     if root.find("body", PAYLOAD_BODY) is not None:
         raise UserError(f"payload_mass adds a body {PAYLOAD_BODY!r}, but the MJCF has one",
@@ -240,22 +245,43 @@ def _add_payload(root: mjcf.RootElement, mass: float, where: str) -> None:
 
 
 def check_arm(model: mujoco.MjModel, where: str) -> None:
-    """Require two hinge joints ``joint1``, ``joint2``, each driven by one actuator."""
-    for i, name in enumerate(JOINT_NAMES):
-        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
-        if jid != i or model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_HINGE:
-            raise UserError(f"MJCF must have hinge joint {name!r} as joint {i}", file=where)
-    if model.nu != 2 or list(model.actuator_trnid[:, 0]) != [0, 1]:
-        raise UserError("MJCF must have one actuator per joint, joint1's first", file=where)
-    # The fault layer rewrites gain and bias: the actuators must be plain motors.
-    plain = (
-        (model.actuator_gaintype == mujoco.mjtGain.mjGAIN_FIXED)
-        & (model.actuator_biastype == mujoco.mjtBias.mjBIAS_NONE)
-        & (model.actuator_dyntype == mujoco.mjtDyn.mjDYN_NONE)
-    )
-    if not plain.all():
-        raise UserError("MJCF actuators must be <motor> (fixed gain, no bias, no dynamics)",
-                        file=where)
+    """Require an arm: n ≥ 1 named hinge or slide joints and n plain motors, actuator i
+    driving joint i (the order of q, of the torques and of every per-joint value).
+
+    Raises
+    ------
+    UserError
+        Naming the first joint or actuator that does not fit.
+    """
+    if model.njnt == 0:
+        raise UserError("MJCF has no joints: an arm needs hinge or slide joints", file=where)
+    moving = {int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)}
+    for j in range(model.njnt):
+        joint = model.joint(j)
+        if not joint.name:  # faults, conditions and logs name the joints
+            raise UserError(f"MJCF joint {j} has no name: every joint of an arm needs one",
+                            file=where)
+        if int(model.jnt_type[j]) not in moving:
+            kind = mujoco.mjtJoint(model.jnt_type[j]).name.removeprefix("mjJNT_").lower()
+            raise UserError(f"joint {joint.name!r} is a {kind} joint: every joint of an arm "
+                            "must be a hinge or a slide", file=where)
+    names = joint_names(model)
+    if model.nu != model.njnt:
+        raise UserError(f"MJCF has {model.njnt} joints and {model.nu} actuators: an arm needs "
+                        "one motor per joint", file=where)
+    for i in range(model.nu):
+        actuator = model.actuator(i)
+        label = repr(actuator.name) if actuator.name else str(i)
+        if (model.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_JOINT
+                or model.actuator_trnid[i, 0] != i):
+            raise UserError(f"actuator {label} must drive joint {names[i]!r} (actuator i "
+                            "drives joint i, in document order)", file=where)
+        # The fault layer rewrites gain and bias: the actuators must be plain motors.
+        if (model.actuator_gaintype[i] != mujoco.mjtGain.mjGAIN_FIXED
+                or model.actuator_biastype[i] != mujoco.mjtBias.mjBIAS_NONE
+                or model.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_NONE):
+            raise UserError(f"actuator {label} must be a <motor> (fixed gain, no bias, "
+                            "no dynamics)", file=where)
 
 
 @dataclass(frozen=True)

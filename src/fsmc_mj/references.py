@@ -14,7 +14,7 @@ from fsmc_mj import scenario as sc
 
 
 class ReferenceSample(NamedTuple):
-    """q_d, q̇_d, q̈_d at one instant, each of shape (2,)."""
+    """q_d, q̇_d, q̈_d at one instant, each of shape (n,) (one value per joint)."""
 
     q: np.ndarray
     qdot: np.ndarray
@@ -51,7 +51,7 @@ class Step:
         self.initial = np.asarray(initial, dtype=float)
         self.final = np.asarray(final, dtype=float)
         self.at = float(at)
-        self._zero = np.zeros(2)
+        self._zero = np.zeros_like(self.final)
 
     def __call__(self, t: float) -> ReferenceSample:
         q = self.final if t >= self.at else self.initial

@@ -60,19 +60,56 @@ def _finite(x: Any) -> Any:
     return x
 
 
-def _pair(x: Any) -> Any:
-    """Per-joint values: a scalar applies to both joints, a list gives each."""
+def plant_joints(info: ValidationInfo) -> tuple[str, ...]:
+    """The plant's joint names a validation is for: ``context["joints"]``
+    (`joint_context`), or the default plant's without a context."""
+    joints = (info.context or {}).get("joints")
+    if joints is not None:
+        return joints
+    from fsmc_mj.plant import default_model_path, file_joints
+
+    return file_joints(default_model_path())
+
+
+def joint_context(joints: Iterable[str]) -> dict[str, Any]:
+    """The pydantic validation context of a plant with the joints ``joints``: per-joint
+    values get their length, fault joints their names, conditions their names."""
+    return {"joints": tuple(joints)}
+
+
+def has_joints(joints: tuple[str, ...]) -> str:
+    """``the plant has 3 joints (joint1, joint2, joint3)``, for messages."""
+    return f"the plant has {len(joints)} joints ({', '.join(joints)})"
+
+
+def _per_joint(x: Any, info: ValidationInfo) -> Any:
+    """Per-joint values: a scalar applies to every joint, a list gives each (one per
+    joint of the plant, in its MJCF's order)."""
+    joints = plant_joints(info)
     if isinstance(x, list | tuple):
-        if len(x) != 2:
-            raise ValueError(f"must be a number or a list of 2 numbers (one per joint), got {x!r}")
+        if len(x) != len(joints):
+            raise ValueError(f"{len(x)} values given, {has_joints(joints)}")
         return tuple(x)
     if isinstance(x, int | float) and not isinstance(x, bool):
-        return (x, x)
-    raise ValueError(f"must be a number or a list of 2 numbers (one per joint), got {x!r}")
+        return (x,) * len(joints)
+    raise ValueError(f"must be a number or a list of {len(joints)} numbers (one per joint: "
+                     f"{', '.join(joints)}), got {x!r}")
+
+
+class AtKey(ValueError):
+    """A validator's mistake at ``keys`` below the key path it validates (a model
+    validator that checks one of the section's keys); `validation_error` places it."""
+
+    def __init__(self, keys: tuple[str, ...], message: str) -> None:
+        super().__init__(message)
+        self.keys = keys
 
 
 Real = Annotated[float, BeforeValidator(_finite)]
-Pair = Annotated[tuple[Real, Real], BeforeValidator(_pair)]
+#: One value per joint of the plant.
+JointValues = Annotated[tuple[Real, ...], BeforeValidator(_per_joint)]
+#: A `JointValues` key whose default (a scalar) is validated too, to get n values.
+PerJoint = Annotated[JointValues, Field(validate_default=True)]
 
 
 class Strict(BaseModel):
@@ -81,13 +118,13 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True, populate_by_name=True)
 
 
-def _positive_pair(v: tuple[float, float]) -> tuple[float, float]:
+def _positive_each(v: tuple[float, ...]) -> tuple[float, ...]:
     if min(v) <= 0:
         raise ValueError(f"must be > 0 for each joint, got {list(v)}")
     return v
 
 
-def _nonneg_pair(v: tuple[float, float]) -> tuple[float, float]:
+def _nonneg_each(v: tuple[float, ...]) -> tuple[float, ...]:
     if min(v) < 0:
         raise ValueError(f"must be >= 0 for each joint, got {list(v)}")
     return v
@@ -99,8 +136,8 @@ def _nonneg_pair(v: tuple[float, float]) -> tuple[float, float]:
 class Initial(Strict):
     """Initial plant state; ``from_reference: true`` starts on the reference."""
 
-    q: Pair = (0.0, 0.0)
-    qdot: Pair = (0.0, 0.0)
+    q: PerJoint = 0.0
+    qdot: PerJoint = 0.0
     from_reference: bool = False
 
 
@@ -117,8 +154,8 @@ class StepReference(Strict):
     """A step from ``initial`` to ``final`` at time ``at`` (s)."""
 
     kind: Literal["step"]
-    initial: Pair = (0.0, 0.0)
-    final: Pair = (1.0, 1.0)
+    initial: PerJoint = 0.0
+    final: PerJoint = 1.0
     at: Real = Field(default=0.0, ge=0.0)
 
 
@@ -126,17 +163,17 @@ class SinusoidReference(Strict):
     """q_d = offset + amplitude·sin(2π·frequency·t + phase); frequency in Hz."""
 
     kind: Literal["sinusoid"]
-    amplitude: Pair = (1.0, 1.0)
-    frequency: Pair = (0.5, 0.5)
-    phase: Pair = (0.0, 0.0)
-    offset: Pair = (0.0, 0.0)
+    amplitude: PerJoint = 1.0
+    frequency: PerJoint = 0.5
+    phase: PerJoint = 0.0
+    offset: PerJoint = 0.0
 
 
 class ConstantReference(Strict):
     """A constant set point."""
 
     kind: Literal["constant"]
-    value: Pair = (0.0, 0.0)
+    value: PerJoint = 0.0
 
 
 Reference = Annotated[
@@ -175,11 +212,11 @@ class MujocoNominalModel(Strict):
 
     kind: Literal["mujoco"]
     mjcf: str | None = None
-    mass_scale: Pair = (1.0, 1.0)
-    length_scale: Pair = (1.0, 1.0)
+    mass_scale: PerJoint = 1.0
+    length_scale: PerJoint = 1.0
     gravity: GravityConvention = "eq7"
 
-    _positive = field_validator("mass_scale", "length_scale")(_positive_pair)
+    _positive = field_validator("mass_scale", "length_scale")(_positive_each)
 
 
 def _model_kind(value: Any) -> str:
@@ -197,11 +234,11 @@ class SmcConfig(Strict):
     """Conventional SMC, eq. (9)–(10): s = ė + λe, switching gain k (paper: 1, 1)."""
 
     kind: Literal["smc"]
-    lambda_: Pair = Field(default=(1.0, 1.0), alias="lambda")
-    k: Pair = (1.0, 1.0)
+    lambda_: PerJoint = Field(default=1.0, alias="lambda")
+    k: PerJoint = 1.0
     model: ControllerModel = NominalModel()
 
-    _positive = field_validator("lambda_", "k")(_positive_pair)
+    _positive = field_validator("lambda_", "k")(_positive_each)
 
 
 def _alpha_range(v: float) -> float:
@@ -255,16 +292,16 @@ class FsmcConfig(Strict):
 
     kind: Literal["fsmc"]
     alpha: Real = 0.5
-    C: Pair = (20.0, 20.0)
-    K: Pair = (5.0, 5.0)
-    epsilon: Pair = (1.0, 1.0)
-    phi: Pair = (1.0, 1.0)
+    C: PerJoint = 20.0
+    K: PerJoint = 5.0
+    epsilon: PerJoint = 1.0
+    phi: PerJoint = 1.0
     fractional: FractionalConfig = FractionalConfig()
     model: ControllerModel = NominalModel()
 
     _alpha = field_validator("alpha")(_alpha_range)
-    _positive = field_validator("C", "phi")(_positive_pair)
-    _nonneg = field_validator("K", "epsilon")(_nonneg_pair)
+    _positive = field_validator("C", "phi")(_positive_each)
+    _nonneg = field_validator("K", "epsilon")(_nonneg_each)
 
 
 class PdConfig(Strict):
@@ -275,11 +312,11 @@ class PdConfig(Strict):
     """
 
     kind: Literal["pd"]
-    kp: Pair = (400.0, 400.0)
-    kd: Pair = (40.0, 40.0)
+    kp: PerJoint = 400.0
+    kd: PerJoint = 40.0
     model: ControllerModel = NominalModel()
 
-    _nonneg = field_validator("kp", "kd")(_nonneg_pair)
+    _nonneg = field_validator("kp", "kd")(_nonneg_each)
 
 
 class TemplateSmcConfig(Strict):
@@ -292,14 +329,14 @@ class TemplateSmcConfig(Strict):
     """
 
     kind: Literal["template_smc"]
-    C: Pair = (20.0, 20.0)
-    eta: Pair = (0.1, 0.1)
+    C: PerJoint = 20.0
+    eta: PerJoint = 0.1
     nominal_scale: Real = Field(default=0.8, gt=0.0)
     model: ControllerModel = NominalModel()
     true_model: ControllerModel = NominalModel()
 
-    _positive = field_validator("C")(_positive_pair)
-    _nonneg = field_validator("eta")(_nonneg_pair)
+    _positive = field_validator("C")(_positive_each)
+    _nonneg = field_validator("eta")(_nonneg_each)
 
     @model_validator(mode="after")
     def _one_convention(self) -> TemplateSmcConfig:
@@ -324,13 +361,13 @@ class TemplateFsmcConfig(TemplateSmcConfig):
 
     kind: Literal["template_fsmc"]  # type: ignore[assignment]
     alpha: Real = 0.5
-    K: Pair = (5.0, 5.0)
-    phi: Pair = (1.0, 1.0)
+    K: PerJoint = 5.0
+    phi: PerJoint = 1.0
     fractional: FractionalConfig = FractionalConfig()
 
     _alpha = field_validator("alpha")(_alpha_range)
-    _phi = field_validator("phi")(_positive_pair)
-    _k = field_validator("K")(_nonneg_pair)
+    _phi = field_validator("phi")(_positive_each)
+    _k = field_validator("K")(_nonneg_each)
 
 
 Controller = Annotated[
@@ -339,9 +376,6 @@ Controller = Annotated[
 ]
 
 # ------------------------------------------------------------------------- faults
-
-Joint = Literal["joint1", "joint2"]
-
 
 def _interval(x: Any) -> Any:
     if isinstance(x, list | tuple) and len(x) == 2:
@@ -357,25 +391,42 @@ class _FaultWindow(Strict):
     state condition holds (docs/faults.md) — from its first true period to ``end``
     with ``latch: true``."""
 
-    joint: Joint
+    joint: str
     start: Real = Field(default=0.0, ge=0.0)
     end: Real | None = None
     when: str | None = None
     latch: bool = False
+    _joint_index: int = PrivateAttr(default=0)
 
     @model_validator(mode="after")
-    def _window(self) -> _FaultWindow:
+    def _window(self, info: ValidationInfo) -> _FaultWindow:
         if self.end is not None and self.end <= self.start:
             raise ValueError(f"end must be after start ({self.start}), got {self.end}")
+        self._joint_index = plant_joints(info).index(self.joint)
         return self
+
+    @property
+    def joint_index(self) -> int:
+        """Where ``joint`` is in the plant's joints (those it was validated for): the
+        index of its actuator and of its column in every per-joint array."""
+        return self._joint_index
+
+    @field_validator("joint")
+    @classmethod
+    def _plant_joint(cls, v: str, info: ValidationInfo) -> str:
+        joints = plant_joints(info)
+        if v not in joints:
+            raise ValueError(f"must be one of the plant's joints ({', '.join(joints)}), "
+                             f"got {v!r}")
+        return v
 
     @field_validator("when")
     @classmethod
-    def _condition(cls, v: str | None) -> str | None:
+    def _condition(cls, v: str | None, info: ValidationInfo) -> str | None:
         if v is not None:
             from fsmc_mj.conditions import parse
 
-            parse(v)  # raises ValueError naming what it expected
+            parse(v, len(plant_joints(info)))  # raises ValueError naming what it expected
         return v
 
 
@@ -529,31 +580,45 @@ IntermittentFault.model_rebuild()  # its `fault` field refers to the union defin
 
 
 class NoDisturbance(Strict):
+    """ω = 0."""
+
     kind: Literal["none"]
+    # The length of ω, which no key of this kind gives: the plant's joint count.
+    _joints: int = PrivateAttr(default=2)
+
+    @model_validator(mode="after")
+    def _sized(self, info: ValidationInfo) -> NoDisturbance:
+        self._joints = len(plant_joints(info))
+        return self
+
+    @property
+    def joints(self) -> int:
+        """Number of joints ω is for (the plant's)."""
+        return self._joints
 
 
 class ConstantDisturbance(Strict):
     """ω = value (N·m per joint)."""
 
     kind: Literal["constant"]
-    value: Pair
+    value: PerJoint
 
 
 class SinusoidDisturbance(Strict):
     """ω = offset + amplitude·sin(2π·frequency·t + phase); frequency in Hz."""
 
     kind: Literal["sinusoid"]
-    amplitude: Pair
-    frequency: Pair = (1.0, 1.0)
-    phase: Pair = (0.0, 0.0)
-    offset: Pair = (0.0, 0.0)
+    amplitude: PerJoint
+    frequency: PerJoint = 1.0
+    phase: PerJoint = 0.0
+    offset: PerJoint = 0.0
 
 
 class StepDisturbance(Strict):
     """ω = 0 before ``at`` (s), ``value`` (N·m per joint) from then on."""
 
     kind: Literal["step"]
-    value: Pair
+    value: PerJoint
     at: Real = Field(default=0.0, ge=0.0)
 
 
@@ -562,7 +627,7 @@ class ImpulseDisturbance(Strict):
     (default duration: one control period)."""
 
     kind: Literal["impulse"]
-    value: Pair
+    value: PerJoint
     at: Real = Field(ge=0.0)
     duration: Real | None = Field(default=None, gt=0.0)
 
@@ -572,10 +637,10 @@ class NoiseDisturbance(Strict):
     seeded by the scenario's ``seed`` (identical for identical seeds)."""
 
     kind: Literal["noise"]
-    std: Pair
-    mean: Pair = (0.0, 0.0)
+    std: PerJoint
+    mean: PerJoint = 0.0
 
-    _nonneg = field_validator("std")(_nonneg_pair)
+    _nonneg = field_validator("std")(_nonneg_each)
 
 
 Disturbance = Annotated[
@@ -603,20 +668,20 @@ class Plant(Strict):
 
     model: str | None = None
     payload_mass: Real = Field(default=0.0, ge=0.0)
-    mass_scale: Pair = (1.0, 1.0)
-    length_scale: Pair = (1.0, 1.0)
-    joint_damping: Pair = (0.0, 0.0)
-    joint_friction: Pair = (0.0, 0.0)
-    torque_limit: Pair | None = None
+    mass_scale: PerJoint = 1.0
+    length_scale: PerJoint = 1.0
+    joint_damping: PerJoint = 0.0
+    joint_friction: PerJoint = 0.0
+    torque_limit: JointValues | None = None
     gravity: GravityConvention = "eq7"
 
-    _positive = field_validator("mass_scale", "length_scale")(_positive_pair)
-    _nonneg = field_validator("joint_damping", "joint_friction")(_nonneg_pair)
+    _positive = field_validator("mass_scale", "length_scale")(_positive_each)
+    _nonneg = field_validator("joint_damping", "joint_friction")(_nonneg_each)
 
     @field_validator("torque_limit")
     @classmethod
-    def _limit_positive(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
-        return None if v is None else _positive_pair(v)
+    def _limit_positive(cls, v: tuple[float, ...] | None) -> tuple[float, ...] | None:
+        return None if v is None else _positive_each(v)
 
 
 class Metrics(Strict):
@@ -657,12 +722,16 @@ class ScenarioSpec(Strict):
     control_period: Real | None = Field(default=None, gt=0.0)
     integrator: Literal["rk4", "euler", "implicitfast"] = "rk4"
     seed: int = Field(default=0, ge=0)
-    initial: Initial = Initial()
-    reference: Reference = PaperSinusoid(kind="paper_sinusoid")
-    controller: Controller = FsmcConfig(kind="fsmc")
+    # The defaults of sections with per-joint values are validated for the plant's joints.
+    initial: Initial = Field(default_factory=dict, validate_default=True)
+    reference: Reference = Field(default_factory=lambda: {"kind": "paper_sinusoid"},
+                                 validate_default=True)
+    controller: Controller = Field(default_factory=lambda: {"kind": "fsmc"},
+                                   validate_default=True)
     faults: list[Fault] = Field(default_factory=list)
-    disturbance: Disturbance = NoDisturbance(kind="none")
-    plant: Plant = Plant()
+    disturbance: Disturbance = Field(default_factory=lambda: {"kind": "none"},
+                                     validate_default=True)
+    plant: Plant = Field(default_factory=dict, validate_default=True)
     metrics: Metrics = Metrics()
     divergence: Divergence = Divergence()
 
@@ -699,6 +768,24 @@ class ScenarioSpec(Strict):
         return v
 
     @model_validator(mode="after")
+    def _two_joint_sections(self, info: ValidationInfo) -> ScenarioSpec:
+        # The paper's reference and eq. (8) (the nominal model of `kind: paper`, the
+        # template laws' M, B, G and their bound) describe its two-joint arm only.
+        joints = plant_joints(info)
+        if len(joints) == 2:
+            return self
+        if isinstance(self.reference, PaperSinusoid):
+            raise AtKey(("reference", "kind"), f"paper_sinusoid is the paper's two-joint "
+                        f"reference, {has_joints(joints)}: use sinusoid, step or constant")
+        if isinstance(self.controller, TemplateSmcConfig):
+            raise AtKey(("controller", "kind"), f"{self.controller.kind} needs eq. (8) of the "
+                        f"paper's two-joint arm, {has_joints(joints)}: use smc, fsmc or pd")
+        if isinstance(self.controller.model, NominalModel):
+            raise AtKey(("controller", "model", "kind"), f"paper (eq. 8) is the paper's "
+                        f"two-joint arm, {has_joints(joints)}: use kind mujoco")
+        return self
+
+    @model_validator(mode="after")
     def _samples(self) -> ScenarioSpec:
         period = self.control_period if self.control_period is not None else self.timestep
         if self.duration < period:
@@ -706,6 +793,14 @@ class ScenarioSpec(Strict):
         if self.duration / period > 1e8:
             raise ValueError(f"duration / control_period is {self.duration / period:.3g} samples")
         return self
+
+
+def beside(given: str, source: Path | None) -> Path:
+    """A path written in the scenario file ``source``: relative to that file."""
+    path = Path(given)
+    if not path.is_absolute() and source is not None:
+        path = source.parent / path
+    return path.resolve()
 
 
 class Scenario(ScenarioSpec):
@@ -753,7 +848,7 @@ class Scenario(ScenarioSpec):
 
         if self.plant.model is None:
             return default_model_path()
-        return self._from_file(self.plant.model)
+        return beside(self.plant.model, self._source_path)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -770,14 +865,7 @@ class Scenario(ScenarioSpec):
         model = self.controller.model
         if not isinstance(model, MujocoNominalModel):
             return None
-        return self.plant_path if model.mjcf is None else self._from_file(model.mjcf)
-
-    def _from_file(self, given: str) -> Path:
-        """A path written in the scenario: relative to the scenario file."""
-        path = Path(given)
-        if not path.is_absolute() and self._source_path is not None:
-            path = self._source_path.parent / path
-        return path.resolve()
+        return self.plant_path if model.mjcf is None else beside(model.mjcf, self._source_path)
 
     def resolved(self) -> dict[str, Any]:
         """Every key with its value (defaults filled), as plain data."""
@@ -1104,6 +1192,9 @@ def validation_error(exc: ValidationError, data: Any, index: dict, file: str,
     an error inside one of them is blamed on it (`OverrideError`), not on the file."""
     err = exc.errors(include_url=False)[0]
     loc = _clean_loc(tuple(err["loc"]), data)
+    cause = (err.get("ctx") or {}).get("error")
+    if isinstance(cause, AtKey):
+        loc = (*loc, *cause.keys)
     message = _describe(err)
     if err["type"] == "union_tag_invalid":
         loc = (*loc, "kind")
@@ -1207,11 +1298,13 @@ def load_scenario(
     as_given = _deep_copy(data)
     arguments = {_apply_override(data, text): text for text in overrides}
     _model_path_from_cwd(data, arguments)
+    source = path.resolve() if path is not None else None
+    context = joint_context(_plant_joints(data, source, file, index))
     try:
-        scenario = Scenario.model_validate(data)
+        scenario = Scenario.model_validate(data, context=context)
     except ValidationError as exc:
         error = validation_error(exc, data, index, file, KNOWN_KEYS, Scenario, arguments)
-        if arguments and not isinstance(error, OverrideError) and _valid(as_given):
+        if arguments and not isinstance(error, OverrideError) and _valid(as_given, source):
             # Valid as written: the overrides made the mistake, together with the file's
             # values (`--set duration=1` before a steady-state window starting at 3 s).
             where = f" ({error.file}:{error.line})" if error.line is not None else ""
@@ -1221,20 +1314,8 @@ def load_scenario(
         raise error from None
     except RecursionError:
         raise UserError("scenario nesting is too deep", file=file) from None
-    scenario._source_path = path.resolve() if path is not None else None
+    scenario._source_path = source
     scenario._source_text = text
-    try:
-        plant_missing = scenario.plant.model is not None and not scenario.plant_path.is_file()
-    except (OSError, ValueError) as exc:  # a NUL byte, a name too long for the OS
-        raise UserError(f"invalid MJCF path: {exc}", file=file, key="plant.model",
-                        line=index.get(("plant", "model"))) from None
-    if plant_missing:
-        raise UserError(
-            f"no such MJCF file {str(scenario.plant_path)!r}",
-            file=file,
-            key="plant.model",
-            line=index.get(("plant", "model")),
-        )
     try:
         nominal = scenario.nominal_mjcf
         nominal_missing = nominal is not None and not nominal.is_file()
@@ -1248,10 +1329,41 @@ def load_scenario(
     return scenario
 
 
-def _valid(data: Any) -> bool:
+def _plant_joints(data: dict[str, Any], source: Path | None, file: str, index: dict
+                  ) -> tuple[str, ...]:
+    """The joints of the plant ``data`` names (`fsmc_mj.plant.file_joints`), read before
+    validating: they size its per-joint values. A ``plant.model`` that is not a string is
+    left to the validation (the default plant's joints meanwhile).
+
+    Raises
+    ------
+    UserError
+        If the MJCF file is missing or does not compile.
+    """
+    from fsmc_mj.plant import default_model_path, file_joints
+
+    plant = data.get("plant")
+    given = plant.get("model") if isinstance(plant, dict) else None
+    if not isinstance(given, str):
+        return file_joints(default_model_path())
+    line = index.get(("plant", "model"))
     try:
-        Scenario.model_validate(data)
-    except (ValidationError, RecursionError):
+        model = beside(given, source)
+        missing = not model.is_file()
+    except (OSError, ValueError) as exc:  # a NUL byte, a name too long for the OS
+        raise UserError(f"invalid MJCF path: {exc}", file=file, key="plant.model",
+                        line=line) from None
+    if missing:
+        raise UserError(f"no such MJCF file {str(model)!r}", file=file, key="plant.model",
+                        line=line)
+    return file_joints(model)
+
+
+def _valid(data: Any, source: Path | None) -> bool:
+    try:
+        joints = _plant_joints(data, source, "", {})
+        Scenario.model_validate(data, context=joint_context(joints))
+    except (ValidationError, RecursionError, UserError):
         return False
     return True
 
