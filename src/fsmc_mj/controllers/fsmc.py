@@ -28,7 +28,7 @@ class FractionalTerms:
     period : float
         Step of the operators (the control period), s.
     shape : tuple of int
-        Shape of e: (2,), or (batch, 2).
+        Shape of e: (n,), or (batch, n).
     method : str
         Operator of `fsmc_mj.fractional.Caputo`.
     derivative : {"caputo", "difference"}
@@ -109,7 +109,7 @@ class FSMC(Controller):
         Control period, s (the fractional operators' step).
     alpha : float
         Fractional order, 0 < α < 1.
-    C, K, epsilon, phi : array_like, shape (2,) or (batch, 2)
+    C, K, epsilon, phi : array_like, shape (n,) or (batch, n)
         Surface gain, linear reaching gain, tanh gain and tanh width per joint (per
         row of a batch: the fractional operators then have one channel per row and
         joint).

@@ -24,7 +24,7 @@ class PD(Controller):
     ----------
     period : float
         Control period, s.
-    kp, kd : array_like, shape (2,) or (batch, 2)
+    kp, kd : array_like, shape (n,) or (batch, n)
         Gains per joint (per row of a batch).
     model : DynamicsModel
         Nominal model.

@@ -26,7 +26,7 @@ class SMC(Controller):
     ----------
     period : float
         Control period, s.
-    lam, k : array_like, shape (2,) or (batch, 2)
+    lam, k : array_like, shape (n,) or (batch, n)
         Surface slope λ and switching gain k per joint (per row of a batch).
     model : DynamicsModel
         Nominal model.
