@@ -396,12 +396,16 @@ class _FaultWindow(Strict):
     end: Real | None = None
     when: str | None = None
     latch: bool = False
-    _joint_index: int = PrivateAttr(default=0)
+    _joint_index: int = PrivateAttr()
 
     @model_validator(mode="after")
-    def _window(self, info: ValidationInfo) -> _FaultWindow:
+    def _window(self) -> _FaultWindow:
         if self.end is not None and self.end <= self.start:
             raise ValueError(f"end must be after start ({self.start}), got {self.end}")
+        return self
+
+    @model_validator(mode="after")
+    def _place(self, info: ValidationInfo) -> _FaultWindow:
         self._joint_index = plant_joints(info).index(self.joint)
         return self
 
@@ -584,7 +588,7 @@ class NoDisturbance(Strict):
 
     kind: Literal["none"]
     # The length of ω, which no key of this kind gives: the plant's joint count.
-    _joints: int = PrivateAttr(default=2)
+    _joints: int = PrivateAttr()
 
     @model_validator(mode="after")
     def _sized(self, info: ValidationInfo) -> NoDisturbance:
