@@ -270,3 +270,15 @@ def test_smc_and_fsmc_track_the_chain_with_its_mujoco_model(kind, duration, boun
     assert result.status == "ok"
     last = result.t >= result.t[-1] - 1.0
     assert np.abs(result.q_ref - result.q)[last].max() < bound
+
+
+def test_a_model_reading_of_the_joint3_fault_acts_on_row_3_of_the_nominal_model():
+    # PD is computed-torque: ρ in row 3 of M0, B0, G0 scales the command of joint 3 by ρ,
+    # which the applied reading does to the applied torque (docs/faults.md).
+    applied = simulate(load_scenario(CHAIN_SCENARIO))
+    model = simulate(load_scenario(CHAIN_SCENARIO, ["faults.0.rho_on=model"]))
+    np.testing.assert_array_equal(model.fault_gain, 1.0)
+    np.testing.assert_allclose(model.q, applied.q, rtol=0, atol=1e-9)
+    late = model.t >= 1.0
+    np.testing.assert_allclose(model.tau_cmd[late, 2], applied.tau_cmd[late, 2] * 0.5,
+                               rtol=1e-9, atol=1e-9)
