@@ -16,6 +16,10 @@ from fsmc_mj.recorders import RunInfo
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 MODEL_PATH = ROOT / "models" / "two_link.xml"
+#: The joints of the paper's arm (MODEL_PATH), in the order of its columns.
+PAPER_JOINTS = ("joint1", "joint2")
+#: An arm of three joints, joint1..joint3, for the tests of arms other than the paper's.
+THREE_LINK_PATH = ROOT / "tests" / "models" / "three_link.xml"
 
 
 def cli(*argv: Any) -> tuple[int, str, str]:
@@ -37,9 +41,11 @@ def quat_matrix(quat_wxyz) -> np.ndarray:
     return mat.reshape(3, 3)
 
 
-def make_run_info(fault_labels: tuple[str, ...] = (), **metadata: str) -> RunInfo:
-    """A RunInfo for recorder tests, on the real arm, with the given metadata."""
-    mjcf = MODEL_PATH.read_text()
+def make_run_info(fault_labels: tuple[str, ...] = (), model_path: Path = MODEL_PATH,
+                  **metadata: str) -> RunInfo:
+    """A RunInfo for recorder tests, on the arm of ``model_path`` (the real arm), with the
+    given metadata."""
+    mjcf = model_path.read_text()
     return RunInfo(
         scenario_name="unit test",
         scenario_text="name: unit test\n",

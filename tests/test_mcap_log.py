@@ -35,7 +35,7 @@ from fsmc_mj.recorders.mcap_log import (
 )
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import FramePoses, urdf_from_model
-from tests.conftest import make_run_info, quat_matrix
+from tests.conftest import PAPER_JOINTS, make_run_info, quat_matrix
 
 # Stand-in with the same names, used until models/two_link.xml exists.
 N = 3000
@@ -158,7 +158,7 @@ def test_a_log_written_message_by_message_loads_through_mcaps_decoders(
                     dict(channel.metadata))
             data = message.data
             if channel.topic in FLAT_TOPICS:
-                cls = mcap_log.FLAT_TYPES[FLAT_TOPICS[channel.topic][0]]
+                cls = mcap_log.flat_types(PAPER_JOINTS)[FLAT_TOPICS[channel.topic][0]]
                 data = cls.FromString(data).SerializeToString()
             writer.add_message(channels[channel.id], message.log_time, data,
                                message.publish_time, message.sequence)

@@ -25,7 +25,6 @@ from fsmc_mj.cli import main
 from fsmc_mj.recorders import log_time_ns, mcap_log, ros2
 from fsmc_mj.recorders.mcap_log import (
     FAULT_TOPIC,
-    FLAT_MESSAGES,
     FLAT_TOPICS,
     McapRecorder,
     convert_log,
@@ -38,7 +37,7 @@ from fsmc_mj.scenario import load_scenario
 from fsmc_mj.sim import simulate
 from fsmc_mj.sweep import run_sweep
 from fsmc_mj.urdf import FramePoses, urdf_from_model
-from tests.conftest import SCENARIOS, base_scenario
+from tests.conftest import PAPER_JOINTS, SCENARIOS, base_scenario
 
 PAPER = SCENARIOS / "paper"
 #: cgf_40 with its two faults acting in windows; 2.5 s make two chunks of 2000 samples.
@@ -47,6 +46,7 @@ SHORT = ["duration=2.5", "metrics.steady_state_from=1.0", "faults.0.start=1.0",
          "faults.1.end=2.0"]
 RNG = np.random.default_rng(5)
 SAMPLE_CHANNELS = {"/joint_states", "/tf", *FLAT_TOPICS}
+FLAT_MESSAGES = mcap_log.flat_messages(PAPER_JOINTS)
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +122,7 @@ def test_signal_messages_are_mcap_ros2_cdr(message: str, flags: int) -> None:
     active = RNG.random((n, flags)) < 0.5
     with_flags = message == "Fault"
     rows, at = ros2.signal(stamps, values, active if with_flags else None)
-    encode = _encoder(f"fsmc_mj_msgs/msg/{message}", mcap_log._signal_msgdef(message))
+    encode = _encoder(f"fsmc_mj_msgs/msg/{message}", mcap_log._signal_msgdef(message, PAPER_JOINTS))
     for k, raw in enumerate(rows.strings()):
         body = {ros2.field_name(f): float(v) for f, v in zip(fields, values[k], strict=True)}
         if with_flags:

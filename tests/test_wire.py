@@ -33,7 +33,7 @@ from fsmc_mj.recorders.wire import (
     varint,
 )
 from fsmc_mj.urdf import FramePoses
-from tests.conftest import MODEL_PATH, quat_matrix
+from tests.conftest import MODEL_PATH, PAPER_JOINTS, quat_matrix
 
 RNG = np.random.default_rng(11)
 N = 257
@@ -76,8 +76,8 @@ def test_rows_gather_run_by_run_or_by_mask_alike(stamps: str) -> None:
 
 
 def test_flat_messages_parse_to_the_values_and_match_protobuf_without_zeros() -> None:
-    cls = mcap_log.FLAT_TYPES["Reference"]
-    fields = ("t", *mcap_log.FLAT_MESSAGES["Reference"])
+    cls = mcap_log.flat_types(PAPER_JOINTS)["Reference"]
+    fields = ("t", *mcap_log.flat_messages(PAPER_JOINTS)["Reference"])
     columns = RNG.standard_normal((N, len(fields)))
     columns[:3] = [[-0.0] * 7, [np.inf, -np.inf, np.nan, 5e-324, 1e308, -1e-308, 2.0], [0.0] * 7]
     encoded = pb_doubles(columns).strings()
@@ -91,12 +91,12 @@ def test_flat_messages_parse_to_the_values_and_match_protobuf_without_zeros() ->
 
 
 def test_fault_messages_carry_the_active_flags() -> None:
-    cls = mcap_log.FLAT_TYPES["Fault"]
+    cls = mcap_log.flat_types(PAPER_JOINTS)["Fault"]
     columns = RNG.standard_normal((N, 5)) + 3.0
     for k in (0, 1, 4):
         active = RNG.random((N, k)) < 0.5
         rows = concat(pb_doubles(columns),
-                      pb_packed_bools(mcap_log._FAULT_ACTIVE_NUMBER, active)).strings()
+                      pb_packed_bools(mcap_log.fault_active_number(PAPER_JOINTS), active)).strings()
         for raw, flags, row in zip(rows, active, columns, strict=True):
             expected = cls(t=row[0], gain_joint1=row[1], gain_joint2=row[2],
                            offset_joint1=row[3], offset_joint2=row[4], active=flags.tolist())
@@ -107,7 +107,7 @@ def test_joint_states_are_mcap_ros2_cdr() -> None:
     stamps = np.concatenate(([0, 999_999_999, 1_000_000_000, 2**31 * 10**9 - 1],
                              RNG.integers(0, 10**12, N)))
     q, qdot, effort = (RNG.standard_normal((len(stamps), 2)) for _ in range(3))
-    encoded = mcap_log._joint_states(stamps, q, qdot, effort).strings()
+    encoded = mcap_log._joint_states(stamps, PAPER_JOINTS, q, qdot, effort).strings()
     encode = serialize_dynamic("sensor_msgs/msg/JointState", mcap_log.JOINT_STATE_MSGDEF)[
         "sensor_msgs/msg/JointState"]
     for k, raw in enumerate(encoded):

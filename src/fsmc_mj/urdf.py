@@ -290,19 +290,14 @@ class FramePoses:
     """
 
     def __init__(self, model: mujoco.MjModel) -> None:
-        columns = {
-            int(model.joint(name).qposadr[0]): c for c, name in enumerate(("joint1", "joint2"))
-        }
         # Per frame: offset, rotation and (kind, axis, q column) of its joint.
         self._chain: list[tuple[np.ndarray, np.ndarray, _Joint | None]] = []
         for b in range(1, model.nbody):
             joint = None
             j = body_joint(model, b)
             if j is not None:
-                adr = int(model.jnt_qposadr[j])
-                if adr not in columns:
-                    raise ValueError(f"body {link_name(model, b)!r}: its joint is not joint1/2")
-                joint = (int(model.jnt_type[j]), model.jnt_axis[j].copy(), columns[adr])
+                # Column j of q: the joints in id order (`fsmc_mj.plant.joint_names`).
+                joint = (int(model.jnt_type[j]), model.jnt_axis[j].copy(), j)
             self._chain.append((model.body_pos[b].copy(), model.body_quat[b].copy(), joint))
         for s in range(model.nsite):
             self._chain.append((model.site_pos[s].copy(), model.site_quat[s].copy(), None))

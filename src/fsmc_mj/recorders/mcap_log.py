@@ -30,6 +30,7 @@ complete chunks into a valid file. `McapRecorder.abort` fsyncs what it wrote.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import re
@@ -76,6 +77,7 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from fsmc_mj.errors import UserError
 from fsmc_mj.io import PART, commit, create_part, discard, open_for_reading, open_for_writing
+from fsmc_mj.plant import joint_names
 from fsmc_mj.provenance import version as package_version
 from fsmc_mj.recorders import Pending, RunInfo, log_time_ns, ros2
 from fsmc_mj.recorders.mcap_reader import channel_payloads
@@ -128,7 +130,6 @@ MJCF_ATTACHMENT = "two_link.xml"
 RECOVERED = "recovered"
 RECOVERED_REASON = "recovered from truncated log"
 
-JOINT_NAMES: tuple[str, str] = ("joint1", "joint2")
 JOINT_STATES = "/joint_states"
 TF = "/tf"
 ROBOT_DESCRIPTION = "/robot_description"
@@ -139,21 +140,13 @@ FAULT_TOPIC = "/fault"
 
 JOINT_STATE_MSGDEF = ros2.JOINT_STATE_MSGDEF
 
-#: Flat protobuf messages of package ``fsmc_mj``: name -> double fields after ``t``.
-FLAT_MESSAGES: dict[str, tuple[str, ...]] = {
-    "Reference": ("q1", "q2", "qdot1", "qdot2", "qddot1", "qddot2"),
-    "TrackingError": ("joint1", "joint2", "joint1_rate", "joint2_rate"),
-    "JointPair": ("joint1", "joint2"),
-    "Lyapunov": ("V", "V_dot"),
-    "Fault": ("gain_joint1", "gain_joint2", "offset_joint1", "offset_joint2"),
-}
 #: ``Fault`` also has ``repeated bool active`` after its doubles: one flag per entry of
 #: the scenario's ``faults:`` list, true while that entry acts (channel metadata
 #: ``faults`` names the entries). RunResult field: ``fault_active``.
 FAULT_ACTIVE_FIELD = "active"
-_FAULT_ACTIVE_NUMBER = len(FLAT_MESSAGES["Fault"]) + 2
-#: Flat channels: topic -> (message, the (N, 2) arrays whose columns fill its fields in
-#: order). ``lyapunov`` is derived from ``s``; every other source is a `RunResult` array.
+#: Flat channels: topic -> (message, the (N, n) arrays whose columns fill its fields in
+#: order). ``lyapunov`` (N, 2) is derived from ``s``; every other source is a `RunResult`
+#: array.
 FLAT_TOPICS: dict[str, tuple[str, tuple[str, ...]]] = {
     "/reference": ("Reference", ("q_ref", "qdot_ref", "qddot_ref")),
     "/tracking_error": ("TrackingError", ("e", "edot")),
@@ -170,12 +163,55 @@ TIME_TOPIC = "/reference"
 SAMPLE_TOPICS: tuple[str, ...] = (JOINT_STATES, TF, *FLAT_TOPICS)
 
 
-def _build_flat_types() -> dict[str, type]:
-    """Protobuf classes of `FLAT_MESSAGES`, from a programmatic file descriptor."""
+def flat_messages(joints: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
+    """Flat protobuf messages of package ``fsmc_mj`` for an arm with ``joints`` (in the
+    order of its columns): name -> double fields after ``t``.
+
+    ``Reference`` numbers its fields by joint (``q1``, ``q2``, ...); the others name
+    them after the joints (``joint1``, ``joint1_rate``, ``gain_joint1``, ...).
+    """
+    numbers = range(1, len(joints) + 1)
+    return {
+        "Reference": tuple(f"{kind}{i}" for kind in ("q", "qdot", "qddot") for i in numbers),
+        "TrackingError": (*joints, *(f"{j}_rate" for j in joints)),
+        "JointPair": joints,
+        "Lyapunov": ("V", "V_dot"),
+        "Fault": (*(f"gain_{j}" for j in joints), *(f"offset_{j}" for j in joints)),
+    }
+
+
+#: What a field of a flat message may be called: a protobuf identifier that is also a
+#: ROS 2 field name once lower-cased (`ros2.field_name`).
+_FIELD_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+
+
+def check_joint_names(joints: tuple[str, ...]) -> None:
+    """A `UserError` unless every field `flat_messages` makes of ``joints`` is a valid
+    field name, distinct in its message (in either flavour: ROS 2 lower-cases them).
+
+    Raises
+    ------
+    UserError
+        Naming the joint name that cannot be logged.
+    """
+    for message, fields in flat_messages(joints).items():
+        seen = {"t"}
+        for name in fields:
+            if not _FIELD_NAME.fullmatch(name) or ros2.field_name(name) in seen:
+                raise UserError(f"joints {', '.join(joints)}: the log's {message} message "
+                                f"cannot have a field {name!r} (joint names are letters, "
+                                "digits and _, from a letter, distinct in lower case, not t)")
+            seen.add(ros2.field_name(name))
+
+
+@functools.lru_cache(maxsize=16)
+def flat_types(joints: tuple[str, ...]) -> dict[str, type]:
+    """Protobuf classes of `flat_messages`, from a programmatic file descriptor."""
+    messages = flat_messages(joints)
     proto = descriptor_pb2.FileDescriptorProto(
         name="fsmc_mj/signals.proto", package="fsmc_mj", syntax="proto3"
     )
-    for name, fields in FLAT_MESSAGES.items():
+    for name, fields in messages.items():
         message = proto.message_type.add(name=name)
         for number, field in enumerate(("t", *fields), start=1):
             message.field.add(
@@ -187,36 +223,41 @@ def _build_flat_types() -> dict[str, type]:
         if name == "Fault":
             message.field.add(
                 name=FAULT_ACTIVE_FIELD,
-                number=_FAULT_ACTIVE_NUMBER,
+                number=fault_active_number(joints),
                 type=descriptor_pb2.FieldDescriptorProto.TYPE_BOOL,
                 label=descriptor_pb2.FieldDescriptorProto.LABEL_REPEATED,
             )
-    # A private pool: re-importing the module must not clash with the default pool.
+    # A private pool per joint set: the same message names, other fields.
     pool = descriptor_pool.DescriptorPool()
     pool.Add(proto)
     return {
         name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"fsmc_mj.{name}"))
-        for name in FLAT_MESSAGES
+        for name in messages
     }
 
 
-FLAT_TYPES: dict[str, type] = _build_flat_types()
+def fault_active_number(joints: tuple[str, ...]) -> int:
+    """Field number of ``Fault``'s flags: after ``t`` and its doubles."""
+    return len(flat_messages(joints)["Fault"]) + 2
+
+
 # A cut file fails in one of these ways at its first incomplete record.
 _TRUNCATION_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError)
 
 
-def _joint_states(stamps: np.ndarray, q: np.ndarray, qdot: np.ndarray,
-                  effort: np.ndarray) -> Rows:
+def _joint_states(stamps: np.ndarray, joints: tuple[str, ...], q: np.ndarray,
+                  qdot: np.ndarray, effort: np.ndarray) -> Rows:
     """``/joint_states`` payloads, one row per sample (the bytes of mcap_ros2's encoder)."""
-    return ros2.joint_states(stamps, JOINT_NAMES, q, qdot, effort)[0]
+    return ros2.joint_states(stamps, joints, q, qdot, effort)[0]
 
 
-#: ``/joint_states`` with ``name = [joint1, joint2]`` and an empty ``frame_id``: every
-#: byte is fixed but the stamp and the three pairs of doubles, which sit at these offsets.
-_JOINT_STATE_EMPTY, _JOINT_STATE_OFFSETS = ros2.joint_states(
-    np.zeros(1, np.int64), JOINT_NAMES, *np.zeros((3, 1, 2))
-)
-_JOINT_STATE_LENGTH = int(_JOINT_STATE_EMPTY.lengths[0])
+@functools.lru_cache(maxsize=16)
+def _joint_state_layout(joints: tuple[str, ...]) -> tuple[int, list[int]]:
+    """Length of a ``/joint_states`` payload naming ``joints`` (empty ``frame_id``) and
+    the offsets of its three arrays of doubles: every other byte is fixed but the stamp."""
+    empty, offsets = ros2.joint_states(np.zeros(1, np.int64), joints,
+                                       *np.zeros((3, 1, len(joints))))
+    return int(empty.lengths[0]), offsets
 
 
 def flatten_metrics(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
@@ -370,9 +411,15 @@ class _Flavour(ABC):
     #: The Header record's profile.
     profile: str
 
-    @abstractmethod
+    def __init__(self, joints: tuple[str, ...] = ()) -> None:
+        #: The arm's joints in the order of its columns, which name the fields of the
+        #: flat signals: `prepare` takes them from the model, a reader from the log.
+        self.joints = joints
+
     def prepare(self, model: mujoco.MjModel) -> None:
         """Build the static payloads and the frame poses of ``model``."""
+        self.joints = joint_names(model)
+        check_joint_names(self.joints)
 
     @abstractmethod
     def register(self, writer: BlockWriter,
@@ -413,6 +460,7 @@ class _ProtobufFlavour(_Flavour):
     profile = ""
 
     def prepare(self, model: mujoco.MjModel) -> None:
+        super().prepare(model)
         self._statics = [
             ros2.string_message(urdf_from_model(model)),
             _scene(model).SerializeToString(deterministic=True),
@@ -429,7 +477,8 @@ class _ProtobufFlavour(_Flavour):
         scene_schema = register_protobuf_schema(writer, SceneUpdate)
         tf_schema = register_protobuf_schema(writer, FrameTransforms)
         flat_schemas = {
-            name: register_protobuf_schema(writer, cls) for name, cls in FLAT_TYPES.items()
+            name: register_protobuf_schema(writer, cls)
+            for name, cls in flat_types(self.joints).items()
         }
         cdr, protobuf = MessageEncoding.CDR, MessageEncoding.Protobuf
         description_channel = writer.register_channel(ROBOT_DESCRIPTION, cdr, string_schema)
@@ -455,12 +504,12 @@ class _ProtobufFlavour(_Flavour):
                active: np.ndarray | None) -> Rows:
         flat = pb_doubles(values)
         return flat if active is None else concat(
-            flat, pb_packed_bools(_FAULT_ACTIVE_NUMBER, active))
+            flat, pb_packed_bools(fault_active_number(self.joints), active))
 
     def read_signal(self, topic: str, stamps: np.ndarray, matrix: np.ndarray,
                     n_faults: int) -> tuple[np.ndarray, np.ndarray | None] | None:
         n = len(matrix)
-        k = 1 + len(FLAT_MESSAGES[FLAT_TOPICS[topic][0]])
+        k = 1 + len(flat_messages(self.joints)[FLAT_TOPICS[topic][0]])
         if matrix.shape[1] < 9 * k:
             return None
         values = matrix[:, : 9 * k].reshape(n, k, 9)[:, :, 1:].copy().view("<f8").reshape(n, k)
@@ -474,10 +523,11 @@ class _ProtobufFlavour(_Flavour):
         return (values, active) if np.array_equal(encoded.array(), matrix.ravel()) else None
 
     def fields(self, message: str) -> tuple[str, ...]:
-        return ("t", *FLAT_MESSAGES[message])
+        return ("t", *flat_messages(self.joints)[message])
 
     def time_of(self, payload: bytes) -> float:
-        return FLAT_TYPES[FLAT_TOPICS[TIME_TOPIC][0]].FromString(payload).t
+        # ``t`` is field 1 whatever the joints: the type of any joint set parses it.
+        return flat_types(self.joints)[FLAT_TOPICS[TIME_TOPIC][0]].FromString(payload).t
 
 
 class _Ros2Flavour(_Flavour):
@@ -492,6 +542,7 @@ class _Ros2Flavour(_Flavour):
     profile = "ros2"
 
     def prepare(self, model: mujoco.MjModel) -> None:
+        super().prepare(model)
         self._poses = FramePoses(model)
         # Frames are bodies (but the world) then sites; a site never moves in its body.
         moving = [body_joint(model, b) is not None for b in range(1, model.nbody)]
@@ -499,7 +550,7 @@ class _Ros2Flavour(_Flavour):
         names = np.array(self._poses.parents), np.array(self._poses.frames)
         self._tf = [list(a[self._moving]) for a in names]
         static = [list(a[~self._moving]) for a in names]
-        positions, quats = self._poses.local(np.zeros((1, len(JOINT_NAMES))))
+        positions, quats = self._poses.local(np.zeros((1, len(self.joints))))
         self._statics = [
             ros2.string_message(urdf_from_model(model)),
             ros2.tf_message(np.zeros(1, np.int64), *static, positions[:, ~self._moving],
@@ -528,7 +579,7 @@ class _Ros2Flavour(_Flavour):
             TF: channel(TF, tf_type, ros2.TF_MESSAGE_MSGDEF),
             **{
                 topic: channel(topic, f"{ros2.SIGNALS_PACKAGE}/msg/{message}",
-                               _signal_msgdef(message), metadata.get(topic))
+                               _signal_msgdef(message, self.joints), metadata.get(topic))
                 for topic, (message, _) in FLAT_TOPICS.items()
             },
         }
@@ -545,7 +596,7 @@ class _Ros2Flavour(_Flavour):
 
     def read_signal(self, topic: str, stamps: np.ndarray, matrix: np.ndarray,
                     n_faults: int) -> tuple[np.ndarray, np.ndarray | None] | None:
-        k = 1 + len(FLAT_MESSAGES[FLAT_TOPICS[topic][0]])
+        k = 1 + len(flat_messages(self.joints)[FLAT_TOPICS[topic][0]])
         flags = np.zeros((1, n_faults), bool) if topic == FAULT_TOPIC else None
         empty, at = ros2.signal(np.zeros(1, np.int64), np.zeros((1, k)), flags)
         if matrix.shape[1] != int(empty.lengths[0]):
@@ -556,15 +607,15 @@ class _Ros2Flavour(_Flavour):
         return (values, active) if np.array_equal(encoded.array(), matrix.ravel()) else None
 
     def fields(self, message: str) -> tuple[str, ...]:
-        return tuple(ros2.field_name(f) for f in ("t", *FLAT_MESSAGES[message]))
+        return tuple(ros2.field_name(f) for f in ("t", *flat_messages(self.joints)[message]))
 
     def time_of(self, payload: bytes) -> float:
         return struct.unpack_from("<d", payload, _SIGNAL_T_AT)[0]
 
 
-def _signal_msgdef(message: str) -> str:
+def _signal_msgdef(message: str, joints: tuple[str, ...]) -> str:
     """The ``.msg`` schema of a flat message in the ROS 2 flavour."""
-    return ros2.signal_msgdef(FLAT_MESSAGES[message],
+    return ros2.signal_msgdef(flat_messages(joints)[message],
                               FAULT_ACTIVE_FIELD if message == "Fault" else None)
 
 
@@ -587,9 +638,10 @@ def _channel_metadata(fault_labels: tuple[str, ...]) -> dict[str, dict[str, str]
     return {FAULT_TOPIC: {"faults": json.dumps(list(fault_labels))}}
 
 
-def _flavour(profile: str) -> _Flavour:
-    """The flavour of a log, from its Header's profile."""
-    return _Ros2Flavour() if profile == _Ros2Flavour.profile else _ProtobufFlavour()
+def _flavour(profile: str, joints: tuple[str, ...] = ()) -> _Flavour:
+    """The flavour of a log, from its Header's profile, for an arm with ``joints``."""
+    flavour = _Ros2Flavour if profile == _Ros2Flavour.profile else _ProtobufFlavour
+    return flavour(joints)
 
 
 class McapRecorder:
@@ -720,7 +772,7 @@ class McapRecorder:
         n = len(block)
         stamps = log_time_ns(block.t)
         payloads = [
-            _joint_states(stamps, block.q, block.qdot, block.tau_applied),
+            _joint_states(stamps, self._flavour.joints, block.q, block.qdot, block.tau_applied),
             self._flavour.frames(block.q, stamps),
         ]
         sources = {**block.arrays(), "lyapunov": self._lyapunov(block.t, block.s)}
@@ -788,7 +840,7 @@ class McapRecorder:
         continues across chunks and is 0 at the first sample."""
         # A diverging run may overflow to inf and inf - inf: nan is the honest value.
         with np.errstate(over="ignore", invalid="ignore"):
-            v = 0.5 * (s[:, 0] * s[:, 0] + s[:, 1] * s[:, 1])
+            v = 0.5 * (s * s).sum(axis=1)
             prev_v, prev_t = self._last_v_t if self._last_v_t is not None else (v[0], t[0])
             dv = np.diff(v, prepend=prev_v)
             dt = np.diff(t, prepend=prev_t)
@@ -843,9 +895,9 @@ def load_log(path: Path) -> RunResult:
     # Fresh factories per file: the protobuf one caches classes by schema id.
     factories = [Ros2DecoderFactory(), ProtobufDecoderFactory()]
     with _open_log(path, factories) as (f, reader, summary, run, metrics):
-        flavour = _flavour(reader.get_header().profile)
         labels = _fault_labels(summary.channels.values())
         try:
+            flavour = _flavour(reader.get_header().profile, _log_joints(reader))
             arrays = _arrays_from_payloads(channel_payloads(f, summary, topics), len(labels),
                                            flavour)
             if arrays is None:  # not a file of `BlockWriter`'s shape: mcap's decoders
@@ -870,13 +922,23 @@ def load_log(path: Path) -> RunResult:
     )
 
 
-def _split_flat(arrays: dict[str, np.ndarray], topic: str, values: np.ndarray) -> None:
-    """Put the ``t`` and double columns of a flat channel's (N, fields) values where
-    `RunResult` has them."""
+def _log_joints(reader: McapReader) -> tuple[str, ...]:
+    """The joints of a log's arm: the names of its first ``/joint_states`` message (none
+    in a log of no sample)."""
+    for _, _, _, state in reader.iter_decoded_messages([JOINT_STATES], log_time_order=False):
+        return tuple(state.name)
+    return ()
+
+
+def _split_flat(arrays: dict[str, np.ndarray], topic: str, values: np.ndarray,
+                n: int) -> None:
+    """Put the ``t`` and double columns of a flat channel's (N, fields) values of an arm
+    of ``n`` joints where `RunResult` has them (``lyapunov`` is derived, not kept)."""
     if topic == TIME_TOPIC:
         arrays["t"] = values[:, 0].copy()
     for i, name in enumerate(FLAT_TOPICS[topic][1]):
-        arrays[name] = values[:, 1 + 2 * i : 3 + 2 * i].copy()
+        if name in JOINT_ARRAYS:
+            arrays[name] = values[:, 1 + n * i : 1 + n * (i + 1)].copy()
 
 
 def _arrays_from_payloads(payloads: dict[str, tuple[np.ndarray, np.ndarray]] | None,
@@ -892,10 +954,14 @@ def _arrays_from_payloads(payloads: dict[str, tuple[np.ndarray, np.ndarray]] | N
         return None
     n = min(len(times) for times, _ in payloads.values())
     stamps, states = payloads[JOINT_STATES][0][:n].astype(np.int64), payloads[JOINT_STATES][1][:n]
-    if states.shape[1] != _JOINT_STATE_LENGTH:
+    joints = flavour.joints
+    length, offsets = _joint_state_layout(joints)
+    if states.shape[1] != length:
         return None
-    q, qdot, effort = (states[:, at : at + 16].copy().view("<f8") for at in _JOINT_STATE_OFFSETS)
-    if not np.array_equal(_joint_states(stamps, q, qdot, effort).array(), states.ravel()):
+    width = 8 * len(joints)
+    q, qdot, effort = (states[:, at : at + width].copy().view("<f8") for at in offsets)
+    if not np.array_equal(_joint_states(stamps, joints, q, qdot, effort).array(),
+                          states.ravel()):
         return None
     arrays = {"q": q, "qdot": qdot}
     for topic in FLAT_TOPICS:
@@ -906,7 +972,7 @@ def _arrays_from_payloads(payloads: dict[str, tuple[np.ndarray, np.ndarray]] | N
         values, active = read
         if active is not None:
             arrays["fault_active"] = active
-        _split_flat(arrays, topic, values)
+        _split_flat(arrays, topic, values, len(joints))
     return arrays
 
 
@@ -918,14 +984,15 @@ def _arrays_from_messages(reader: McapReader, topics: list[str], n_faults: int,
         rows[channel.topic].append(decoded)
     n = min(len(msgs) for msgs in rows.values())
     states = rows[JOINT_STATES][:n]
+    joints = len(flavour.joints)
     arrays: dict[str, np.ndarray] = {
-        "q": np.array([m.position for m in states], dtype=float).reshape(n, 2),
-        "qdot": np.array([m.velocity for m in states], dtype=float).reshape(n, 2),
+        "q": np.array([m.position for m in states], dtype=float).reshape(n, joints),
+        "qdot": np.array([m.velocity for m in states], dtype=float).reshape(n, joints),
     }
     for topic, (message, _) in FLAT_TOPICS.items():
         fields = flavour.fields(message)
         values = np.array([[getattr(m, f) for f in fields] for m in rows[topic][:n]], dtype=float)
-        _split_flat(arrays, topic, values.reshape(n, len(fields)))
+        _split_flat(arrays, topic, values.reshape(n, len(fields)), joints)
     active = [list(getattr(m, FAULT_ACTIVE_FIELD)) for m in rows[FAULT_TOPIC][:n]]
     arrays["fault_active"] = np.array(active, dtype=bool).reshape(n, n_faults)
     return arrays
@@ -1101,7 +1168,8 @@ def _copy_records(records: list[McapRecord], writer: Writer) -> None:
 
 
 def log_summary(path: Path) -> dict[str, Any]:
-    """What a log holds, read from its summary and metadata (no message is decoded).
+    """What a log holds, read from its summary and metadata (and its joints from its first
+    ``/joint_states`` message).
 
     Parameters
     ----------
@@ -1114,7 +1182,8 @@ def log_summary(path: Path) -> dict[str, Any]:
         ``scenario``, ``status`` (as recorded: ``recovered`` stays ``recovered``),
         ``status_time``, ``status_reason``, ``channels`` (topic -> message count),
         ``sample_count``, ``duration`` (s), ``metrics``, ``attachments`` (names),
-        ``faults`` (the label of each ``faults:`` entry), ``run`` (the whole
+        ``faults`` (the label of each ``faults:`` entry), ``joints`` (the arm's joints, in
+        the order of its columns; none for a log of no sample), ``run`` (the whole
         `RUN_METADATA` record) and ``profile`` (``""``, or ``"ros2"`` for the ROS 2
         flavour).
 
@@ -1124,7 +1193,11 @@ def log_summary(path: Path) -> dict[str, Any]:
         If ``path`` is missing, a directory, not an MCAP file, not finished (an
         unfinished ``.part``: `recover` it), or an MCAP file another tool wrote.
     """
-    with _open_log(path) as (_, reader, summary, run, metrics):
+    with _open_log(path, [Ros2DecoderFactory()]) as (_, reader, summary, run, metrics):
+        try:
+            joints = _log_joints(reader)
+        except (*_TRUNCATION_ERRORS, KeyError, AttributeError) as exc:
+            raise UserError(f"corrupt MCAP log: {exc}", file=str(path)) from None
         counts = summary.statistics.channel_message_counts
         channels = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
         attachments = [index.name for index in summary.attachment_indexes]
@@ -1142,6 +1215,7 @@ def log_summary(path: Path) -> dict[str, Any]:
         "metrics": metrics,
         "attachments": attachments,
         "faults": faults,
+        "joints": list(joints),
         "run": run,
         "profile": profile,
     }

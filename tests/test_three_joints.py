@@ -1,0 +1,143 @@
+"""Recorders and what shows a run, on an arm of three joints (tests/models/three_link.xml):
+names, frames, URDF, channels and entities come from the plant, not from two joints."""
+
+from __future__ import annotations
+
+import dataclasses
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
+from fsmc_mj.errors import UserError
+from fsmc_mj.recorders import RunInfo, mcap_log
+from fsmc_mj.recorders.mcap_log import McapRecorder, load_log, log_summary
+from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.urdf import FramePoses
+from tests.conftest import THREE_LINK_PATH, make_run_info, quat_matrix
+
+JOINTS = ("joint1", "joint2", "joint3")
+N = 2500
+FAULTS = ("0: gain joint3 [0.5, ∞) s",)
+
+
+@pytest.fixture(scope="module")
+def info() -> RunInfo:
+    return make_run_info(FAULTS, THREE_LINK_PATH)
+
+
+@pytest.fixture(scope="module")
+def result(info: RunInfo) -> RunResult:
+    rng = np.random.default_rng(33)
+    arrays = {name: rng.standard_normal((N, info.model.nu)) for name in JOINT_ARRAYS}
+    arrays["disturbance"][:2] = [[-0.0, np.inf, 5e-324], [np.nan, -1e-308, 0.0]]
+    return RunResult(
+        t=np.cumsum(rng.uniform(0.5e-3, 1.5e-3, N)),
+        **arrays,
+        fault_active=rng.random((N, len(FAULTS))) < 0.5,
+        metrics={**{j: {"rmse": 0.1 * k, "max_steady_error": 0.5 + k}
+                    for k, j in enumerate(JOINTS)}, "run": {"samples": N}},
+        scenario_name="three link",
+    )
+
+
+def record(out: Path, info: RunInfo, result: RunResult, ros2: bool = False) -> Path:
+    """``result`` through a `McapRecorder`, in blocks as `simulate` hands them."""
+    recorder = McapRecorder(out, flush_every=1000, ros2=ros2)
+    recorder.start(info)
+    for k in range(0, N, 700):
+        recorder.write(result.window(k, k + 700))
+    recorder.finish(result)
+    assert recorder.path is not None
+    return recorder.path
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["default", "ros2"])
+def log(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
+        info: RunInfo, result: RunResult) -> Path:
+    return record(tmp_path_factory.mktemp("three"), info, result, ros2=request.param)
+
+
+def decoded(path: Path) -> dict[str, list]:
+    """Every message of a log decoded by mcap's decoders, per topic."""
+    out: dict[str, list] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[Ros2DecoderFactory(),
+                                                   ProtobufDecoderFactory()])
+        for _, channel, _, message in reader.iter_decoded_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append(message)
+    return out
+
+
+@pytest.mark.parametrize("reader", ["message indexes", "mcap's decoders"])
+def test_the_log_round_trip_is_exact(log: Path, result: RunResult, reader: str,
+                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    if reader == "mcap's decoders":
+        monkeypatch.setattr(mcap_log, "channel_payloads", lambda *args: None)
+    loaded = load_log(log)
+    assert loaded.joints == 3 and len(loaded) == N
+    # Every bit (equal_arrays would not take NaN for NaN).
+    assert all(a.dtype == b.dtype and a.tobytes() == b.tobytes()
+               for a, b in zip(loaded.arrays().values(), result.arrays().values(), strict=True))
+    assert loaded.metrics == result.metrics
+
+
+def test_channels_name_the_plants_joints_frames_and_links(log: Path, info: RunInfo,
+                                                          result: RunResult) -> None:
+    messages = decoded(log)
+    states = messages["/joint_states"]
+    assert len(states) == N and all(tuple(m.name) == JOINTS for m in states)
+    assert np.array_equal([m.position for m in states[:5]], result.q[:5])
+    # /tf moves every link (the ROS 2 flavour puts the fixed tip on /tf_static).
+    children = {t.child_frame_id for m in messages["/tf"][:1] for t in m.transforms}
+    children |= {t.child_frame_id for m in messages.get("/tf_static", []) for t in m.transforms}
+    assert children == {"link1", "link2", "link3", "tip"}
+    robot = ET.fromstring(messages["/robot_description"][0].data)
+    assert [j.get("name") for j in robot.iter("joint") if j.get("type") == "revolute"] == list(
+        JOINTS)
+    assert {"link1", "link2", "link3", "tip"} <= {link.get("name") for link in robot.iter("link")}
+    # Per-joint fields, by name: the third joint is there.
+    fault, error = messages["/fault"], messages["/tracking_error"]
+    assert [m.gain_joint3 for m in fault] == result.fault_gain[:, 2].tolist()
+    assert [m.joint3_rate for m in error] == result.edot[:, 2].tolist()
+    assert [m.q3 for m in messages["/reference"]] == result.q_ref[:, 2].tolist()
+    lyapunov = [getattr(m, "V", None) or m.v for m in messages["/lyapunov"]]  # v in ROS 2
+    assert lyapunov == (0.5 * (result.s * result.s).sum(axis=1)).tolist()
+
+
+def test_the_summary_names_the_logs_joints(log: Path) -> None:
+    assert log_summary(log)["joints"] == list(JOINTS)
+
+
+def test_frame_poses_follow_every_joint(info: RunInfo) -> None:
+    model, data = info.model, mujoco.MjData(info.model)
+    poses = FramePoses(model)
+    q = np.random.default_rng(1).uniform(-3, 3, (4, 3))
+    positions, quats = poses.local(q)
+    for k in range(len(q)):
+        data.qpos[:] = q[k]
+        mujoco.mj_kinematics(model, data)
+        # Composed along the chain, the local poses put the tip where MuJoCo does.
+        at, rotation = np.zeros(3), np.eye(3)
+        for frame in ("link1", "link2", "link3", "tip"):
+            i = poses.frames.index(frame)
+            at = at + rotation @ positions[k, i]
+            rotation = rotation @ quat_matrix(quats[k, i])
+        np.testing.assert_allclose(at, data.site("tip").xpos, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["joint-3", "t", "JOINT1", "joint1_rate"])
+def test_a_joint_name_that_cannot_name_a_field_is_refused_before_any_file(
+        tmp_path: Path, info: RunInfo, name: str) -> None:
+    old = "joint3" if name != "joint1_rate" else "joint2"
+    mjcf = THREE_LINK_PATH.read_text().replace(f'"{old}"', f'"{name}"')
+    model = mujoco.MjModel.from_xml_string(mjcf)
+    bad = dataclasses.replace(info, model=model, mjcf_xml=mjcf)
+    with pytest.raises(UserError, match=f"field '{name}"):
+        McapRecorder(tmp_path).start(bad)
+    assert not list(tmp_path.iterdir())
