@@ -30,19 +30,20 @@ from fsmc_mj.recorders.rerun_rec import (
     EYE_MIN_ASPECT,
     FAULT_LANE_STEP,
     FILE_WRITER_FAILED,
-    SERIES,
     RerunRecorder,
     _code_block,
     arm_eye,
     recording_id,
     replay,
+    series,
 )
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
-from tests.conftest import cli, make_run_info, quat_matrix
+from tests.conftest import PAPER_JOINTS, cli, make_run_info, quat_matrix
 
 # The binary itself: the `rerun` wrapper script runs it as a child that outlives a kill.
 RERUN_BIN = Path(rerun_cli.__file__).with_name("rerun")
 QUIET_ENV = {**os.environ, "RUST_LOG": "error"}
+SERIES = series(PAPER_JOINTS)
 N = 3000
 BLOCK = 700
 FAULT_LABELS = ("0: gain joint1 [0.5, 1.5) s", "1: offset joint2 [1, ∞) s", "2: stuck joint1")

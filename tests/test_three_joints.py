@@ -17,9 +17,11 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 from fsmc_mj.errors import UserError
 from fsmc_mj.recorders import RunInfo, mcap_log
 from fsmc_mj.recorders.mcap_log import McapRecorder, load_log, log_summary
+from fsmc_mj.recorders.rerun_rec import RerunRecorder, series
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import FramePoses
 from tests.conftest import THREE_LINK_PATH, make_run_info, quat_matrix
+from tests.test_rerun_rec import Rrd, feed
 
 JOINTS = ("joint1", "joint2", "joint3")
 N = 2500
@@ -141,3 +143,60 @@ def test_a_joint_name_that_cannot_name_a_field_is_refused_before_any_file(
     with pytest.raises(UserError, match=f"field '{name}"):
         McapRecorder(tmp_path).start(bad)
     assert not list(tmp_path.iterdir())
+
+
+@pytest.fixture(scope="module")
+def rrd(tmp_path_factory: pytest.TempPathFactory, info: RunInfo, result: RunResult) -> Rrd:
+    path = tmp_path_factory.mktemp("rrd") / "three.rrd"
+    feed(RerunRecorder(rrd_path=path), info, result)
+    return Rrd(path)
+
+
+def test_the_recording_has_an_entity_per_joint_and_link(rrd: Rrd, result: RunResult) -> None:
+    frames = {"/world/arm/link1", "/world/arm/link1/link2", "/world/arm/link1/link2/link3",
+              "/world/arm/link1/link2/link3/tip"}
+    plotted = {f"/{s.path}" for s in series(JOINTS)}
+    assert "/plots/angle/joint3/q" in plotted and "/plots/fault/gain/joint3" in plotted
+    assert {p: rrd.rows[p] for p in frames | plotted} == dict.fromkeys(frames | plotted, N)
+    assert "Capsules3D:lengths" in rrd.static["/world/arm/link1/link2/link3/link3_geom"]
+    _, e3 = rrd.column("/plots/error/joint3", "Scalars:scalars")
+    np.testing.assert_array_equal(e3, result.e[:, 2])
+    _, v = rrd.column("/plots/lyapunov/V", "Scalars:scalars")
+    np.testing.assert_allclose(v, 0.5 * (result.s**2).sum(axis=1), rtol=1e-15)
+    assert "| metric | unit | joint1 | joint2 | joint3 |" in rrd.text("/run/metrics")
+    assert "| rmse | rad | 0 | 0.1 | 0.2 |" in rrd.text("/run/metrics")
+
+
+def test_the_blueprint_has_every_joints_views(rrd: Rrd) -> None:
+    views = rrd.views()
+    for group in ("angle", "error", "torque", "fault/gain", "fault/offset", "disturbance"):
+        assert {("TimeSeries", f"plots/{group}/{j}") for j in JOINTS} <= views
+
+
+def chain(n: int) -> str:
+    """MJCF of a planar chain of ``n`` hinged links, a motor each."""
+    bodies = "".join(f'<body name="link{i}" pos="{0.5 if i > 1 else 0} 0 0">'
+                     f'<joint name="joint{i}" axis="0 1 0"/>'
+                     f'<geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.03"/>'
+                     for i in range(1, n + 1))
+    motors = "".join(f'<motor joint="joint{i}"/>' for i in range(1, n + 1))
+    return (f"<mujoco><worldbody>{bodies}{'</body>' * n}</worldbody>"
+            f"<actuator>{motors}</actuator></mujoco>")
+
+
+def test_many_joints_spread_over_tabs_that_leave_each_plot_room(
+        tmp_path: Path, info: RunInfo) -> None:
+    mjcf = chain(7)
+    model = mujoco.MjModel.from_xml_string(mjcf)
+    seven = dataclasses.replace(info, model=model, mjcf_xml=mjcf, fault_labels=())
+    run = RunResult(t=np.arange(20) * 1e-3,
+                    **{name: np.zeros((20, 7)) for name in JOINT_ARRAYS})
+    feed(RerunRecorder(rrd_path=tmp_path / "seven.rrd"), seven, run)
+    recording = Rrd(tmp_path / "seven.rrd")
+    names = {row.get("display_name") for row in recording.blueprint_components().values()}
+    assert {"tracking joint1–joint3", "tracking joint4–joint6", "tracking joint7",
+            "actuators joint1–joint3", "actuators joint7"} <= names
+    plots = {name: (w, h) for name, (kind, w, h) in recording.layout(1400, 850).items()
+             if kind == "TimeSeries"}
+    assert len(plots) == 6 * 7 + 3
+    assert not {name for name, (w, h) in plots.items() if h < 200 or w < 270}

@@ -5,7 +5,8 @@ sent with ``send_columns`` (one call per series, never ``rr.log`` per sample). `
 feeds an MCAP log written by `McapRecorder` through the same recorder, so a replay
 and a live run give the same entities and blueprint.
 
-Entity paths (a contract; ``{joint}`` is ``joint1``/``joint2``, ``{frame}`` the path
+Entity paths (a contract; ``{joint}`` is a joint's name in the plant's MJCF, ``joint1``,
+``joint2``, ...; ``{frame}`` the path
 of a body: ``world/arm/link1``, ``world/arm/link1/link2``, each body under its parent
 as in the URDF; ``{site}`` a site name, ``{geom}`` a geom name or ``geom{id}``):
 
@@ -79,7 +80,7 @@ import rerun_bindings
 from fsmc_mj.errors import UserError
 from fsmc_mj.io import PART, commit_path, start_part
 from fsmc_mj.metrics import format_value
-from fsmc_mj.plant import JOINT_NAMES
+from fsmc_mj.plant import joint_names
 from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
 from fsmc_mj.recorders.mcap_log import run_info
 from fsmc_mj.result import RunResult
@@ -88,7 +89,6 @@ from fsmc_mj.urdf import FramePoses, link_name, site_name
 
 __all__ = [
     "DEFAULT_GRPC_PORT",
-    "SERIES",
     "TIMELINE",
     "Eye",
     "RerunRecorder",
@@ -98,6 +98,7 @@ __all__ = [
     "default_blueprint",
     "recording_id",
     "replay",
+    "series",
 ]
 
 #: The timeline every temporal entity is logged on.
@@ -131,8 +132,8 @@ _BLUE, _ORANGE, _GREEN, _RED, _PURPLE = (
     (214, 39, 40),
     (148, 103, 189),
 )
-#: Colour of each joint where both joints share a view.
-_JOINT_COLORS = (_BLUE, _GREEN)
+#: Colour of each joint where the joints share a view, joint i taking colour i (cycling).
+_JOINT_COLORS = (_BLUE, _GREEN, _PURPLE, _ORANGE, _RED)
 #: Colours of the fault windows, entry i taking colour i (cycling).
 _FAULT_COLORS = (_RED, _ORANGE, _PURPLE, _GREEN, _BLUE)
 
@@ -162,10 +163,12 @@ class Series:
     color: tuple[int, int, int]
 
 
-def _series() -> tuple[Series, ...]:
+def series(joints: tuple[str, ...]) -> tuple[Series, ...]:
+    """Every plotted series of an arm with ``joints`` (in the order of its columns), in
+    the order `RerunRecorder.write` sends them."""
     rows: list[Series] = []
-    for j, joint in enumerate(JOINT_NAMES):
-        color = _JOINT_COLORS[j]
+    for j, joint in enumerate(joints):
+        color = _JOINT_COLORS[j % len(_JOINT_COLORS)]
         rows += [
             Series(f"plots/angle/{joint}/q", "q", j, f"{joint} q", _BLUE),
             Series(f"plots/angle/{joint}/q_ref", "q_ref", j, f"{joint} q_ref", _ORANGE),
@@ -181,10 +184,6 @@ def _series() -> tuple[Series, ...]:
         ]
     rows.append(Series("plots/lyapunov/V", "V", None, "V = ½ sᵀs", _PURPLE))
     return tuple(rows)
-
-
-#: Every plotted series, in the order `RerunRecorder.write` sends them.
-SERIES: tuple[Series, ...] = _series()
 
 #: Vertical field of view of Rerun's 3D eye (the viewer's default, which a blueprint
 #: cannot set), rad.
@@ -317,23 +316,40 @@ def _plots(*views: tuple[str, str]) -> rrb.Horizontal:
     return rrb.Horizontal(*(rrb.TimeSeriesView(origin=o, name=n) for o, n in views))
 
 
+#: Most joints in one tab of per-joint views: as three plots side by side, or three
+#: rows, each plot still has room for its axes in a 1400 × 850 px window.
+JOINTS_PER_TAB = 3
+
+
+def _joint_tabs(name: str, joints: tuple[str, ...],
+                tab: Callable[[tuple[str, ...], str], rrb.Vertical]) -> list[rrb.Vertical]:
+    """``tab(group, title)`` for each group of `JOINTS_PER_TAB` joints; the title is
+    ``name``, with the group's joints (``joint4–joint6``) when there is more than one."""
+    groups = [joints[k:k + JOINTS_PER_TAB] for k in range(0, len(joints), JOINTS_PER_TAB)]
+    return [tab(group, name if len(groups) == 1 else
+                f"{name} {'–'.join(dict.fromkeys((group[0], group[-1])))}")
+            for group in groups]
+
+
 def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
     """The layout every recording is sent with.
 
     Left: the arm in 3D, seen from `arm_eye`, above tabs with the run's documents.
     Right: tabs of time series, at most three rows each: tracking (angles, errors,
-    torques), the sliding surface and V, the faults (windows and events), and per
-    joint the actuator gain and offset written and the disturbance. Rerun's blueprint,
+    torques; a view per joint in each row), the sliding surface and V, the faults
+    (windows and events), and a row per joint of the actuator gain and offset written
+    and the disturbance. Tracking and actuators take `JOINTS_PER_TAB` joints a tab
+    (one tab each for the paper's arm). Rerun's blueprint,
     selection and time panels start collapsed (the time panel to its play bar), so the
     views have the window.
     """
-    tracking = rrb.Vertical(
-        _plots(*((f"plots/angle/{j}", f"{j}: angle q vs q_ref (rad)") for j in JOINT_NAMES)),
-        _plots(*((f"plots/error/{j}", f"{j}: tracking error e (rad)") for j in JOINT_NAMES)),
-        _plots(*((f"plots/torque/{j}", f"{j}: torque cmd vs applied (N·m)")
-                 for j in JOINT_NAMES)),
-        name="tracking",
-    )
+    joints = joint_names(model)
+    tracking = _joint_tabs("tracking", joints, lambda group, title: rrb.Vertical(
+        _plots(*((f"plots/angle/{j}", f"{j}: angle q vs q_ref (rad)") for j in group)),
+        _plots(*((f"plots/error/{j}", f"{j}: tracking error e (rad)") for j in group)),
+        _plots(*((f"plots/torque/{j}", f"{j}: torque cmd vs applied (N·m)") for j in group)),
+        name=title,
+    ))
     surface = rrb.Vertical(
         _plots(("plots/sliding_surface", "sliding surface s")),
         _plots(("plots/lyapunov", "Lyapunov V = ½ sᵀs")),
@@ -346,13 +362,13 @@ def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
     )
     # A view per joint: two joints under one fault share its values, and one line
     # would hide the other.
-    actuators = rrb.Vertical(
+    actuators = _joint_tabs("actuators", joints, lambda group, title: rrb.Vertical(
         *(_plots((f"plots/fault/gain/{j}", f"{j}: actuator gain ρ"),
                  (f"plots/fault/offset/{j}", f"{j}: offset T_off (N·m)"),
                  (f"plots/disturbance/{j}", f"{j}: disturbance ω (N·m)"))
-          for j in JOINT_NAMES),
-        name="actuators",
-    )
+          for j in group),
+        name=title,
+    ))
     documents = rrb.Tabs(
         rrb.TextDocumentView(origin="run/status", name="status"),
         rrb.TextDocumentView(origin="run/metrics", name="metrics"),
@@ -361,7 +377,7 @@ def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
     arm = rrb.Spatial3DView(origin="world", name="arm", eye_controls=arm_eye(model).controls())
     left = rrb.Vertical(arm, documents, row_shares=[3, 2])
     return rrb.Blueprint(
-        rrb.Horizontal(left, rrb.Tabs(tracking, surface, faults, actuators),
+        rrb.Horizontal(left, rrb.Tabs(*tracking, surface, faults, *actuators),
                        column_shares=[2, 3]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
@@ -527,9 +543,10 @@ def _code_block(text: str, language: str) -> rr.TextDocument:
     return _markdown(f"{fence}{language}\n{body}\n{fence}\n")
 
 
-def _metrics_markdown(metrics: Mapping[str, Any]) -> rr.TextDocument:
-    """One table with a column per joint, then one table per other group (``run``)."""
-    joints = [j for j in JOINT_NAMES if isinstance(metrics.get(j), Mapping)]
+def _metrics_markdown(metrics: Mapping[str, Any], joints: tuple[str, ...]) -> rr.TextDocument:
+    """One table with a column per joint of ``joints`` that has metrics, then one table per
+    other group (``run``)."""
+    joints = tuple(j for j in joints if isinstance(metrics.get(j), Mapping))
     keys = dict.fromkeys(k for j in joints for k in metrics[j])
     parts = [_markdown_table(
         ("metric", "unit", *joints),
@@ -635,6 +652,8 @@ class RerunRecorder:
         if callable(self._rrd_source):
             self.rrd_path = Path(self._rrd_source())
         self._poses = _FramePoses(info.model)
+        self._joints = joint_names(info.model)
+        self._series = series(self._joints)
         geometry = _geometry(info.model)
         rec = rr.RecordingStream(
             self.application_id, recording_id=recording_id(info.scenario_name, info.seed)
@@ -651,12 +670,9 @@ class RerunRecorder:
             rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             for path, archetype in geometry.items():
                 rec.log(path, archetype, static=True)
-            for series in SERIES:
-                rec.log(
-                    series.path,
-                    rr.SeriesLines(names=series.label, colors=series.color),
-                    static=True,
-                )
+            for line in self._series:
+                rec.log(line.path, rr.SeriesLines(names=line.label, colors=line.color),
+                        static=True)
             for i, label in enumerate(self._faults):
                 color = _FAULT_COLORS[i % len(_FAULT_COLORS)]
                 rec.log(f"{FAULT_ACTIVE}/{i}", rr.SeriesLines(names=label, colors=color),
@@ -705,11 +721,11 @@ class RerunRecorder:
         with np.errstate(over="ignore", invalid="ignore"):
             v = 0.5 * (chunk.s * chunk.s).sum(axis=1)
         sources = {**chunk.arrays(), "V": v}
-        for series in SERIES:
-            values = sources[series.source]
-            if series.column is not None:
-                values = values[:, series.column]
-            rec.send_columns(series.path, indexes=times, columns=rr.Scalars.columns(scalars=values))
+        for line in self._series:
+            values = sources[line.source]
+            if line.column is not None:
+                values = values[:, line.column]
+            rec.send_columns(line.path, indexes=times, columns=rr.Scalars.columns(scalars=values))
         self._send_faults(rec, chunk)
         pos, quat = self._poses(chunk.q)
         for i, path in enumerate(self._poses.paths):
@@ -802,7 +818,7 @@ class RerunRecorder:
             "duration": f"{duration:.4g} s",
         }
         rec.log("run/status", _status_markdown(result.status, rows, self._metadata), static=True)
-        rec.log("run/metrics", _metrics_markdown(result.metrics), static=True)
+        rec.log("run/metrics", _metrics_markdown(result.metrics, self._joints), static=True)
         if result.status != "ok" and result.status_time is not None:
             rec.send_columns(
                 "run/events",
