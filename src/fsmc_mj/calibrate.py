@@ -26,7 +26,7 @@ import yaml
 from fsmc_mj import paper
 from fsmc_mj.errors import UserError
 from fsmc_mj.io import write_atomic
-from fsmc_mj.plant import JOINT_NAMES
+from fsmc_mj.scenario import load_scenario
 
 
 @dataclass(frozen=True)
@@ -90,6 +90,11 @@ def profile_from(values: dict[str, float], fit: dict[str, Any] | None = None,
     )
 
 
+def _joints(scenario: str) -> tuple[str, ...]:
+    """The joints of the paper scenario ``scenario`` (its plant's MJCF)."""
+    return load_scenario(paper.paper_dir() / f"{scenario}.yaml").joint_names
+
+
 def _ours(run: paper.CellRun, metric: str, joint: str) -> float:
     return run.result.metrics[joint][metric] if run.result.status == "ok" else math.nan
 
@@ -102,7 +107,7 @@ def objective(runs: Sequence[paper.CellRun], expected: paper.Expected) -> float:
     by_cell = {(r.cell.table, r.cell.column, r.cell.controller): r for r in runs}
     for run in runs:
         metric = expected.metric[run.cell.table]
-        for joint in JOINT_NAMES:
+        for joint in _joints(run.cell.scenario):
             ours = _ours(run, metric, joint)
             ratio = expected.log_ratio(ours, run.cell.table, run.cell.column, run.cell.label,
                                        joint)

@@ -17,7 +17,6 @@ import numpy as np
 
 from fsmc_mj.io import write_atomic
 from fsmc_mj.paper import EXPERIMENTS, FIGURE_FILES, LABELS, CellRun
-from fsmc_mj.plant import JOINT_NAMES
 
 COLORS = {"smc": "tab:red", "fsmc": "tab:blue", "pd": "tab:gray"}
 
@@ -27,6 +26,12 @@ def _by_cell(runs: Sequence[CellRun]) -> dict[tuple[str, str], dict[str, CellRun
     for run in runs:
         out.setdefault((run.cell.table, run.cell.column), {})[run.cell.controller] = run
     return out
+
+
+def _joints(run: CellRun) -> list[str]:
+    """The joints of a run, in the order of its columns: the first keys of its metrics,
+    which `fsmc_mj.metrics.compute` lists per joint before its other groups."""
+    return list(run.result.metrics)[: run.result.joints]
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -42,10 +47,12 @@ def _error_grid(runs: Sequence[CellRun], table: str, path: Path, row_height: flo
     returns its title suffix."""
     cells = _by_cell(runs)
     columns = list(EXPERIMENTS[table])
-    fig, axes = plt.subplots(len(columns), 2, figsize=(11, row_height * len(columns)),
+    joints = _joints(runs[0])
+    fig, axes = plt.subplots(len(columns), len(joints),
+                             figsize=(5.5 * len(joints), row_height * len(columns)),
                              squeeze=False)
     for row, column in enumerate(columns):
-        for j, joint in enumerate(JOINT_NAMES):
+        for j, joint in enumerate(joints):
             ax = axes[row, j]
             suffix = draw(ax, cells[(table, column)], j)
             ax.set_title(f"{column}: tracking error of {joint}{suffix}", fontsize=9)
@@ -116,7 +123,8 @@ def torque_panels(runs: Sequence[CellRun], column: str, title: str,
     whole run on the left with `torque_note` written in, a short steady-state window
     on the right so the ripple of each law is visible."""
     cells = _by_cell(runs)[("hardware", column)]
-    rows = [(j, joint, ctrl) for j, joint in enumerate(JOINT_NAMES) for ctrl in TORQUE_LAWS]
+    rows = [(j, joint, ctrl) for j, joint in enumerate(_joints(cells[TORQUE_LAWS[0]]))
+            for ctrl in TORQUE_LAWS]
     fig, axes = plt.subplots(len(rows), 2, figsize=(12, 2.3 * len(rows)), sharex="col",
                              gridspec_kw={"width_ratios": (2, 1)}, squeeze=False)
     for row, (j, joint, ctrl) in enumerate(rows):
