@@ -313,6 +313,20 @@ def test_plots_one_and_two_axes(tmp_path):
         plot_sweep(one, tmp_path / "x.png", metric="joint1.rmse_")
 
 
+def test_the_default_metric_is_the_first_joints_steady_error_whatever_its_name(tmp_path):
+    table = run_sweep(write(tmp_path, "axes: [{key: faults.0.value, values: [0.2, 0.6]}]\n"),
+                      out_dir=tmp_path / "out")
+    # The same table of an arm whose joints are named otherwise.
+    renamed = tmp_path / "renamed" / "sweep.csv"
+    renamed.parent.mkdir()
+    renamed.write_text(table.read_text().replace("joint1.", "shoulder.")
+                       .replace("joint2.", "elbow."))
+    png = plot_sweep(renamed, tmp_path / "renamed.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert plot_sweep(table, tmp_path / "paper.png").read_bytes() == plot_sweep(
+        table, tmp_path / "named.png", metric="joint1.max_steady_error").read_bytes()
+
+
 def test_shipped_sweeps_load():
     for path in sorted((ROOT / "scenarios" / "sweeps").glob("*.yaml")):
         sweep = load_sweep(path)

@@ -20,7 +20,7 @@ from fsmc_mj.recorders.mcap_log import McapRecorder, load_log, log_summary
 from fsmc_mj.recorders.rerun_rec import RerunRecorder, series
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import FramePoses
-from tests.conftest import THREE_LINK_PATH, make_run_info, quat_matrix
+from tests.conftest import THREE_LINK_PATH, cli, make_run_info, quat_matrix
 from tests.test_rerun_rec import Rrd, feed
 
 JOINTS = ("joint1", "joint2", "joint3")
@@ -42,8 +42,9 @@ def result(info: RunInfo) -> RunResult:
         t=np.cumsum(rng.uniform(0.5e-3, 1.5e-3, N)),
         **arrays,
         fault_active=rng.random((N, len(FAULTS))) < 0.5,
-        metrics={**{j: {"rmse": 0.1 * k, "max_steady_error": 0.5 + k}
-                    for k, j in enumerate(JOINTS)}, "run": {"samples": N}},
+        metrics={**{j: {"rmse": 0.1 * k, "max_steady_error": 0.5 + k, "settling_time": 1.0,
+                        "tv_per_s": 10.0 + k} for k, j in enumerate(JOINTS)},
+                 "run": {"samples": N}},
         scenario_name="three link",
     )
 
@@ -200,3 +201,35 @@ def test_many_joints_spread_over_tabs_that_leave_each_plot_room(
              if kind == "TimeSeries"}
     assert len(plots) == 6 * 7 + 3
     assert not {name for name, (w, h) in plots.items() if h < 200 or w < 270}
+
+
+def test_info_prints_a_metrics_column_per_joint_of_the_log(log: Path) -> None:
+    code, out, err = cli("info", log)
+    assert code == 0, err
+    header = next(line for line in out.splitlines() if "metric" in line and "joint" in line)
+    assert header.split()[1::2] == ["metric", *JOINTS]
+    rmse = next(line for line in out.splitlines() if "rmse" in line)
+    assert rmse.split()[1::2] == ["rmse", "0", "0.1", "0.2"]
+
+
+def test_run_prints_a_row_per_joint_of_the_scenario(
+        tmp_path: Path, info: RunInfo, result: RunResult, monkeypatch: pytest.MonkeyPatch) -> None:
+    import fsmc_mj.cli
+    import fsmc_mj.sim
+
+    class Scenario:  # what `run` reads of a scenario besides simulating it
+        name = "three link"
+        joint_names = JOINTS
+
+    def simulate(scenario: Scenario, recorders: list) -> RunResult:
+        for recorder in recorders:
+            feed(recorder, info, result)
+        return result
+
+    monkeypatch.setattr(fsmc_mj.cli, "_load_all", lambda paths, overrides: [Scenario()])
+    monkeypatch.setattr(fsmc_mj.sim, "simulate", simulate)
+    code, out, err = cli("run", "three.yaml", "--out", tmp_path)
+    assert code == 0, err
+    rows = [line.split("│")[1:-1] for line in out.splitlines() if "three link" in line]
+    assert [[c.strip() for c in row[2:5]] for row in rows] == [
+        [joint, f"{0.5 + k:.4g}", f"{0.1 * k:.4g}"] for k, joint in enumerate(JOINTS)]

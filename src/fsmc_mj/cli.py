@@ -22,7 +22,6 @@ from fsmc_mj import interrupts
 from fsmc_mj.errors import UserError
 from fsmc_mj.io import json_text
 from fsmc_mj.metrics import format_value
-from fsmc_mj.plant import JOINT_NAMES
 
 app = typer.Typer(
     add_completion=False,
@@ -183,11 +182,11 @@ def run(
         table = Table(title="fsmc-mj run")
         for col in ("scenario", "status", "joint", *SUMMARY_METRICS.values()):
             table.add_column(col)
-        for row in rows:
+        for scenario, row in zip(loaded, rows, strict=False):  # rows end at an interrupt
             status = row["status"]
             if row["status_time"] is not None:
                 status += f" at {row['status_time']:.4g} s"
-            for j in JOINT_NAMES:
+            for j in scenario.joint_names:
                 m = row["metrics"][j]
                 table.add_row(row["scenario"], status, j,
                               *(format_value(m[k]) for k in SUMMARY_METRICS))
@@ -426,7 +425,8 @@ def sweep(
                                              "(default logs/sweep-STEM).")] = None,
     logs: Annotated[bool, typer.Option("--logs", help="Keep each run's MCAP log.")] = False,
     plot: Annotated[bool, typer.Option("--plot", help="Draw a metric over the axes.")] = False,
-    metric: Annotated[str, typer.Option(help="Metric to plot.")] = "joint1.max_steady_error",
+    metric: Annotated[str | None, typer.Option(
+        help="Metric to plot (default: the first joint's max_steady_error).")] = None,
     engine: Annotated[str, typer.Option(help="batch (runs in lockstep) | single (each "
                                         "run alone); same table.")] = "batch",
     executor: Annotated[str, typer.Option(help="local (process pool) | ray (RAY_ADDRESS "
@@ -632,7 +632,7 @@ def info(
         channels.add_row(topic, str(count))
     console.print(channels)
     metrics = summary.get("metrics") or {}
-    joints = [j for j in JOINT_NAMES if j in metrics]
+    joints = [j for j in summary["joints"] if j in metrics]
     if joints:
         table = Table(title="metrics")
         table.add_column("metric")

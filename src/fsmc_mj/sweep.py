@@ -825,21 +825,34 @@ def _check_plot(metric: str, metrics: list[str], n_axes: int, file: str) -> None
         raise UserError(f"--plot draws one or two axes, the sweep has {n_axes}", file=file)
 
 
-def check_plot(sweep: Sweep, metric: str) -> None:
-    """Before any run: a `UserError` if `plot_sweep` would refuse ``metric`` on this
-    sweep's table. The metric columns are the metrics of a run of no sample (their
-    names do not depend on the values)."""
+#: The metric `plot_sweep` draws unless told: this metric of the first joint.
+DEFAULT_METRIC = "max_steady_error"
+
+
+def _metric_or_default(metric: str | None, metrics: list[str]) -> str:
+    """``metric``, or (None) the first of ``metrics`` that is a joint's `DEFAULT_METRIC`."""
+    if metric is not None:
+        return metric
+    return next((m for m in metrics if m.endswith(f".{DEFAULT_METRIC}")), DEFAULT_METRIC)
+
+
+def check_plot(sweep: Sweep, metric: str | None = None) -> None:
+    """Before any run: a `UserError` if `plot_sweep` would refuse ``metric`` (None: its
+    default) on this sweep's table. The metric columns are the metrics of a run of no
+    sample (their names do not depend on the values)."""
     from fsmc_mj.metrics import compute
     from fsmc_mj.recorders.mcap_log import flatten_metrics
 
     scenario = sweep.points[0].scenario
-    empty = RunResult(**{"t": np.zeros(0), **dict.fromkeys(JOINT_ARRAYS, np.zeros((0, 2)))})
+    shape = (0, len(scenario.joint_names))
+    empty = RunResult(**{"t": np.zeros(0), **dict.fromkeys(JOINT_ARRAYS, np.zeros(shape))})
     metrics = list(flatten_metrics(compute(empty, scenario)))
-    _check_plot(metric, metrics, len(sweep.axis_keys), str(sweep.path))
+    _check_plot(_metric_or_default(metric, metrics), metrics, len(sweep.axis_keys),
+                str(sweep.path))
 
 
 def plot_sweep(table_path: str | Path, out_png: str | Path,
-               metric: str = "joint1.max_steady_error") -> Path:
+               metric: str | None = None) -> Path:
     """Plot ``metric`` of a sweep table: lines over one axis, a heatmap over two.
 
     Runs that did not end ``ok`` are left blank (their metric covers only a prefix).
@@ -851,8 +864,9 @@ def plot_sweep(table_path: str | Path, out_png: str | Path,
         A ``sweep.csv`` written by `run_sweep`.
     out_png : str or Path
         The image to write.
-    metric : str
-        A metric column, e.g. ``joint1.max_steady_error`` or ``run.lyapunov_violation_share``.
+    metric : str, optional
+        A metric column, e.g. ``joint1.max_steady_error`` or
+        ``run.lyapunov_violation_share``. Default: the first joint's `DEFAULT_METRIC`.
 
     Returns
     -------
@@ -868,8 +882,9 @@ def plot_sweep(table_path: str | Path, out_png: str | Path,
 
     columns, rows = read_table(table_path)
     axes = axis_columns(columns)
-    _check_plot(metric, columns[columns.index(STATUS_COLUMNS[-1]) + 1 : -1], len(axes),
-                str(table_path))
+    metrics = columns[columns.index(STATUS_COLUMNS[-1]) + 1 : -1]
+    metric = _metric_or_default(metric, metrics)
+    _check_plot(metric, metrics, len(axes), str(table_path))
 
     def value(row: dict[str, Any]) -> float:
         v = row[metric]
