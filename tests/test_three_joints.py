@@ -17,7 +17,7 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 from fsmc_mj.errors import UserError
 from fsmc_mj.recorders import RunInfo, mcap_log
 from fsmc_mj.recorders.mcap_log import McapRecorder, load_log, log_summary
-from fsmc_mj.recorders.rerun_rec import RerunRecorder, series
+from fsmc_mj.recorders.rerun_rec import RerunRecorder, replay, series
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.urdf import FramePoses
 from tests.conftest import THREE_LINK_PATH, cli, make_run_info, quat_matrix
@@ -233,3 +233,14 @@ def test_run_prints_a_row_per_joint_of_the_scenario(
     rows = [line.split("│")[1:-1] for line in out.splitlines() if "three link" in line]
     assert [[c.strip() for c in row[2:5]] for row in rows] == [
         [joint, f"{0.5 + k:.4g}", f"{0.1 * k:.4g}"] for k, joint in enumerate(JOINTS)]
+
+
+def test_the_mjcf_is_attached_under_its_models_name_and_replays(
+        tmp_path: Path, log: Path, info: RunInfo, result: RunResult) -> None:
+    with open(log, "rb") as f:
+        names = {a.name: a.media_type for a in make_reader(f).iter_attachments()}
+    assert names["three_link.xml"] == "application/xml" and "two_link.xml" not in names
+    replay(log, rrd_path=tmp_path / "replayed.rrd")
+    replayed = Rrd(tmp_path / "replayed.rrd")
+    _, q3 = replayed.column("/plots/angle/joint3/q", "Scalars:scalars")
+    np.testing.assert_array_equal(q3, result.q[:, 2])

@@ -69,6 +69,11 @@ def link_name(model: mujoco.MjModel, body_id: int) -> str:
     return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body_id) or f"body{body_id}"
 
 
+def model_name(model: mujoco.MjModel) -> str:
+    """The model's name (``<mujoco model="...">``), empty when it has none."""
+    return bytes(model.names).split(b"\0", 1)[0].decode()
+
+
 def site_name(model: mujoco.MjModel, site_id: int) -> str:
     """Name of a site, ``site{id}`` when it has none."""
     return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, site_id) or f"site{site_id}"
@@ -132,7 +137,7 @@ def urdf_from_model(model: mujoco.MjModel) -> str:
         URDF joint moves the child link frame about its own origin, so such a
         model's body frames could not be reproduced.
     """
-    robot_name = bytes(model.names).split(b"\0", 1)[0].decode() or "robot"
+    robot_name = model_name(model) or "robot"
     robot = ET.Element("robot", name=robot_name)
     for b in range(model.nbody):
         name = link_name(model, b)

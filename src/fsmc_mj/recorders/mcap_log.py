@@ -98,6 +98,7 @@ from fsmc_mj.urdf import (
     body_joint,
     body_primitives,
     link_name,
+    model_name,
     urdf_from_model,
 )
 
@@ -122,10 +123,11 @@ RUN_METADATA = "fsmc_mj.run"
 RUN_START_METADATA = "fsmc_mj.run_start"
 #: Metadata record with the flattened metrics (dotted keys, JSON values).
 METRICS_METADATA = "fsmc_mj.metrics"
-#: Attachments: the scenario file as given, the resolved scenario and the MJCF.
+#: Attachments: the scenario file as given, the resolved scenario and the MJCF (the one
+#: attachment of `MJCF_MEDIA_TYPE`, named by `mjcf_attachment`).
 SCENARIO_ATTACHMENT = "scenario.yaml"
 RESOLVED_ATTACHMENT = "scenario.resolved.yaml"
-MJCF_ATTACHMENT = "two_link.xml"
+MJCF_MEDIA_TYPE = "application/xml"
 #: Status `recover` writes; `load_log` reports it as ``interrupted``.
 RECOVERED = "recovered"
 RECOVERED_REASON = "recovered from truncated log"
@@ -258,6 +260,12 @@ def _joint_state_layout(joints: tuple[str, ...]) -> tuple[int, list[int]]:
     empty, offsets = ros2.joint_states(np.zeros(1, np.int64), joints,
                                        *np.zeros((3, 1, len(joints))))
     return int(empty.lengths[0]), offsets
+
+
+def mjcf_attachment(model: mujoco.MjModel) -> str:
+    """Name of the MJCF attachment: the model's name (``two_link.xml``), made a safe file
+    name, ``model.xml`` for a model without one."""
+    return f"{re.sub(r'[^A-Za-z0-9._-]+', '_', model_name(model)) or 'model'}.xml"
 
 
 def flatten_metrics(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
@@ -737,7 +745,7 @@ class McapRecorder:
         attachments = [
             (SCENARIO_ATTACHMENT, "application/yaml", info.scenario_text),
             (RESOLVED_ATTACHMENT, "application/yaml", info.resolved_yaml),
-            (MJCF_ATTACHMENT, "application/xml", info.mjcf_xml),
+            (mjcf_attachment(info.model), MJCF_MEDIA_TYPE, info.mjcf_xml),
         ]
         for name, media_type, text in attachments:
             if text is not None:
@@ -1277,15 +1285,18 @@ def run_info(path: Path) -> tuple[RunInfo, RunResult]:
     result = load_log(path)
     try:
         with open_for_reading(path) as f:
-            texts = {a.name: a.data.decode() for a in make_reader(f).iter_attachments()}
-        if MJCF_ATTACHMENT not in texts:
-            raise KeyError(f"{MJCF_ATTACHMENT} attachment")
+            attachments = list(make_reader(f).iter_attachments())
+        texts = {a.name: a.data.decode() for a in attachments}
+        mjcf = next((a.data.decode() for a in attachments if a.media_type == MJCF_MEDIA_TYPE),
+                    None)
+        if mjcf is None:
+            raise KeyError("MJCF attachment")
         info = RunInfo(
             scenario_name=run.get("scenario_name", result.scenario_name),
             scenario_text=texts.get(SCENARIO_ATTACHMENT),
             resolved_yaml=texts.get(RESOLVED_ATTACHMENT, ""),
-            mjcf_xml=texts[MJCF_ATTACHMENT],
-            model=mujoco.MjModel.from_xml_string(texts[MJCF_ATTACHMENT]),
+            mjcf_xml=mjcf,
+            model=mujoco.MjModel.from_xml_string(mjcf),
             seed=int(run["seed"]),
             # The record's own keys: the run's identity is in the fields above, and how
             # it ended is logged again by `finish`, from the result.
