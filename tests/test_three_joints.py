@@ -134,6 +134,28 @@ def test_frame_poses_follow_every_joint(info: RunInfo) -> None:
         np.testing.assert_allclose(at, data.site("tip").xpos, atol=1e-12)
 
 
+@pytest.mark.parametrize("ros2", [False, True], ids=["default", "ros2"])
+def test_a_log_of_no_sample_still_has_the_arms_joints(tmp_path: Path, info: RunInfo,
+                                                       result: RunResult, ros2: bool) -> None:
+    empty = result.window(0, 0)
+    empty.metrics = result.metrics
+    recorder = McapRecorder(tmp_path, ros2=ros2)
+    recorder.start(info)
+    recorder.finish(empty)
+    assert recorder.path is not None
+    loaded = load_log(recorder.path)
+    assert (len(loaded), loaded.joints) == (0, 3)
+    assert log_summary(recorder.path)["joints"] == list(JOINTS)
+
+
+def test_a_joint_without_a_name_is_refused(tmp_path: Path, info: RunInfo) -> None:
+    mjcf = THREE_LINK_PATH.read_text().replace('<joint name="joint3"', "<joint").replace(
+        '<motor name="joint3_motor" joint="joint3"/>', "")
+    bad = dataclasses.replace(info, model=mujoco.MjModel.from_xml_string(mjcf), mjcf_xml=mjcf)
+    with pytest.raises(UserError, match="every joint of the arm needs a name"):
+        McapRecorder(tmp_path).start(bad)
+
+
 @pytest.mark.parametrize("name", ["joint-3", "t", "JOINT1", "joint1_rate"])
 def test_a_joint_name_that_cannot_name_a_field_is_refused_before_any_file(
         tmp_path: Path, info: RunInfo, name: str) -> None:

@@ -35,6 +35,7 @@ import json
 import os
 import re
 import struct
+import xml.etree.ElementTree as ET
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator, Mapping
 from datetime import UTC, datetime
@@ -196,6 +197,9 @@ def check_joint_names(joints: tuple[str, ...]) -> None:
     UserError
         Naming the joint name that cannot be logged.
     """
+    if None in joints:
+        raise UserError("every joint of the arm needs a name: the log's fields are named "
+                        "after them")
     for message, fields in flat_messages(joints).items():
         seen = {"t"}
         for name in fields:
@@ -910,7 +914,7 @@ def load_log(path: Path) -> RunResult:
                                            flavour)
             if arrays is None:  # not a file of `BlockWriter`'s shape: mcap's decoders
                 arrays = _arrays_from_messages(reader, topics, len(labels), flavour)
-        except (*_TRUNCATION_ERRORS, KeyError, AttributeError) as exc:
+        except (*_TRUNCATION_ERRORS, KeyError, AttributeError, ET.ParseError) as exc:
             raise UserError(f"corrupt MCAP log: {exc}", file=str(path)) from None
     if run.get("status") == RECOVERED:
         status, reason = "interrupted", RECOVERED_REASON
@@ -931,10 +935,14 @@ def load_log(path: Path) -> RunResult:
 
 
 def _log_joints(reader: McapReader) -> tuple[str, ...]:
-    """The joints of a log's arm: the names of its first ``/joint_states`` message (none
-    in a log of no sample)."""
+    """The joints of a log's arm: the names of its first ``/joint_states`` message; in a
+    log of no sample, the moving joints of its URDF (``/robot_description``), which
+    `urdf_from_model` writes in the same order."""
     for _, _, _, state in reader.iter_decoded_messages([JOINT_STATES], log_time_order=False):
         return tuple(state.name)
+    for _, _, _, description in reader.iter_decoded_messages([ROBOT_DESCRIPTION]):
+        robot = ET.fromstring(description.data)
+        return tuple(j.get("name") for j in robot.iter("joint") if j.get("type") != "fixed")
     return ()
 
 
@@ -1204,7 +1212,7 @@ def log_summary(path: Path) -> dict[str, Any]:
     with _open_log(path, [Ros2DecoderFactory()]) as (_, reader, summary, run, metrics):
         try:
             joints = _log_joints(reader)
-        except (*_TRUNCATION_ERRORS, KeyError, AttributeError) as exc:
+        except (*_TRUNCATION_ERRORS, KeyError, AttributeError, ET.ParseError) as exc:
             raise UserError(f"corrupt MCAP log: {exc}", file=str(path)) from None
         counts = summary.statistics.channel_message_counts
         channels = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
