@@ -6,7 +6,8 @@ One file per run, profile ``""``, zstd chunks, two message encodings:
   ``/robot_description`` (``std_msgs/msg/String`` holding a URDF);
 * protobuf: ``/tf`` (``foxglove.FrameTransforms``), ``/scene``
   (``foxglove.SceneUpdate``) and one flat message of doubles per controller signal
-  (`FLAT_TOPICS`, package ``fsmc_mj``).
+  (`FLAT_TOPICS`, package ``fsmc_mj``), a field per joint of the plant
+  (`flat_messages`).
 
 Every message is stamped with the simulation time (``log_time = publish_time =
 round(t * 1e9)``) and no payload holds wall-clock time, so one scenario run twice
@@ -109,9 +110,14 @@ __all__ = [
     "RUN_METADATA",
     "RUN_START_METADATA",
     "McapRecorder",
+    "check_joint_names",
     "convert_log",
+    "fault_active_number",
+    "flat_messages",
+    "flat_types",
     "load_log",
     "log_summary",
+    "mjcf_attachment",
     "recover",
     "run_info",
 ]
