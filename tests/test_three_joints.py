@@ -266,3 +266,15 @@ def test_the_mjcf_is_attached_under_its_models_name_and_replays(
     replayed = Rrd(tmp_path / "replayed.rrd")
     _, q3 = replayed.column("/plots/angle/joint3/q", "Scalars:scalars")
     np.testing.assert_array_equal(q3, result.q[:, 2])
+
+
+def test_rosbags_reads_the_ros2_log_of_three_joints(tmp_path: Path, info: RunInfo,
+                                                     result: RunResult) -> None:
+    from rosbags.highlevel import AnyReader
+
+    path = record(tmp_path, info, result, ros2=True)
+    with AnyReader([path]) as reader:
+        fault = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                 if c.topic == "/fault"]
+    assert [m.gain_joint3 for m in fault] == result.fault_gain[:, 2].tolist()
+    assert [list(m.active) for m in fault] == result.fault_active.tolist()
