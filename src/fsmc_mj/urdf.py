@@ -69,6 +69,11 @@ def link_name(model: mujoco.MjModel, body_id: int) -> str:
     return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body_id) or f"body{body_id}"
 
 
+def model_name(model: mujoco.MjModel) -> str:
+    """The model's name (``<mujoco model="...">``), empty when it has none."""
+    return bytes(model.names).split(b"\0", 1)[0].decode()
+
+
 def site_name(model: mujoco.MjModel, site_id: int) -> str:
     """Name of a site, ``site{id}`` when it has none."""
     return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, site_id) or f"site{site_id}"
@@ -132,7 +137,7 @@ def urdf_from_model(model: mujoco.MjModel) -> str:
         URDF joint moves the child link frame about its own origin, so such a
         model's body frames could not be reproduced.
     """
-    robot_name = bytes(model.names).split(b"\0", 1)[0].decode() or "robot"
+    robot_name = model_name(model) or "robot"
     robot = ET.Element("robot", name=robot_name)
     for b in range(model.nbody):
         name = link_name(model, b)
@@ -290,19 +295,14 @@ class FramePoses:
     """
 
     def __init__(self, model: mujoco.MjModel) -> None:
-        columns = {
-            int(model.joint(name).qposadr[0]): c for c, name in enumerate(("joint1", "joint2"))
-        }
         # Per frame: offset, rotation and (kind, axis, q column) of its joint.
         self._chain: list[tuple[np.ndarray, np.ndarray, _Joint | None]] = []
         for b in range(1, model.nbody):
             joint = None
             j = body_joint(model, b)
             if j is not None:
-                adr = int(model.jnt_qposadr[j])
-                if adr not in columns:
-                    raise ValueError(f"body {link_name(model, b)!r}: its joint is not joint1/2")
-                joint = (int(model.jnt_type[j]), model.jnt_axis[j].copy(), columns[adr])
+                # Column j of q: the joints in id order (`fsmc_mj.plant.joint_names`).
+                joint = (int(model.jnt_type[j]), model.jnt_axis[j].copy(), j)
             self._chain.append((model.body_pos[b].copy(), model.body_quat[b].copy(), joint))
         for s in range(model.nsite):
             self._chain.append((model.site_pos[s].copy(), model.site_quat[s].copy(), None))
