@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from fsmc_mj import calibrate, paper
-from fsmc_mj.plant import JOINT_NAMES as JOINTS
 from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from tests.conftest import PAPER_JOINTS
 
 
 def _fake_run(cell: paper.Cell, value: float, value2: float | None = None,
@@ -31,7 +31,7 @@ def _fake_run(cell: paper.Cell, value: float, value2: float | None = None,
 def _runs_matching_paper(expected: paper.Expected, scale: float = 1.0) -> list[paper.CellRun]:
     runs = []
     for cell in paper.all_cells():
-        values = [expected.paper(cell.table, cell.column, cell.label, j) for j in JOINTS]
+        values = [expected.paper(cell.table, cell.column, cell.label, j) for j in PAPER_JOINTS]
         if cell.table == "hardware":
             values = [1.0 if cell.controller == "fsmc" else 2.0] * 2
         elif values[0] is None:
@@ -146,7 +146,7 @@ def test_runs_do_not_depend_on_worker_count(tmp_path):
 
 
 def test_calibration_objective_and_profile_round_trip(tmp_path, expected):
-    runs = [_fake_run(c, *(expected.paper(c.table, c.column, c.label, j) for j in JOINTS))
+    runs = [_fake_run(c, *(expected.paper(c.table, c.column, c.label, j) for j in PAPER_JOINTS))
             for c in calibrate.cells({"table1": ("CGF60",), "table2": ("CDF50",)})]
     assert calibrate.objective(runs, expected) == 0.0
     off = [_fake_run(paper.Cell("table2", "CDF50", "fsmc"), 0.04 * math.e)]

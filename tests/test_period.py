@@ -52,7 +52,7 @@ def episode(sc: Scenario) -> tuple[RunResult, tuple[str, float | None, str]]:
     """The environment's episode under the scenario's controller, as the arrays it shows
     (the observations before each action, the actions, the applied torques) and its end."""
     env = make_env(sc)
-    policy = policy_from(make_controller(sc.controller, sc.period), sc)
+    policy = policy_from(make_controller(sc.controller, sc.period, mjcf=sc.nominal_mjcf), sc)
     step, rows = env.reset(), []
     while not step.last():
         obs, action = step.observation, None
@@ -61,14 +61,14 @@ def episode(sc: Scenario) -> tuple[RunResult, tuple[str, float | None, str]]:
         rows.append((obs, action, env.physics.applied_torque()))
     task = env.task
     column = {key: np.array([obs[key] for obs, _, _ in rows]) for key in rows[0][0]}
+    unseen = np.zeros(column["q"].shape)  # what the environment does not show
     arrays = RunResult(
         t=column["t"][:, 0], q=column["q"], qdot=column["qdot"], q_ref=column["q_d"],
         qdot_ref=column["qdot_d"], qddot_ref=column["qddot_d"],
         e=column["q_d"] - column["q"], edot=column["qdot_d"] - column["qdot"],
         tau_cmd=np.array([a for _, a, _ in rows]),
         tau_applied=np.array([f for _, _, f in rows]),
-        s=np.zeros((len(rows), 2)), disturbance=np.zeros((len(rows), 2)),
-        fault_gain=np.zeros((len(rows), 2)), fault_offset=np.zeros((len(rows), 2)))
+        s=unseen, disturbance=unseen, fault_gain=unseen, fault_offset=unseen)
     return arrays, (task.status, task.status_time, task.status_reason)
 
 

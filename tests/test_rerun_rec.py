@@ -598,3 +598,13 @@ def test_a_recording_without_its_footer_is_not_kept(
     with pytest.raises(OSError, match="no footer"):
         feed(RerunRecorder(rrd_path=path), info, result.window(0, 500))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_streamed_cli_run_s_recording_says_how_long_it_ran(tmp_path: Path) -> None:
+    # `fsmc-mj run` keeps no samples: the status panel counts what was sent.
+    code, _, err = cli("run", "paper/cgf_40", "--set", "duration=2.5", "--set",
+                       "metrics.steady_state_from=1.0", "--rerun", "save",
+                       "--out", tmp_path)
+    assert code == 0, err
+    status = Rrd(next(tmp_path.glob("*.rrd"))).text("/run/status")
+    assert "| samples | 2500 |" in status and "| duration | 2.499 s |" in status

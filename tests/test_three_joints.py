@@ -15,6 +15,7 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from fsmc_mj.errors import UserError
+from fsmc_mj.metrics import format_value
 from fsmc_mj.recorders import RunInfo, mcap_log
 from fsmc_mj.recorders.mcap_log import McapRecorder, load_log, log_summary
 from fsmc_mj.recorders.rerun_rec import RerunRecorder, replay, series
@@ -234,27 +235,16 @@ def test_info_prints_a_metrics_column_per_joint_of_the_log(log: Path) -> None:
     assert rmse.split()[1::2] == ["rmse", "0", "0.1", "0.2"]
 
 
-def test_run_prints_a_row_per_joint_of_the_scenario(
-        tmp_path: Path, info: RunInfo, result: RunResult, monkeypatch: pytest.MonkeyPatch) -> None:
-    import fsmc_mj.cli
-    import fsmc_mj.sim
-
-    class Scenario:  # what `run` reads of a scenario besides simulating it
-        name = "three link"
-        joint_names = JOINTS
-
-    def simulate(scenario: Scenario, recorders: list) -> RunResult:
-        for recorder in recorders:
-            feed(recorder, info, result)
-        return result
-
-    monkeypatch.setattr(fsmc_mj.cli, "_load_all", lambda paths, overrides: [Scenario()])
-    monkeypatch.setattr(fsmc_mj.sim, "simulate", simulate)
-    code, out, err = cli("run", "three.yaml", "--out", tmp_path)
+def test_run_prints_a_row_per_joint_of_the_scenario(tmp_path: Path) -> None:
+    chain = Path(__file__).parent / "scenarios" / "three_link.yaml"
+    code, out, err = cli("run", chain, "--set", "duration=0.5", "--out", tmp_path)
     assert code == 0, err
-    rows = [line.split("│")[1:-1] for line in out.splitlines() if "three link" in line]
-    assert [[c.strip() for c in row[2:5]] for row in rows] == [
-        [joint, f"{0.5 + k:.4g}", f"{0.1 * k:.4g}"] for k, joint in enumerate(JOINTS)]
+    log = next(tmp_path.glob("*.mcap"))
+    metrics = load_log(log).metrics
+    rows = [line.split("│")[1:-1] for line in out.splitlines() if line.startswith("│")]
+    assert [row[2].strip() for row in rows] == list(JOINTS)
+    for row, joint in zip(rows, JOINTS, strict=True):
+        assert row[3].strip() == format_value(metrics[joint]["max_steady_error"])
 
 
 def test_the_mjcf_is_attached_under_its_models_name_and_replays(

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from fsmc_mj.io import write_atomic
+from fsmc_mj.metrics import joints_of
 from fsmc_mj.paper import EXPERIMENTS, FIGURE_FILES, LABELS, CellRun
 
 COLORS = {"smc": "tab:red", "fsmc": "tab:blue", "pd": "tab:gray"}
@@ -26,12 +27,6 @@ def _by_cell(runs: Sequence[CellRun]) -> dict[tuple[str, str], dict[str, CellRun
     for run in runs:
         out.setdefault((run.cell.table, run.cell.column), {})[run.cell.controller] = run
     return out
-
-
-def _joints(run: CellRun) -> list[str]:
-    """The joints of a run, in the order of its columns: the first keys of its metrics,
-    which `fsmc_mj.metrics.compute` lists per joint before its other groups."""
-    return list(run.result.metrics)[: run.result.joints]
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -47,7 +42,7 @@ def _error_grid(runs: Sequence[CellRun], table: str, path: Path, row_height: flo
     returns its title suffix."""
     cells = _by_cell(runs)
     columns = list(EXPERIMENTS[table])
-    joints = _joints(runs[0])
+    joints = joints_of(runs[0].result.metrics)
     fig, axes = plt.subplots(len(columns), len(joints),
                              figsize=(5.5 * len(joints), row_height * len(columns)),
                              squeeze=False)
@@ -123,8 +118,8 @@ def torque_panels(runs: Sequence[CellRun], column: str, title: str,
     whole run on the left with `torque_note` written in, a short steady-state window
     on the right so the ripple of each law is visible."""
     cells = _by_cell(runs)[("hardware", column)]
-    rows = [(j, joint, ctrl) for j, joint in enumerate(_joints(cells[TORQUE_LAWS[0]]))
-            for ctrl in TORQUE_LAWS]
+    joints = joints_of(cells[TORQUE_LAWS[0]].result.metrics)
+    rows = [(j, joint, ctrl) for j, joint in enumerate(joints) for ctrl in TORQUE_LAWS]
     fig, axes = plt.subplots(len(rows), 2, figsize=(12, 2.3 * len(rows)), sharex="col",
                              gridspec_kw={"width_ratios": (2, 1)}, squeeze=False)
     for row, (j, joint, ctrl) in enumerate(rows):

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -58,6 +59,12 @@ def hf_power_share(x: np.ndarray, dt: float, cutoff: float) -> float:
     freq = np.fft.rfftfreq(len(x), dt)
     total = power[1:].sum()
     return float(power[freq > cutoff].sum() / total) if total > 0 else 0.0
+
+
+def joints_of(metrics: Mapping[str, Any]) -> list[str]:
+    """The joints a metrics dict (`compute`) measures, in the plant's order: every key
+    but ``"run"``."""
+    return [key for key in metrics if key != "run"]
 
 
 def format_value(value: Any) -> str:

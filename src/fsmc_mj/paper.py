@@ -44,10 +44,9 @@ from typing import Any, Literal
 
 from pydantic import Field, PrivateAttr
 
-from fsmc_mj import shipped
+from fsmc_mj import metrics, shipped
 from fsmc_mj.errors import UserError
 from fsmc_mj.io import json_text, write_atomic
-from fsmc_mj.plant import JOINT_NAMES
 from fsmc_mj.result import RunResult
 from fsmc_mj.scenario import (
     NAME_MAX,
@@ -558,7 +557,7 @@ def _ratio(ours: float | None, paper: float | None) -> float | None:
 def _entry(runs: dict[str, CellRun], cell: Cell, metric: str, expected: Expected) -> dict:
     out = {}
     result = runs[cell.key].result
-    for joint in JOINT_NAMES:
+    for joint in metrics.joints_of(result.metrics):
         ours = result.metrics[joint][metric] if result.status == "ok" else math.nan
         paper = expected.paper(cell.table, cell.column, cell.label, joint)
         ours_v = _value(ours)
@@ -606,23 +605,25 @@ def claims(report: dict[str, Any]) -> dict[str, bool]:
     reached in every cell.
     """
     t1, t2, hw = report["table1"], report["table2"], report["hardware"]
+    # The joints of the paper's arm, as every table names them.
+    arm = list(next(iter(next(iter(t1.values())).values())))
 
     def ours(table: dict, col: str, label: str, joint: str) -> float | None:
         return _finite(table[col][label][joint]["ours"])
 
     def every(table: dict, test: Callable[[str, str], bool | None]) -> bool:
-        return _all(test(col, j) for col in table for j in JOINT_NAMES)
+        return _all(test(col, j) for col in table for j in arm)
 
     def monotone(label: str) -> bool:
         return _all(
             _less(ours(t1, b, label, j), ours(t1, a, label, j))
-            for j in JOINT_NAMES
+            for j in arm
             for a, b in (("CGF60", "CGF40"), ("CGF40", "CGF20"))
         )
 
     def flat(label: str) -> bool:
         ok = []
-        for j in JOINT_NAMES:
+        for j in arm:
             vals = [ours(t2, col, label, j) for col in t2]
             ok.append(None not in vals and max(vals) <= 1.5 * min(vals))
         return _all(ok)
@@ -644,7 +645,7 @@ def claims(report: dict[str, Any]) -> dict[str, bool]:
         "table2_time_independent_of_cdf": flat("SMC") and flat("FSMC"),
         "fsmc_smoother_control": _all(
             _less(_finite(hw[c]["FSMC"][j]["tv_per_s"]), _finite(hw[c]["SMC"][j]["tv_per_s"]))
-            for c in hw for j in JOINT_NAMES),
+            for c in hw for j in arm),
     }
     return {name: bool(value) for name, value in held.items()}
 
@@ -665,15 +666,13 @@ def build_report(profile: Profile, runs: Sequence[CellRun], expected: Expected) 
             }
             for column in EXPERIMENTS[table]
         }
+    def hardware(cell: Cell) -> dict[str, dict[str, float | None]]:
+        measured = by_key[cell.key].result.metrics
+        return {joint: {m: _value(measured[joint][m]) for m in HARDWARE_METRICS}
+                for joint in metrics.joints_of(measured)}
+
     report["hardware"] = {
-        column: {
-            LABELS[c]: {
-                joint: {m: _value(by_key[Cell("hardware", column, c).key].result.metrics[joint][m])
-                        for m in HARDWARE_METRICS}
-                for joint in JOINT_NAMES
-            }
-            for c in CONTROLLERS
-        }
+        column: {LABELS[c]: hardware(Cell("hardware", column, c)) for c in CONTROLLERS}
         for column in EXPERIMENTS["hardware"]
     }
     report["claims"] = claims(report)

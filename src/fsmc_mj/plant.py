@@ -32,7 +32,6 @@ INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
     "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
 }
-JOINT_NAMES = ("joint1", "joint2")
 #: Name of the body `build_model` adds for ``plant.payload_mass``.
 PAYLOAD_BODY = "payload"
 

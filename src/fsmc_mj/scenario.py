@@ -39,8 +39,6 @@ from fsmc_mj.errors import UserError
 from fsmc_mj.io import open_for_reading
 from fsmc_mj.model import PAPER, GravityConvention
 
-JOINTS: tuple[str, str] = ("joint1", "joint2")
-
 # --------------------------------------------------------------------------- types
 
 

@@ -23,8 +23,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from fsmc_mj import paper
-from fsmc_mj.plant import JOINT_NAMES
+from fsmc_mj import metrics, paper
 
 
 @dataclass(frozen=True)
@@ -99,7 +98,7 @@ def _cells() -> list[paper.Cell]:
 def _values(runs: Sequence[paper.CellRun], metric: dict[str, str]) -> dict[str, float]:
     out = {}
     for run in runs:
-        for joint in JOINT_NAMES:
+        for joint in metrics.joints_of(run.result.metrics):
             ok = run.result.status == "ok"
             value = run.result.metrics[joint][metric[run.cell.table]] if ok else math.nan
             out[f"{run.cell.key}.{joint}"] = value

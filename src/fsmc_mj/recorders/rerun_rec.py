@@ -661,6 +661,7 @@ class RerunRecorder:
         if not rec.is_enabled():
             raise RuntimeError("Rerun logging is disabled (environment variable RERUN=off)")
         self._rec, self._written, self._metadata = rec, 0, dict(info.metadata)
+        self._span = (0.0, 0.0)  # the first and last sample times sent
         self._identity = {"scenario": info.scenario_name, "seed": str(info.seed)}
         self._pending, self._faults = Pending(len(info.fault_labels)), info.fault_labels
         self._last_active = np.zeros(len(info.fault_labels), dtype=bool)
@@ -734,6 +735,9 @@ class RerunRecorder:
                 indexes=times,
                 columns=rr.Transform3D.columns(translation=pos[:, i], quaternion=quat[:, i]),
             )
+        if len(chunk):
+            self._span = (self._span[0] if self._written else float(chunk.t[0]),
+                          float(chunk.t[-1]))
         self._written += len(chunk)
 
     def _send_faults(self, rec: rr.RecordingStream, chunk: RunResult) -> None:
@@ -809,12 +813,13 @@ class RerunRecorder:
         return (self.connect is None and not self.serve) or FILE_WRITER_FAILED in str(exc)
 
     def _log_outcome(self, rec: rr.RecordingStream, result: RunResult) -> None:
-        duration = float(result.t[-1] - result.t[0]) if len(result) else 0.0
+        # What was sent: `simulate(keep=False)` finishes with a result of no samples.
+        duration = self._span[1] - self._span[0] if self._written else 0.0
         rows = {
             **self._identity,
             "status time": "—" if result.status_time is None else f"{result.status_time:.4g} s",
             "status reason": result.status_reason or "—",
-            "samples": str(len(result)),
+            "samples": str(self._written),
             "duration": f"{duration:.4g} s",
         }
         rec.log("run/status", _status_markdown(result.status, rows, self._metadata), static=True)
