@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from fsmc_mj import Scenario, UserError, load_scenario
-from fsmc_mj.controllers import make_controller
+from fsmc_mj.core.controllers import make_controller
 from fsmc_mj.env import make_env, policy_from
 
 DEFAULT = Path(__file__).resolve().parents[1] / "scenarios" / "paper" / "cgf_60.yaml"

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from fsmc_mj.recorders import RunInfo
+from fsmc_mj.core.recording import RunInfo
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

@@ -13,10 +13,10 @@ import pytest
 import yaml
 
 from fsmc_mj import load_log, load_scenario, simulate
-from fsmc_mj.batch import simulate_batch
+from fsmc_mj.core.batch import simulate_batch
+from fsmc_mj.core.scenario import Scenario
 from fsmc_mj.recorders.mcap_log import McapRecorder
 from fsmc_mj.recorders.rerun_rec import RerunRecorder
-from fsmc_mj.scenario import Scenario
 from fsmc_mj.sweep import run_sweep
 from tests.test_period import SEEN, episode
 

@@ -1,4 +1,4 @@
-"""The batched engine gives every run the result it has alone (`fsmc_mj.batch`)."""
+"""The batched engine gives every run the result it has alone (`fsmc_mj.core.batch`)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from fsmc_mj import load_scenario, simulate
-from fsmc_mj.batch import physics_key, simulate_batch
-from fsmc_mj.controllers import FSMC, PD, SMC, Controller
-from fsmc_mj.references import paper_sinusoid
-from fsmc_mj.result import RunResult
+from fsmc_mj.core.batch import physics_key, simulate_batch
+from fsmc_mj.core.controllers import FSMC, PD, SMC, Controller
+from fsmc_mj.core.references import paper_sinusoid
+from fsmc_mj.core.result import RunResult
 from tests.conftest import SCENARIOS
 
 CGF = SCENARIOS / "paper" / "cgf_60.yaml"

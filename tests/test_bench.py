@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from fsmc_mj import bench
+from fsmc_mj.tools import bench
 
 
 def test_contract_keys_are_taken_from_their_sections():

@@ -16,10 +16,10 @@ from typing import IO, Any
 import pytest
 from mcap.writer import Writer
 
-from fsmc_mj import io as fsmc_io
 from fsmc_mj import paper as paper_mod
-from fsmc_mj.errors import UserError
-from fsmc_mj.metrics import format_value
+from fsmc_mj.core import io as fsmc_io
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.metrics import format_value
 from fsmc_mj.recorders.mcap_log import load_log, log_summary
 from tests.conftest import SCENARIOS, cli
 

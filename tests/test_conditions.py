@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from fsmc_mj.conditions import names, parse
+from fsmc_mj.core.conditions import names, parse
 
 STATE = dict.fromkeys(names(2), 0.0) | {"q1": -0.9, "qdot2": 2.0, "e1": 0.01, "t": 1.5}
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from fsmc_mj import load_scenario, simulate
-from fsmc_mj.controllers import FSMC, PD, SMC
-from fsmc_mj.dynamics import PaperDynamics
-from fsmc_mj.model import ModelParams, computed_torque
-from fsmc_mj.references import ReferenceSample, paper_sinusoid
+from fsmc_mj.core.controllers import FSMC, PD, SMC
+from fsmc_mj.core.dynamics import PaperDynamics
+from fsmc_mj.core.model import ModelParams, computed_torque
+from fsmc_mj.core.references import ReferenceSample, paper_sinusoid
 from tests.conftest import base_scenario
 
 

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from fsmc_mj import load_scenario, simulate
-from fsmc_mj.batch import physics_key, simulate_batch
-from fsmc_mj.controllers import FSMC, PD, Command, Controller, make_controller
+from fsmc_mj.core.batch import physics_key, simulate_batch
+from fsmc_mj.core.controllers import FSMC, PD, Command, Controller, make_controller
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.period import divergence
 from fsmc_mj.env import make_env, policy_from
-from fsmc_mj.errors import UserError
-from fsmc_mj.period import divergence
 from fsmc_mj.recorders.mcap_log import McapRecorder, load_log
 from tests.conftest import SCENARIOS, base_scenario
 from tests.test_reliability import assert_consistent_log, cli, same_bits, sets

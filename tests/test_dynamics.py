@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 
 from fsmc_mj import load_scenario, simulate
-from fsmc_mj import model as eq8
-from fsmc_mj.batch import simulate_batch
-from fsmc_mj.controllers import PD, make_controller
-from fsmc_mj.dynamics import MujocoDynamics, PaperDynamics, nominal_model
-from fsmc_mj.errors import UserError
-from fsmc_mj.faults import with_model_faults
-from fsmc_mj.plant import default_model_path
-from fsmc_mj.references import ReferenceSample
-from fsmc_mj.scenario import MujocoNominalModel
-from fsmc_mj.sim import prepare
+from fsmc_mj.core import model as eq8
+from fsmc_mj.core.arm import default_model_path
+from fsmc_mj.core.batch import simulate_batch
+from fsmc_mj.core.controllers import PD, make_controller
+from fsmc_mj.core.dynamics import MujocoDynamics, PaperDynamics, nominal_model
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.faults import with_model_faults
+from fsmc_mj.core.references import ReferenceSample
+from fsmc_mj.core.scenario import MujocoNominalModel
+from fsmc_mj.core.sim import prepare
 from tests.conftest import base_scenario
 
 CHAIN = Path(__file__).parent / "models" / "three_link.xml"

@@ -8,7 +8,7 @@ import pytest
 from dm_env import specs
 
 from fsmc_mj import load_scenario, simulate
-from fsmc_mj.controllers import make_controller
+from fsmc_mj.core.controllers import make_controller
 from fsmc_mj.env import OBSERVATION_KEYS, make_env, policy_from
 from tests.conftest import base_scenario
 

@@ -7,9 +7,10 @@ import matplotlib.colors as mcolors
 import numpy as np
 import pytest
 
-from fsmc_mj import figures, paper
-from fsmc_mj.figures import COLORS, TORQUE_LAWS, torque_note, torque_panels
-from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from fsmc_mj import paper
+from fsmc_mj.core.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.paper import figures
+from fsmc_mj.paper.figures import COLORS, TORQUE_LAWS, torque_note, torque_panels
 from tests.conftest import PAPER_JOINTS
 
 N = 2001
@@ -22,7 +23,7 @@ OTHER_JOINTS = ("shoulder", "elbow", "wrist")
 def _hardware_run(controller: str, tau: np.ndarray, joints: tuple[str, ...],
                   cell: tuple[str, str] = ("hardware", "GAIN80")) -> paper.CellRun:
     """A run of ``cell`` commanding ``tau`` (N, joints), its torque metrics computed
-    from it and a run group after the joints', as `fsmc_mj.metrics.compute` has it."""
+    from it and a run group after the joints', as `fsmc_mj.core.metrics.compute` has it."""
     t = np.linspace(0.0, 10.0, N)
     arrays = {name: np.zeros((N, len(joints))) for name in JOINT_ARRAYS}
     arrays["tau_cmd"] = arrays["e"] = tau

@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal, special
 
-from fsmc_mj import fractional
-from fsmc_mj.fractional import METHODS, Caputo, Oustaloup, SOECaputo, caputo_reference
+from fsmc_mj.core import fractional
+from fsmc_mj.core.fractional import METHODS, Caputo, Oustaloup, SOECaputo, caputo_reference
 
 ALPHAS = (0.3, 0.5, 0.7, 0.9)
 ORDERS = ALPHAS + tuple(1.0 + a for a in ALPHAS)

@@ -29,8 +29,8 @@ from hypothesis import strategies as st
 
 from fsmc_mj import UserError, load_scenario
 from fsmc_mj.cli import main
-from fsmc_mj.scenario import KNOWN_KEYS
-from fsmc_mj.sim import prepare
+from fsmc_mj.core.scenario import KNOWN_KEYS
+from fsmc_mj.core.sim import prepare
 from tests.conftest import MODEL_PATH, ROOT, SCENARIOS
 
 PAPER_SEEDS = [p for pattern in ("cgf_*", "cdf_*", "hw_*")
@@ -412,7 +412,7 @@ UNSAFE_CALLS = {
     ("yaml", "unsafe_load_all"), ("yaml", "full_load_all"), ("pickle", "load"),
     ("pickle", "loads"), ("marshal", "load"), ("marshal", "loads"),
 }
-#: fsmc_mj.scenario.YamlLoader is a SafeLoader with one more float rule (tested below).
+#: fsmc_mj.core.yamlfiles.YamlLoader is a SafeLoader with one more float rule (tested below).
 SAFE_LOADERS = {"SafeLoader", "CSafeLoader", "BaseLoader", "YamlLoader"}
 UNSAFE_NAMES = {"FullLoader", "UnsafeLoader", "CFullLoader", "CUnsafeLoader"}
 
@@ -466,7 +466,7 @@ def test_the_scanner_finds_what_it_should(snippet: str, flagged: bool) -> None:
 def test_the_project_yaml_loader_is_a_safe_loader() -> None:
     import yaml
 
-    from fsmc_mj.scenario import YamlLoader, load_yaml
+    from fsmc_mj.core.yamlfiles import YamlLoader, load_yaml
 
     assert issubclass(YamlLoader, yaml.SafeLoader)
     with pytest.raises(yaml.constructor.ConstructorError):

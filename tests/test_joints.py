@@ -11,13 +11,14 @@ import pytest
 from pydantic import BaseModel
 
 from fsmc_mj import simulate
-from fsmc_mj.conditions import names, parse
-from fsmc_mj.disturbances import make_disturbance
-from fsmc_mj.errors import UserError
-from fsmc_mj.faults import ActuatorFaults, state_of
-from fsmc_mj.plant import build_model, check_arm
-from fsmc_mj.references import make_reference
-from fsmc_mj.scenario import load_scenario
+from fsmc_mj.core.arm import check_arm
+from fsmc_mj.core.conditions import names, parse
+from fsmc_mj.core.disturbances import make_disturbance
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.faults import ActuatorFaults, state_of
+from fsmc_mj.core.plant import build_model
+from fsmc_mj.core.references import make_reference
+from fsmc_mj.core.scenario import load_scenario
 from fsmc_mj.sweep import load_sweep
 
 TESTS = Path(__file__).resolve().parent

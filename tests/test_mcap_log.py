@@ -20,9 +20,11 @@ from mcap.writer import Writer
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
-from fsmc_mj.errors import UserError
-from fsmc_mj.io import create_part
-from fsmc_mj.recorders import RunInfo, mcap_log
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.io import create_part
+from fsmc_mj.core.recording import RunInfo
+from fsmc_mj.core.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.recorders import mcap_log
 from fsmc_mj.recorders.mcap_log import (
     FLAT_TOPICS,
     METRICS_METADATA,
@@ -33,8 +35,7 @@ from fsmc_mj.recorders.mcap_log import (
     log_summary,
     recover,
 )
-from fsmc_mj.result import JOINT_ARRAYS, RunResult
-from fsmc_mj.urdf import FramePoses, urdf_from_model
+from fsmc_mj.recorders.urdf import FramePoses, urdf_from_model
 from tests.conftest import PAPER_JOINTS, make_run_info, quat_matrix
 
 # Stand-in with the same names, used until models/two_link.xml exists.

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from fsmc_mj import load_scenario, simulate
-from fsmc_mj import scenario as scn
-from fsmc_mj.metrics import BLOCK, Accumulator, compute, hf_power_share
-from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.core import scenario as scn
+from fsmc_mj.core.metrics import BLOCK, Accumulator, compute, hf_power_share
+from fsmc_mj.core.result import JOINT_ARRAYS, RunResult
 from tests.conftest import SCENARIOS, base_scenario
 
 THREE_LINK_XML = Path(__file__).parent / "models" / "three_link.xml"

@@ -6,8 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from fsmc_mj import model as eq8
-from fsmc_mj.plant import default_model_path, model_check
+from fsmc_mj.core import model as eq8
+from fsmc_mj.core.arm import default_model_path
+from fsmc_mj.core.plant import model_check
 
 
 @pytest.fixture(scope="module")

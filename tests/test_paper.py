@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fsmc_mj import calibrate, paper
-from fsmc_mj.result import JOINT_ARRAYS, RunResult
+from fsmc_mj import paper
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.paper import calibrate
 from tests.conftest import PAPER_JOINTS
 
 
@@ -180,7 +182,7 @@ def test_bad_profile_names_and_files(tmp_path):
 
 
 def test_figures_from_a_short_suite(tmp_path):
-    from fsmc_mj.figures import write_figures
+    from fsmc_mj.paper.figures import write_figures
 
     short = paper.Profile(name="short", overrides={"all": {
         "duration": 0.3, "metrics.steady_state_from": 0.1}})
@@ -242,7 +244,7 @@ def test_a_log_folder_not_written_by_paper_is_refused_before_any_run(tmp_path, m
     log_dir = tmp_path / "mcap"
     log_dir.mkdir()
     (log_dir / "notes.txt").write_text("mine")
-    monkeypatch.setattr(paper, "run_cells", lambda *a, **k: pytest.fail("ran"))
+    monkeypatch.setattr(paper.cells, "run_cells", lambda *a, **k: pytest.fail("ran"))
     with pytest.raises(UserError, match="is not a log folder of `fsmc-mj paper`") as info:
         paper.run_replacing_logs(paper.all_cells()[:1], SHORT_PROFILE, log_dir, workers=1)
     assert str(log_dir) in str(info.value) and "\n" not in str(info.value)
@@ -263,12 +265,12 @@ def test_an_unmarked_folder_is_replaced_only_if_it_holds_paper_logs(tmp_path, mo
     log_dir.mkdir()
     for name in names:
         (log_dir / name).write_bytes(b"")
-    monkeypatch.setattr(paper, "run_cells", lambda *a, **k: [])
+    monkeypatch.setattr(paper.cells, "run_cells", lambda *a, **k: [])
     if replaced:
         paper.run_replacing_logs(paper.all_cells()[:1], SHORT_PROFILE, log_dir, workers=1)
         assert [p.name for p in log_dir.iterdir()] == [paper.LOG_MARKER]
     else:
-        with pytest.raises(paper.UserError, match="is not a log folder of `fsmc-mj paper`"):
+        with pytest.raises(UserError, match="is not a log folder of `fsmc-mj paper`"):
             paper.run_replacing_logs(paper.all_cells()[:1], SHORT_PROFILE, log_dir, workers=1)
         assert sorted(p.name for p in log_dir.iterdir()) == sorted(names)
 

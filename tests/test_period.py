@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from fsmc_mj import load_scenario, simulate
-from fsmc_mj.batch import simulate_batch
-from fsmc_mj.controllers import make_controller
+from fsmc_mj.core.batch import simulate_batch
+from fsmc_mj.core.controllers import make_controller
+from fsmc_mj.core.result import RunResult
+from fsmc_mj.core.scenario import Scenario
 from fsmc_mj.env import make_env, policy_from
-from fsmc_mj.result import RunResult
-from fsmc_mj.scenario import Scenario
 from tests.conftest import SCENARIOS
 
 CGF = SCENARIOS / "paper" / "cgf_60.yaml"

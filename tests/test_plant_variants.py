@@ -10,9 +10,9 @@ import pytest
 import yaml
 
 from fsmc_mj import UserError, build_model, load_scenario, simulate
-from fsmc_mj.model import ModelParams
-from fsmc_mj.plant import INTEGRATORS, model_check, variant_mjcf
-from fsmc_mj.scenario import Plant
+from fsmc_mj.core.model import ModelParams
+from fsmc_mj.core.plant import INTEGRATORS, model_check, variant_mjcf
+from fsmc_mj.core.scenario import Plant
 from tests.conftest import MODEL_PATH, SCENARIOS, base_scenario
 
 G = 9.8
@@ -238,8 +238,8 @@ def test_example_scenarios_validate_and_run(name):
 
 
 def test_a_variant_logs_its_own_mjcf():
-    from fsmc_mj.plant import PAYLOAD_BODY
-    from fsmc_mj.sim import prepare, run_info
+    from fsmc_mj.core.plant import PAYLOAD_BODY
+    from fsmc_mj.core.sim import prepare, run_info
 
     plain = run_info(prepare(load_scenario(base_scenario(duration=0.1))))
     heavy = run_info(prepare(load_scenario(base_scenario(duration=0.1,
@@ -251,7 +251,7 @@ def test_a_variant_logs_its_own_mjcf():
 
 
 def test_the_joint_names_are_the_plant_files():
-    from fsmc_mj.plant import file_joints, joint_names
+    from fsmc_mj.core.arm import file_joints, joint_names
 
     chain = Path(__file__).parent / "models" / "three_link.xml"
     assert file_joints(chain) == ("joint1", "joint2", "joint3")

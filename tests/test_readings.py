@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from fsmc_mj import load_scenario, paper, sensitivity, simulate
-from fsmc_mj.errors import UserError
-from fsmc_mj.faults import ModelFaults, with_model_faults
+from fsmc_mj import load_scenario, paper, simulate
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.faults import ModelFaults, with_model_faults
+from fsmc_mj.paper import report as paper_report
+from fsmc_mj.paper import sensitivity
 from tests.conftest import SCENARIOS, base_scenario
 
 CGF60 = SCENARIOS / "paper" / "cgf_60.yaml"
@@ -79,7 +81,7 @@ def test_default_reading_leaves_the_controller_unwrapped():
     sentinel = object()
     assert with_model_faults(sentinel, scenario.faults) is sentinel  # type: ignore[arg-type]
     varied = load_scenario(CGF60, _both("rho_on", "model"))
-    from fsmc_mj.controllers import make_controller
+    from fsmc_mj.core.controllers import make_controller
 
     wrapped = with_model_faults(make_controller(varied.controller, 0.001), varied.faults)
     assert isinstance(wrapped, ModelFaults)
@@ -178,7 +180,7 @@ def test_readings_markdown_marks_identical_readings():
 
 def test_generated_sections_replace_only_between_markers(tmp_path):
     doc = tmp_path / "doc.md"
-    start, end = paper._generated_markers("x")
+    start, end = paper_report._generated_markers("x")
     doc.write_text(f"before\n{start}\nold\n{end}\nafter\n")
     assert paper.write_generated_section("x", "new table\n", doc) == doc
     assert doc.read_text() == f"before\n{start}\nnew table\n{end}\nafter\n"
@@ -195,7 +197,7 @@ def test_a_profile_file_names_its_bad_reading_with_file_key_and_line(tmp_path):
 
 
 def test_calibrated_profiles_carry_their_reading():
-    from fsmc_mj import calibrate
+    from fsmc_mj.paper import calibrate
 
     values = {p.key: p.low for p in calibrate.SEARCH_SPACE}
     assert calibrate.profile_from(values).reading == paper.Reading()
@@ -212,7 +214,7 @@ def test_compare_readings_command_ranks_and_writes(tmp_path, capsys, monkeypatch
                                             for k in ("paper_text", "cgf_remaining")})
     monkeypatch.setattr(sensitivity, "_cells", lambda: [paper.Cell("table1", "CGF60", "fsmc")])
     written = {}
-    monkeypatch.setattr(paper, "write_generated_section",
+    monkeypatch.setattr(paper.report, "write_generated_section",
                         lambda name, text, doc=None: written.setdefault(name, text) and None)
     with pytest.raises(SystemExit) as info:
         main(["paper", "--compare-readings", "--workers", "1", "--out", str(tmp_path)])

@@ -29,13 +29,14 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from fsmc_mj import interrupts, load_scenario, simulate
-from fsmc_mj import io as fsmc_io
+from fsmc_mj import load_scenario, simulate
 from fsmc_mj import paper as paper_mod
+from fsmc_mj.core import interrupts
+from fsmc_mj.core import io as fsmc_io
+from fsmc_mj.core.result import RunResult
 from fsmc_mj.recorders import mcap_log
 from fsmc_mj.recorders.mcap_log import SAMPLE_TOPICS, McapRecorder, load_log, log_summary, recover
 from fsmc_mj.recorders.mcap_writer import BlockWriter
-from fsmc_mj.result import RunResult
 from fsmc_mj.sweep import read_table
 from tests.conftest import SCENARIOS, cli
 
@@ -233,7 +234,7 @@ class _CtrlCInTheLoop:
     """A controller that is interrupted at t = 1.5 s, outside any recorder write."""
 
     def __init__(self, period: float) -> None:
-        from fsmc_mj.controllers import make_controller
+        from fsmc_mj.core.controllers import make_controller
 
         scenario = load_scenario(CDF, ["controller.kind=pd"])
         self._inner = make_controller(scenario.controller, period)

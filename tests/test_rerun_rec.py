@@ -23,7 +23,8 @@ import rerun as rr
 import rerun.chunk as rc
 import rerun_cli
 
-from fsmc_mj.recorders import RunInfo
+from fsmc_mj.core.recording import RunInfo
+from fsmc_mj.core.result import JOINT_ARRAYS, RunResult
 from fsmc_mj.recorders.mcap_log import McapRecorder
 from fsmc_mj.recorders.rerun_rec import (
     EYE_FOV_Y,
@@ -37,7 +38,6 @@ from fsmc_mj.recorders.rerun_rec import (
     replay,
     series,
 )
-from fsmc_mj.result import JOINT_ARRAYS, RunResult
 from tests.conftest import PAPER_JOINTS, cli, make_run_info, quat_matrix
 
 # The binary itself: the `rerun` wrapper script runs it as a child that outlives a kill.

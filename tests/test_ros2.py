@@ -22,6 +22,9 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 
 from fsmc_mj import paper
 from fsmc_mj.cli import main
+from fsmc_mj.core.result import RunResult
+from fsmc_mj.core.scenario import load_scenario
+from fsmc_mj.core.sim import simulate
 from fsmc_mj.recorders import log_time_ns, mcap_log, ros2
 from fsmc_mj.recorders.mcap_log import (
     FAULT_TOPIC,
@@ -32,11 +35,8 @@ from fsmc_mj.recorders.mcap_log import (
     log_summary,
     recover,
 )
-from fsmc_mj.result import RunResult
-from fsmc_mj.scenario import load_scenario
-from fsmc_mj.sim import simulate
+from fsmc_mj.recorders.urdf import FramePoses, urdf_from_model
 from fsmc_mj.sweep import run_sweep
-from fsmc_mj.urdf import FramePoses, urdf_from_model
 from tests.conftest import PAPER_JOINTS, SCENARIOS, base_scenario
 
 PAPER = SCENARIOS / "paper"

@@ -368,7 +368,7 @@ def test_cli_one_bad_file_among_good_writes_nothing(tmp_path):
 
 
 def test_relative_plant_path_resolves_against_scenario_file(tmp_path):
-    from fsmc_mj.plant import default_model_path
+    from fsmc_mj.core.arm import default_model_path
 
     (tmp_path / "arm.xml").write_text(Path(default_model_path()).read_text())
     sub = tmp_path / "sub"
@@ -379,7 +379,7 @@ def test_relative_plant_path_resolves_against_scenario_file(tmp_path):
 
 
 def test_every_scenario_key_is_documented():
-    from fsmc_mj.scenario import KNOWN_KEYS
+    from fsmc_mj.core.scenario import KNOWN_KEYS
 
     doc = (SCENARIOS.parent / "docs" / "scenarios.md").read_text()
     missing = sorted(k for k in KNOWN_KEYS if not re.search(rf"[`.]{re.escape(k)}[`.]", doc))

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 
-from fsmc_mj import load_scenario, paper, sensitivity
+from fsmc_mj import load_scenario, paper
+from fsmc_mj.paper import sensitivity
 
 
 def test_every_variant_changes_its_cells_and_only_validly():

@@ -12,7 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from fsmc_mj import UserError, calibrate, load_scenario, paper, shipped
+from fsmc_mj import UserError, load_scenario, paper
+from fsmc_mj.core import shipped
+from fsmc_mj.paper import calibrate
+from fsmc_mj.paper import report as paper_report
 from fsmc_mj.sweep import load_sweep
 from tests.conftest import ROOT, SCENARIOS
 from tests.test_cli import SHORT, _cli
@@ -155,8 +158,11 @@ INSTALLED = """
 import json, sys
 from pathlib import Path
 import fsmc_mj
-from fsmc_mj import calibrate, cli, paper, shipped
-from fsmc_mj.plant import default_model_path
+from fsmc_mj.paper import calibrate
+from fsmc_mj.paper import report as paper_report
+from fsmc_mj import cli, paper
+from fsmc_mj.core import shipped
+from fsmc_mj.core.arm import default_model_path
 
 def code(*argv):
     try:
@@ -232,7 +238,7 @@ def test_a_profile_name_follows_the_scenario_name_rule(tmp_path):
 
 
 def test_only_a_shipped_profile_loaded_by_name_writes_doc_sections(tmp_path):
-    start, end = paper._generated_markers("readings-calibrated")
+    start, end = paper_report._generated_markers("readings-calibrated")
     doc = tmp_path / "reproduction.md"
     doc.write_text(f"{start}\nold\n{end}\n")
     mine = tmp_path / "calibrated.yaml"  # a user's file named like the shipped profile

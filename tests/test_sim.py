@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fsmc_mj import UserError, load_scenario, simulate
-from fsmc_mj.controllers import Command, Controller
+from fsmc_mj.core.controllers import Command, Controller
 from tests.conftest import SCENARIOS, base_scenario
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from fsmc_mj.errors import UserError
+from fsmc_mj.core.errors import UserError
 from fsmc_mj.sweep import load_sweep, plot_sweep, read_table, run_sweep
 from tests.conftest import ROOT, SCENARIOS, cli
 

@@ -9,11 +9,11 @@ import pytest
 
 from fsmc_mj import load_scenario, paper, simulate
 from fsmc_mj.cli import main
-from fsmc_mj.controllers import TemplateFSMC, TemplateSMC, make_controller
-from fsmc_mj.errors import UserError
-from fsmc_mj.model import PAPER, ModelParams, coriolis_matrix, gravity, mass_matrix
-from fsmc_mj.plant import build_model, check_convention, model_check
-from fsmc_mj.references import ReferenceSample, make_reference
+from fsmc_mj.core.controllers import TemplateFSMC, TemplateSMC, make_controller
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.model import PAPER, ModelParams, coriolis_matrix, gravity, mass_matrix
+from fsmc_mj.core.plant import build_model, check_convention, model_check
+from fsmc_mj.core.references import ReferenceSample, make_reference
 from tests.conftest import SCENARIOS, base_scenario
 
 TEMPLATE = ModelParams(gravity="template")

@@ -14,13 +14,14 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
-from fsmc_mj.errors import UserError
-from fsmc_mj.metrics import format_value
-from fsmc_mj.recorders import RunInfo, mcap_log
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.metrics import format_value
+from fsmc_mj.core.recording import RunInfo
+from fsmc_mj.core.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.recorders import mcap_log
 from fsmc_mj.recorders.mcap_log import McapRecorder, load_log, log_summary
 from fsmc_mj.recorders.rerun_rec import RerunRecorder, replay, series
-from fsmc_mj.result import JOINT_ARRAYS, RunResult
-from fsmc_mj.urdf import FramePoses
+from fsmc_mj.recorders.urdf import FramePoses
 from tests.conftest import THREE_LINK_PATH, cli, make_run_info, quat_matrix
 from tests.test_rerun_rec import Rrd, feed
 

@@ -20,6 +20,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 
 from fsmc_mj.recorders import mcap_log
 from fsmc_mj.recorders.mcap_writer import BlockWriter
+from fsmc_mj.recorders.urdf import FramePoses
 from fsmc_mj.recorders.wire import (
     Rows,
     concat,
@@ -32,7 +33,6 @@ from fsmc_mj.recorders.wire import (
     pb_varint,
     varint,
 )
-from fsmc_mj.urdf import FramePoses
 from tests.conftest import MODEL_PATH, PAPER_JOINTS, quat_matrix
 
 RNG = np.random.default_rng(11)

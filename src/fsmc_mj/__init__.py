@@ -4,12 +4,12 @@ The contract: ``load_scenario`` → ``simulate`` → `RunResult` (arrays, status
 ``load_log`` rebuilds the `RunResult` of a run from its MCAP log.
 """
 
-from fsmc_mj.errors import UserError
-from fsmc_mj.plant import build_model
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.plant import build_model
+from fsmc_mj.core.result import RunResult
+from fsmc_mj.core.scenario import Scenario, load_scenario
+from fsmc_mj.core.sim import simulate
 from fsmc_mj.recorders.mcap_log import load_log
-from fsmc_mj.result import RunResult
-from fsmc_mj.scenario import Scenario, load_scenario
-from fsmc_mj.sim import simulate
 
 __all__ = [
     "RunResult", "Scenario", "UserError", "build_model", "load_log", "load_scenario", "simulate",

@@ -2,7 +2,7 @@
 
 User mistakes (`UserError`, bad options) print one line on stderr and exit 2.
 ``run`` exits 1 when a run diverged; a command interrupted by SIGINT, SIGTERM or
-SIGHUP exits 128 + the signal's number (130, 143, 129; `fsmc_mj.interrupts`).
+SIGHUP exits 128 + the signal's number (130, 143, 129; `fsmc_mj.core.interrupts`).
 """
 
 from __future__ import annotations
@@ -18,10 +18,10 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from fsmc_mj import interrupts
-from fsmc_mj.errors import UserError
-from fsmc_mj.io import json_text
-from fsmc_mj.metrics import format_value
+from fsmc_mj.core import interrupts
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.io import json_text
+from fsmc_mj.core.metrics import format_value
 
 app = typer.Typer(
     add_completion=False,
@@ -47,7 +47,7 @@ SUMMARY_METRICS = {
 
 def _version(value: bool) -> None:
     if value:
-        from fsmc_mj.provenance import version
+        from fsmc_mj.core.provenance import version
 
         print(f"fsmc-mj {version()}")
         raise typer.Exit()
@@ -63,8 +63,8 @@ def _options(
 
 def _output_dir(out: Path | None, default: Path = DEFAULT_OUT) -> Path:
     """The output directory (``default`` under logs/ when not given), created with its
-    parents if missing and checked writable (`fsmc_mj.io.output_dir`)."""
-    from fsmc_mj.io import output_dir
+    parents if missing and checked writable (`fsmc_mj.core.io.output_dir`)."""
+    from fsmc_mj.core.io import output_dir
 
     return output_dir(default if out is None else out)
 
@@ -111,8 +111,8 @@ def _rerun_recorders(mode: RerunMode | None, url: str, mcap_path) -> list:
 
 def _load_all(paths: list[Path], overrides: list[str]):
     """Validate every scenario (and build its plant and controller) before running any."""
-    from fsmc_mj.scenario import load_scenario
-    from fsmc_mj.sim import prepare
+    from fsmc_mj.core.scenario import load_scenario
+    from fsmc_mj.core.sim import prepare
 
     scenarios = [load_scenario(p, overrides) for p in paths]
     for scenario in scenarios:
@@ -139,8 +139,8 @@ def run(
     ros2: Annotated[bool, typer.Option("--ros2", help=ROS2_HELP)] = False,
 ) -> None:
     """Run scenarios, write one MCAP log each, print their metrics."""
+    from fsmc_mj.core.sim import simulate
     from fsmc_mj.recorders.mcap_log import McapRecorder
-    from fsmc_mj.sim import simulate
 
     loaded = _load_all(scenarios, set_ or [])
     if rerun is RerunMode.spawn:
@@ -230,7 +230,8 @@ def model_check(
                                          "printed) or template (sign reversed).")] = "eq7",
 ) -> None:
     """Compare MuJoCo's M, Coriolis and gravity with the paper's eq. (8)."""
-    from fsmc_mj.plant import check_convention, default_model_path
+    from fsmc_mj.core.arm import default_model_path
+    from fsmc_mj.core.plant import check_convention
 
     path = default_model_path()
     result = check_convention(gravity, states=states, seed=seed)
@@ -322,7 +323,7 @@ def paper(
 ) -> None:
     """Run the paper's experiments and print them beside the paper's numbers."""
     from fsmc_mj import paper as paper_mod
-    from fsmc_mj.io import distinct, output_file, write_atomic, writing
+    from fsmc_mj.core.io import distinct, output_file, write_atomic, writing
 
     # Options that cannot go together are refused before any work.
     if study is not None and compare_readings:
@@ -362,8 +363,8 @@ def paper(
         if not figures:
             paper_mod.remove_figures(out)
         else:
-            from fsmc_mj.figures import write_figures
-            from fsmc_mj.scenario import load_scenario
+            from fsmc_mj.core.scenario import load_scenario
+            from fsmc_mj.paper.figures import write_figures
 
             first = load_scenario(paper_mod.paper_dir() / "cgf_60.yaml")
             write_figures(runs, out, first.steady_state_from, first.metrics.band)
@@ -381,8 +382,8 @@ def paper(
 
 def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> None:
     from fsmc_mj import paper as paper_mod
-    from fsmc_mj import sensitivity
-    from fsmc_mj.io import write_atomic
+    from fsmc_mj.core.io import write_atomic
+    from fsmc_mj.paper import sensitivity
 
     if kind not in sensitivity.STUDIES:
         raise UserError(f"--study: unknown study {kind!r} "
@@ -400,8 +401,8 @@ def _study(kind: str, prof, expected, out: Path | None, workers: int | None) -> 
 
 def _compare_readings(prof, expected, out: Path | None, workers: int | None) -> None:
     from fsmc_mj import paper as paper_mod
-    from fsmc_mj import sensitivity
-    from fsmc_mj.io import write_atomic
+    from fsmc_mj.core.io import write_atomic
+    from fsmc_mj.paper import sensitivity
 
     out = _output_dir(out)
     results = sensitivity.compare_readings(prof, expected, workers)
@@ -470,8 +471,8 @@ def calibrate(
     """Fit the values the paper omits to its Tables 1 and 2 (the calibrated profile)."""
     from tqdm import tqdm
 
-    from fsmc_mj import calibrate as calibrate_mod
-    from fsmc_mj.io import output_file
+    from fsmc_mj.core.io import output_file
+    from fsmc_mj.paper import calibrate as calibrate_mod
     from fsmc_mj.paper import reading_named
 
     fault_reading = reading_named(reading)
@@ -508,7 +509,7 @@ def calibrate(
 @app.command("list")
 def list_() -> None:
     """Print every shipped scenario, sweep and profile by name, with its description."""
-    from fsmc_mj import shipped
+    from fsmc_mj.core import shipped
     from fsmc_mj.paper import load_profile
 
     table = Table(title="shipped (fsmc-mj run NAME, sweep NAME, paper --profile NAME)")
@@ -536,7 +537,7 @@ def replay(
 ) -> None:
     """Turn an MCAP log into the Rerun recording and blueprint of the live run, or into
     an all-ROS 2 MCAP (--ros2 OUT.mcap)."""
-    from fsmc_mj.io import distinct, output_file, writing
+    from fsmc_mj.core.io import distinct, output_file, writing
     from fsmc_mj.recorders.mcap_log import log_summary
     from fsmc_mj.recorders.rerun_rec import check_viewer
     from fsmc_mj.recorders.rerun_rec import replay as replay_log
@@ -575,8 +576,8 @@ def bench(
     quick: Annotated[bool, typer.Option(help="Smaller sizes (a smoke run).")] = False,
 ) -> None:
     """Measure: fractional operators, recording, paper suite, closed loop, sweep throughput."""
-    from fsmc_mj import bench as bench_mod
-    from fsmc_mj.io import output_file, write_atomic
+    from fsmc_mj.core.io import output_file, write_atomic
+    from fsmc_mj.tools import bench as bench_mod
 
     if json_file is not None:
         json_file = output_file(json_file)
@@ -591,8 +592,8 @@ def bench(
 
 def _convert_to_ros2(log: Path, out: Path) -> None:
     """``replay --ros2``: write ``log`` again as an all-ROS 2 MCAP ``out`` (a path
-    checked by `fsmc_mj.io.output_file` and `fsmc_mj.io.distinct`)."""
-    from fsmc_mj.io import writing
+    checked by `fsmc_mj.core.io.output_file` and `fsmc_mj.core.io.distinct`)."""
+    from fsmc_mj.core.io import writing
     from fsmc_mj.recorders.mcap_log import convert_log
 
     with writing("the ROS 2 log", out):
@@ -648,7 +649,7 @@ def recover(
     part: Annotated[Path, typer.Argument(help="A .mcap.part left by a killed run.")],
 ) -> None:
     """Write a valid log from every complete chunk of a truncated ``.part`` file."""
-    from fsmc_mj.io import writing
+    from fsmc_mj.core.io import writing
     from fsmc_mj.recorders.mcap_log import recover as recover_log
 
     with writing("the recovered log", part.parent):

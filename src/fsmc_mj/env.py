@@ -4,11 +4,11 @@ Layered as dm_control's suite (``suite/reacher.py``): `Physics` adds the arm's
 read-outs to ``dm_control.mujoco.Physics``, `TrackingTask` (a ``suite.base.Task``)
 turns a scenario into observations, reward and termination, and `make_env` joins
 them in a ``dm_control.rl.control.Environment``. One agent step is one control
-period of `fsmc_mj.period.Lockstep`, the one `fsmc_mj.simulate` runs: the action
+period of `fsmc_mj.core.period.Lockstep`, the one `fsmc_mj.simulate` runs: the action
 takes the controller's place, the scenario's fault layer and disturbance act on it,
 MuJoCo takes ``scenario.substeps`` physics steps, and a step that diverges ends the
-episode where `simulate` ends the run (`fsmc_mj.period.divergence`). `policy_from` makes any
-`fsmc_mj.controllers.Controller` a policy. See docs/env.md.
+episode where `simulate` ends the run (`fsmc_mj.core.period.divergence`). `policy_from` makes any
+`fsmc_mj.core.controllers.Controller` a policy. See docs/env.md.
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ import dm_env
 import numpy as np
 from dm_env import specs
 
-from fsmc_mj.controllers import Controller
-from fsmc_mj.period import Lockstep, OneRun, stepping
-from fsmc_mj.plant import build_model
-from fsmc_mj.references import ReferenceSample
-from fsmc_mj.scenario import Scenario
-from fsmc_mj.sim import check_controller
+from fsmc_mj.core.controllers import Controller
+from fsmc_mj.core.period import Lockstep, OneRun, stepping
+from fsmc_mj.core.plant import build_model
+from fsmc_mj.core.references import ReferenceSample
+from fsmc_mj.core.scenario import Scenario
+from fsmc_mj.core.sim import check_controller
 
 with warnings.catch_warnings():
     # dm_control probes for a display when imported; a headless run needs none.
@@ -57,7 +57,7 @@ class Physics(dm_mujoco.Physics):
 
     @contextlib.contextmanager
     def check_invalid_state(self) -> Iterator[None]:
-        """Steps run in `fsmc_mj.period.stepping`: MuJoCo's warnings end the episode
+        """Steps run in `fsmc_mj.core.period.stepping`: MuJoCo's warnings end the episode
         (`TrackingTask.get_termination`) instead of raising dm_control's ``PhysicsError``
         from `env.step`, and MuJoCo neither prints them nor writes ``MUJOCO_LOG.TXT``."""
         with stepping():
@@ -78,7 +78,7 @@ class TrackingTask(base.Task):
 
     The episode ends (discount 1) after the scenario's ``n_samples`` control
     periods, as `simulate`, or (discount 0) when the step diverged as `simulate`'s run
-    would (`fsmc_mj.period.divergence`: a MuJoCo warning, a non-finite state, a joint
+    would (`fsmc_mj.core.period.divergence`: a MuJoCo warning, a non-finite state, a joint
     faster than ``divergence.max_velocity``); `status` and `status_reason` then say
     so, as a `RunResult`'s do.
 
@@ -133,7 +133,7 @@ class TrackingTask(base.Task):
 
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
         """Begin the control period: the action through the fault layer into the
-        actuators, and the disturbance (`fsmc_mj.period.Lockstep.actuate`)."""
+        actuators, and the disturbance (`fsmc_mj.core.period.Lockstep.actuate`)."""
         action = np.asarray(action, dtype=float)
         joints = physics.model.nu
         if action.shape != (joints,):
@@ -144,7 +144,7 @@ class TrackingTask(base.Task):
         super().before_step(action, physics)
 
     def after_step(self, physics: Physics) -> None:
-        """End the period that `before_step` began (`fsmc_mj.period.Lockstep.settle`:
+        """End the period that `before_step` began (`fsmc_mj.core.period.Lockstep.settle`:
         a divergence ends the episode), then sample the next control instant."""
         lockstep = self._lockstep
         if self._acting:
@@ -232,7 +232,7 @@ def policy_from(controller: Controller, scenario: Scenario | None = None
     ------
     UserError
         If ``scenario`` (the env's) is given and the controller was built for another
-        control period (`fsmc_mj.sim.check_controller`).
+        control period (`fsmc_mj.core.sim.check_controller`).
     """
     if scenario is not None:
         check_controller(scenario, controller)

@@ -12,7 +12,7 @@ A rerun skips the run ids already in the table. `plot_sweep` draws a metric over
 axis (lines) or two (heatmap).
 
 Runs are cut into jobs (`Job`): batches of runs that step in lockstep
-(`fsmc_mj.batch`, engine ``batch``, the default) or single runs (engine ``single``,
+(`fsmc_mj.core.batch`, engine ``batch``, the default) or single runs (engine ``single``,
 and every run when MCAP logs are kept). An executor runs the jobs: a local fork pool
 or Ray tasks (docs/scale.md). The table is byte-identical whatever the engine,
 executor and worker count.
@@ -42,20 +42,12 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from fsmc_mj import shipped
-from fsmc_mj.errors import UserError
-from fsmc_mj.io import output_dir, write_atomic, writing
-from fsmc_mj.result import JOINT_ARRAYS, STATUSES, RunResult
-from fsmc_mj.scenario import (
-    Real,
-    Scenario,
-    Strict,
-    error_at,
-    load_scenario,
-    parse_yaml,
-    read_text,
-    validated,
-)
+from fsmc_mj.core import shipped
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.io import output_dir, write_atomic, writing
+from fsmc_mj.core.result import JOINT_ARRAYS, STATUSES, RunResult
+from fsmc_mj.core.scenario import Real, Scenario, Strict, error_at, load_scenario, validated
+from fsmc_mj.core.yamlfiles import parse_yaml, read_text
 
 #: Columns before the axis values, and between them and the metrics.
 ID_COLUMN = "run_id"
@@ -476,8 +468,8 @@ def _has_pyarrow() -> bool:
 class Job:
     """One unit of work for an executor: runs of a sweep and how to run them.
 
-    ``batched``: one call of `fsmc_mj.batch.simulate_batch` (runs of one lockstep
-    group); otherwise each run alone with `fsmc_mj.sim.simulate`, its MCAP log into
+    ``batched``: one call of `fsmc_mj.core.batch.simulate_batch` (runs of one lockstep
+    group); otherwise each run alone with `fsmc_mj.core.sim.simulate`, its MCAP log into
     ``log_dir`` if given (the ROS 2 flavour if ``ros2``). The points carry their
     loaded scenarios.
     """
@@ -490,9 +482,9 @@ class Job:
 
 def _run_job(job: Job) -> list[dict[str, Any]]:
     """The table rows of a job's runs (runs in a worker process or a Ray task)."""
-    from fsmc_mj.batch import simulate_batch
+    from fsmc_mj.core.batch import simulate_batch
+    from fsmc_mj.core.sim import simulate
     from fsmc_mj.recorders.mcap_log import McapRecorder
-    from fsmc_mj.sim import simulate
 
     scenarios = [p.scenario for p in job.points]
     if job.batched:
@@ -519,7 +511,7 @@ def _jobs(points: list[Point], engine: str, workers: int, log_dir: str | None,
     """The jobs of ``points``: lockstep groups (engine ``batch``, no logs) cut into
     batches of at most `batch_size` runs, at least ``workers`` of them when the
     group is large enough; every other run alone."""
-    from fsmc_mj.batch import physics_key
+    from fsmc_mj.core.batch import physics_key
 
     if engine == "single" or log_dir is not None:
         return [Job((p,), log_dir=log_dir, ros2=ros2) for p in points]
@@ -728,7 +720,7 @@ def run_sweep(
         ``progress(rows, total)`` wraps the iterator of finished rows (e.g. tqdm).
     engine : {"batch", "single"}
         ``batch``: runs that share a lockstep group step together
-        (`fsmc_mj.batch`); ``single``: each run alone. The table is byte-identical.
+        (`fsmc_mj.core.batch`); ``single``: each run alone. The table is byte-identical.
     executor : {"local", "ray"}
         ``local``: a fork pool of ``workers`` processes; ``ray``: Ray tasks on the
         cluster of ``RAY_ADDRESS``, or on a local Ray instance (docs/scale.md).
@@ -840,7 +832,7 @@ def check_plot(sweep: Sweep, metric: str | None = None) -> None:
     """Before any run: a `UserError` if `plot_sweep` would refuse ``metric`` (None: its
     default) on this sweep's table. The metric columns are the metrics of a run of no
     sample (their names do not depend on the values)."""
-    from fsmc_mj.metrics import compute
+    from fsmc_mj.core.metrics import compute
     from fsmc_mj.recorders.mcap_log import flatten_metrics
 
     scenario = sweep.points[0].scenario

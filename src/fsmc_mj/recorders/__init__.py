@@ -1,58 +1,17 @@
-"""Recorders: sinks that consume a run as it is produced.
-
-The simulation loop knows only this protocol; it does not know MCAP or Rerun
-exist. A run without recorders takes the same code path minus the sinks.
-"""
+"""Recorders: the sinks of `fsmc_mj.core.recording.Recorder` that write a run as it is
+produced (MCAP, Rerun), and what they share: `Pending` blocks, `log_time_ns`."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Protocol
-
-import mujoco
 import numpy as np
 
-from fsmc_mj.result import RunResult
-
-
-@dataclass(frozen=True)
-class RunInfo:
-    """What a recorder needs to describe a run before its first sample."""
-
-    scenario_name: str
-    #: The scenario file exactly as given (None when built from a mapping).
-    scenario_text: str | None
-    #: The resolved scenario (every default filled in) as YAML.
-    resolved_yaml: str
-    #: The MJCF the plant was compiled from, and the compiled model.
-    mjcf_xml: str
-    model: mujoco.MjModel
-    seed: int
-    #: Free-form string metadata (versions, git commit, ...).
-    metadata: dict[str, str] = field(default_factory=dict)
-    #: One label per entry of the scenario's ``faults:`` list (columns of
-    #: ``RunResult.fault_active``).
-    fault_labels: tuple[str, ...] = ()
+from fsmc_mj.core.result import RunResult
 
 
 def log_time_ns(t: np.ndarray) -> np.ndarray:
     """``round(t * 1e9)`` for each sample time: the MCAP log time and the Rerun
     ``sim_time`` of the sample, ns (int64)."""
     return np.rint(np.asarray(t) * 1e9).astype(np.int64)
-
-
-class Recorder(Protocol):
-    """A sink for one run. ``simulate`` calls, in order: ``start`` once,
-    ``write`` for each consecutive block of samples, then ``finish`` with the
-    whole result (status and metrics filled) or ``abort`` on an exception."""
-
-    def start(self, info: RunInfo) -> None: ...
-
-    def write(self, chunk: RunResult) -> None: ...
-
-    def finish(self, result: RunResult) -> None: ...
-
-    def abort(self) -> None: ...
 
 
 class Pending:

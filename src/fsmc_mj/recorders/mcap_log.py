@@ -77,13 +77,24 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_protobuf.schema import register_schema as register_protobuf_schema
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
-from fsmc_mj.errors import UserError
-from fsmc_mj.io import PART, commit, create_part, discard, open_for_reading, open_for_writing
-from fsmc_mj.plant import joint_names
-from fsmc_mj.provenance import version as package_version
-from fsmc_mj.recorders import Pending, RunInfo, log_time_ns, ros2
+from fsmc_mj.core.arm import joint_names
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.io import PART, commit, create_part, discard, open_for_reading, open_for_writing
+from fsmc_mj.core.provenance import version as package_version
+from fsmc_mj.core.recording import RunInfo
+from fsmc_mj.core.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.recorders import Pending, log_time_ns, ros2
 from fsmc_mj.recorders.mcap_reader import channel_payloads
 from fsmc_mj.recorders.mcap_writer import BlockWriter
+from fsmc_mj.recorders.urdf import (
+    FramePoses,
+    Primitive,
+    body_joint,
+    body_primitives,
+    link_name,
+    model_name,
+    urdf_from_model,
+)
 from fsmc_mj.recorders.wire import (
     Rows,
     concat,
@@ -92,16 +103,6 @@ from fsmc_mj.recorders.wire import (
     pb_message,
     pb_packed_bools,
     pb_varint,
-)
-from fsmc_mj.result import JOINT_ARRAYS, RunResult
-from fsmc_mj.urdf import (
-    FramePoses,
-    Primitive,
-    body_joint,
-    body_primitives,
-    link_name,
-    model_name,
-    urdf_from_model,
 )
 
 __all__ = [
@@ -129,7 +130,7 @@ RUN_METADATA = "fsmc_mj.run"
 #: still says what it was. A separate name: Rerun merges same-named records and warns.
 RUN_START_METADATA = "fsmc_mj.run_start"
 #: Metadata record with the flattened metrics (dotted keys, JSON values).
-METRICS_METADATA = "fsmc_mj.metrics"
+METRICS_METADATA = "fsmc_mj.core.metrics"
 #: Attachments: the scenario file as given, the resolved scenario and the MJCF (the one
 #: attachment of `MJCF_MEDIA_TYPE`, named by `mjcf_attachment`).
 SCENARIO_ATTACHMENT = "scenario.yaml"

@@ -77,15 +77,16 @@ import rerun as rr
 import rerun.blueprint as rrb
 import rerun_bindings
 
-from fsmc_mj.errors import UserError
-from fsmc_mj.io import PART, commit_path, start_part
-from fsmc_mj.metrics import format_value
-from fsmc_mj.period import CHUNK
-from fsmc_mj.plant import joint_names
-from fsmc_mj.recorders import Pending, RunInfo, log_time_ns
+from fsmc_mj.core.arm import joint_names
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.io import PART, commit_path, start_part
+from fsmc_mj.core.metrics import format_value
+from fsmc_mj.core.period import CHUNK
+from fsmc_mj.core.recording import RunInfo
+from fsmc_mj.core.result import RunResult
+from fsmc_mj.recorders import Pending, log_time_ns
 from fsmc_mj.recorders.mcap_log import run_info
-from fsmc_mj.result import RunResult
-from fsmc_mj.urdf import FramePoses, link_name, site_name
+from fsmc_mj.recorders.urdf import FramePoses, link_name, site_name
 
 __all__ = [
     "DEFAULT_GRPC_PORT",
@@ -117,7 +118,7 @@ PROBE_TIMEOUT_S = 3.0
 _DEFAULT_PORTS = {"rerun+http": DEFAULT_GRPC_PORT, "rerun+https": 443, "rerun": 443}
 #: Samples per send when only saving an ``.rrd``: fewer, larger ``send_columns`` calls
 #: (the file is complete only at `RerunRecorder.finish` anyway). Streaming sends every
-#: block `simulate` writes (`fsmc_mj.period.CHUNK` samples), so a viewer follows the run.
+#: block `simulate` writes (`fsmc_mj.core.period.CHUNK` samples), so a viewer follows the run.
 FILE_BATCH = 20_000
 #: Entity of the 0/1 window of fault entry ``i`` (``plots/fault/active/{i}``).
 FAULT_ACTIVE = "plots/fault/active"
@@ -925,7 +926,7 @@ def replay(
     run from `load_log`, scenario and MJCF from the log's attachments (the MJCF is
     compiled for the geometry), name and seed from its run record, so the recording has
     the live run's entities, blueprint and recording id. Samples are written in blocks
-    of `fsmc_mj.period.CHUNK`.
+    of `fsmc_mj.core.period.CHUNK`.
 
     Parameters
     ----------

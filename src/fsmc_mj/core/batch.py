@@ -1,0 +1,120 @@
+"""The batched engine: runs that share a plant and a time base step in lockstep.
+
+`simulate_batch` takes many scenarios and returns, for each, the `RunResult` that
+`fsmc_mj.core.sim.simulate` returns for it alone (equal to 1e-9, in practice to the bit;
+tests/test_batch.py). Runs with the same `physics_key` — duration, time step, control
+period, integrator, plant, reference and disturbance — form one group; a group is one
+`mujoco.batch.Batch` whose simulation ``b`` runs on run ``b``'s own `MjModel`
+(``Batch.set_models``; `fsmc_mj.core.period.ManyRuns`), and steps through the same control
+period as a single run (`fsmc_mj.core.period.Lockstep`), for the whole group at once: the
+controllers with equal `Controller.batch_key` (same law, order α, operator and nominal
+model; any per-joint gains) are one stacked controller (`Controller.stack`), each run
+keeps its own fault layer, and a run that diverges ends alone while the others go on.
+
+What runs alone (`fsmc_mj.core.sim.simulate`), transparently: a run that no other run
+shares a group with, and a run whose controller is not `Controller.batchable` (user
+controllers, the template laws, a controller wrapped by ``rho_on: model`` faults; FSMC
+with a fractional method other than ``soe``). Each run's recorders are written
+exactly what they are written alone (`fsmc_mj.paper` logs its cells this way).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+
+from fsmc_mj.core import metrics as metrics_mod
+from fsmc_mj.core import scenario as sc
+from fsmc_mj.core.period import Controllers, Lockstep, ManyRuns, drive, stepping
+from fsmc_mj.core.recording import Recorder
+from fsmc_mj.core.result import RunResult
+from fsmc_mj.core.scenario import Scenario
+from fsmc_mj.core.sim import Recording, Setup, prepare, simulate
+
+__all__ = ["physics_key", "simulate_batch"]
+
+#: Scenario sections that may differ between the runs of one group.
+_PER_RUN = ("name", "description", "seed", "initial", "controller", "faults", "metrics",
+            "divergence")
+def physics_key(scenario: Scenario) -> str:
+    """What runs of one lockstep group share: everything but the per-run sections.
+
+    Duration, time step, control period and integrator (one time base), the plant
+    section and MJCF file (one model structure), the reference and the disturbance
+    (evaluated once per period for the group; a noise disturbance also shares its
+    seed). Initial state, controller, faults, seed, metrics and divergence limit may
+    differ.
+    """
+    resolved = scenario.resolved()
+    for section in _PER_RUN:
+        resolved.pop(section)
+    resolved["plant_path"] = str(scenario.plant_path)
+    if isinstance(scenario.disturbance, sc.NoiseDisturbance):
+        resolved["seed"] = scenario.seed
+    return json.dumps(resolved, sort_keys=True)
+
+
+def simulate_batch(scenarios: Sequence[Scenario], nthread: int = 1,
+                   recorders: Sequence[Sequence[Recorder]] | None = None) -> list[RunResult]:
+    """Run many scenarios, in lockstep where they share a `physics_key`.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        Any scenarios, in any order.
+    nthread : int
+        Threads of each `mujoco.batch.Batch` (1: the caller parallelises over processes).
+    recorders : sequence of sequences of Recorder, optional
+        Per scenario, its recorders: they are written exactly what ``simulate(scenario,
+        recorders)`` writes them.
+
+    Returns
+    -------
+    list of RunResult
+        One per scenario, in their order, each equal to ``simulate(scenario)``.
+
+    Raises
+    ------
+    UserError
+        As `fsmc_mj.core.sim.prepare`, for a scenario whose plant or controller cannot be built.
+    """
+    sinks = list(recorders) if recorders is not None else [()] * len(scenarios)
+    results: list[RunResult | None] = [None] * len(scenarios)
+    groups: dict[str, list[int]] = {}
+    for i, scenario in enumerate(scenarios):
+        groups.setdefault(physics_key(scenario), []).append(i)
+    for members in groups.values():
+        setups = [prepare(scenarios[i]) for i in members]
+        together = [j for j, s in enumerate(setups) if s.controller.batchable]
+        if len(together) < 2:
+            together = []
+        for j, setup in enumerate(setups):
+            if j not in together:
+                results[members[j]] = simulate(setup.scenario, sinks[members[j]])
+        if together:
+            group = [setups[j] for j in together]
+            own = [sinks[members[j]] for j in together]
+            with stepping(), Recording(group, own) as recording:
+                done = _lockstep(group, nthread, own)
+                recording.finish(done)
+            for j, result in zip(together, done, strict=True):
+                results[members[j]] = result
+    return results  # type: ignore[return-value]
+
+
+def _lockstep(setups: Sequence[Setup], nthread: int,
+              recorders: Sequence[Sequence[Recorder]]) -> list[RunResult]:
+    """The runs of one group (equal `physics_key`, batchable controllers), in one Batch."""
+    models = [s.model for s in setups]
+    physics = ManyRuns(models, nthread)
+    lockstep = Lockstep([s.scenario for s in setups], models, physics)
+    lockstep.start()
+    physics.forward()
+    drive(lockstep, Controllers([s.controller for s in setups], models[0].nu),
+          [[rec.write for rec in recs] for recs in recorders])
+    results = []
+    for i, setup in enumerate(setups):
+        result = lockstep.result(i)
+        result.metrics = metrics_mod.compute(result, setup.scenario)
+        results.append(result)
+    return results

@@ -1,0 +1,60 @@
+"""Controllers: SMC (eq. 10), FSMC (eq. 11–16), computed-torque PD, the textbook
+template's bound-based laws (`template`), and the interface.
+
+`make_controller` builds one from a scenario's ``controller:`` section; a user's
+own controller subclasses `Controller`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fsmc_mj.core import scenario as sc
+from fsmc_mj.core.controllers.base import Command, Controller
+from fsmc_mj.core.controllers.fsmc import FSMC
+from fsmc_mj.core.controllers.pd import PD
+from fsmc_mj.core.controllers.smc import SMC
+from fsmc_mj.core.controllers.template import TemplateFSMC, TemplateSMC
+from fsmc_mj.core.dynamics import nominal_model
+
+__all__ = ["FSMC", "PD", "SMC", "Command", "Controller", "TemplateFSMC", "TemplateSMC",
+           "make_controller"]
+
+
+def make_controller(cfg: sc.Controller, period: float, mjcf: Path | None = None
+                    ) -> Controller:
+    """The controller for a scenario's ``controller:`` section.
+
+    ``mjcf`` is the file of a ``controller.model.kind: mujoco`` nominal model
+    (`fsmc_mj.core.scenario.Scenario.nominal_mjcf`; `fsmc_mj.core.dynamics.nominal_model`).
+    """
+    model = nominal_model(cfg.model, mjcf)
+    match cfg:
+        case sc.SmcConfig():
+            return SMC(period, lam=cfg.lambda_, k=cfg.k, model=model)
+        case sc.FsmcConfig():
+            return FSMC(
+                period,
+                alpha=cfg.alpha,
+                C=cfg.C,
+                K=cfg.K,
+                epsilon=cfg.epsilon,
+                phi=cfg.phi,
+                method=cfg.fractional.method,
+                derivative=cfg.fractional.derivative,
+                options=cfg.fractional.options,
+                model=model,
+            )
+        case sc.PdConfig():
+            return PD(period, kp=cfg.kp, kd=cfg.kd, model=model)
+        case sc.TemplateFsmcConfig():
+            return TemplateFSMC(
+                period, alpha=cfg.alpha, C=cfg.C, K=cfg.K, eta=cfg.eta, phi=cfg.phi,
+                method=cfg.fractional.method, derivative=cfg.fractional.derivative,
+                options=cfg.fractional.options, nominal_scale=cfg.nominal_scale,
+                model=model, true_model=nominal_model(cfg.true_model),
+            )
+        case sc.TemplateSmcConfig():
+            return TemplateSMC(period, C=cfg.C, eta=cfg.eta, nominal_scale=cfg.nominal_scale,
+                               model=model, true_model=nominal_model(cfg.true_model))
+    raise TypeError(f"unknown controller config {cfg!r}")

@@ -1,0 +1,320 @@
+"""Numbers from a `RunResult` (never from a recorder). Defined in docs/metrics.md.
+
+Per joint, keyed by the plant's joint names (`Scenario.joint_names`, e.g.
+``metrics["joint1"]``):
+
+- ``max_abs_error``: max |e| over the run.
+- ``max_steady_error``: max |e| for t ≥ the steady-state start (Table 1's quantity).
+- ``rmse``, ``iae``: root-mean-square and integral of |e| over the run (rectangle
+  rule on the control-period samples).
+- ``itae``: ∫ (t − t_f)|e| dt from the fault onset t_f (the earliest fault start; 0
+  without faults).
+- ``band_entry_time``, ``settling_time`` (step references only): time after the
+  step at which |e| first enters, and last leaves, the band
+  ``band · |final − initial|`` (Table 2's quantity is one of these: the paper's
+  wording is ambiguous). ``nan`` for non-step references or a zero step;
+  ``inf`` when the error never enters / never stays in the band.
+- ``tv_per_s``: total variation of the commanded torque per second of run, N·m/s.
+- ``hf_power_share``: share of the commanded torque's power (mean removed, over the
+  steady-state window) above ``chatter_cutoff`` Hz. Both are chattering measures.
+- ``control_energy``: ∫ τ_cmd² dt, N²·m²·s.
+- ``peak_torque``: max |τ_cmd|, N·m.
+
+For the run (``metrics["run"]``):
+
+- ``lyapunov_violation_share``: share of the samples with max |s_j| above
+  ``boundary_layer`` at which V = ½ sᵀs grows (V̇ > 0 by a forward difference):
+  0 when the reaching condition holds everywhere outside the layer.
+- ``complete``: False when the run diverged or was interrupted (the metrics then
+  cover only its first ``samples`` samples).
+
+Every metric is computed online by an `Accumulator` fed the run's samples block by
+block; `compute` is that accumulator fed a whole run.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from fsmc_mj.core import scenario as sc
+from fsmc_mj.core.result import RunResult
+
+#: Samples per internal block. The accumulator cuts the samples it is fed into blocks
+#: of this size counted from the run's first sample, sums within a block with NumPy
+#: (pairwise) and across blocks with a compensated sum, so its numbers do not depend
+#: on how the caller cuts the run.
+BLOCK = 4096
+
+
+def hf_power_share(x: np.ndarray, dt: float, cutoff: float) -> float:
+    """Share of the power of ``x`` (mean removed) at frequencies above ``cutoff`` Hz."""
+    if len(x) < 4:
+        return math.nan
+    power = np.abs(np.fft.rfft(x - x.mean())) ** 2
+    freq = np.fft.rfftfreq(len(x), dt)
+    total = power[1:].sum()
+    return float(power[freq > cutoff].sum() / total) if total > 0 else 0.0
+
+
+def joints_of(metrics: Mapping[str, Any]) -> list[str]:
+    """The joints a metrics dict (`compute`) measures, in the plant's order: every key
+    but ``"run"``."""
+    return [key for key in metrics if key != "run"]
+
+
+def format_value(value: Any) -> str:
+    """A metric as the CLI and the viewer print it: a float to 4 significant digits
+    (``inf``, ``-inf`` as such), ``—`` for NaN or a missing value, ``yes``/``no``."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+class _Sum:
+    """A running sum per joint, compensated across blocks (Neumaier's variant of
+    Kahan summation): its error does not grow with the number of blocks."""
+
+    def __init__(self, n: int) -> None:
+        self.total = np.zeros(n)
+        self.compensation = np.zeros(n)
+
+    def add(self, x: np.ndarray) -> None:
+        total = self.total + x
+        self.compensation = self.compensation + np.where(
+            np.abs(self.total) >= np.abs(x), (self.total - total) + x, (x - total) + self.total)
+        self.total = total
+
+    def value(self) -> np.ndarray:
+        # Once a sum overflows (or meets a NaN) its compensation is NaN: the sum is the
+        # answer, inf or nan.
+        return np.where(np.isfinite(self.total), self.total + self.compensation, self.total)
+
+
+class _Totals:
+    """What the metrics keep of the samples folded so far: counts, maxima, sums, the
+    band's entry and last exit, the last sample (for the differences).
+
+    Arrays are per joint, shape (n,). Times of the band are ``nan`` until known.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.samples = 0
+        self.steady_samples = 0
+        self.max_abs_error = np.full(n, -np.inf)
+        self.max_steady_error = np.full(n, -np.inf)
+        self.peak_torque = np.full(n, -np.inf)
+        self.squared_error, self.abs_error, self.itae = _Sum(n), _Sum(n), _Sum(n)
+        self.variation, self.energy = _Sum(n), _Sum(n)
+        self.last_torque: np.ndarray | None = None
+        # Band: any sample after the step; first time inside; first time inside after
+        # the last sample outside (nan while the last sample is outside); any outside.
+        self.after_step = False
+        self.entry = np.full(n, np.nan)
+        self.settled_from = np.full(n, np.nan)
+        self.left_band = np.zeros(n, dtype=bool)
+        # Lyapunov monitor: V and "outside the layer" of the last sample, and counts of
+        # the samples outside the layer that have a successor, and of those where V grew.
+        self.last_v: float | None = None
+        self.last_outside = False
+        self.outside = 0
+        self.violations = 0
+
+
+class Accumulator:
+    """The metrics of one run, computed online from its consecutive sample blocks.
+
+    Memory does not grow with the run's length except for the commanded torque of the
+    steady-state window, which `hf_power_share`'s FFT needs: 8·n bytes per sample of
+    that window. Samples are re-cut into blocks of `BLOCK` from the run's start, so the
+    numbers are the same bit for bit however the caller cuts the run.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario: its joints, control period, steady-state start, fault
+        onset, reference and ``metrics:`` settings.
+
+    Feed it with `add`, block after block, and ask `metrics` for the numbers.
+    """
+
+    def __init__(self, scenario: sc.Scenario) -> None:
+        self.names = scenario.joint_names
+        n = len(self.names)
+        cfg = scenario.metrics
+        self.dt = scenario.period
+        self.steady_from = scenario.steady_state_from
+        self.onset = min((f.start for f in scenario.faults), default=0.0)
+        ref = scenario.reference
+        self.step: tuple[float, np.ndarray] | None = None
+        if isinstance(ref, sc.StepReference):
+            size = np.abs(np.subtract(ref.final, ref.initial, dtype=float))
+            if size.shape != (n,):
+                raise ValueError(f"a step reference of {size.size} joints for {n} joints")
+            self.step = (ref.at, size)
+        self.band = cfg.band
+        self.cutoff = cfg.chatter_cutoff
+        self.layer = cfg.boundary_layer
+        self._t = np.empty(BLOCK)
+        # Per joint rows, so that each joint's sum is NumPy's pairwise sum over a row.
+        self._e, self._tau, self._s = (np.empty((n, BLOCK)) for _ in range(3))
+        self._fill = 0
+        self._totals = _Totals(n)
+        self._steady: list[np.ndarray] = []
+
+    def add(self, block: RunResult) -> None:
+        """Fold the next consecutive samples of the run (any number, 0 included)."""
+        if block.joints != len(self.names):
+            raise ValueError(f"a block of {block.joints} joints for {len(self.names)} joints")
+        start = 0
+        while start < len(block):
+            k = min(BLOCK - self._fill, len(block) - start)
+            rows, cols = slice(start, start + k), slice(self._fill, self._fill + k)
+            self._t[cols] = block.t[rows]
+            self._e[:, cols] = block.e[rows].T
+            self._tau[:, cols] = block.tau_cmd[rows].T
+            self._s[:, cols] = block.s[rows].T
+            self._fill += k
+            start += k
+            if self._fill == BLOCK:
+                self._fold(self._totals, self._steady)
+                self._fill = 0
+
+    def metrics(self, status: str = "ok") -> dict[str, Any]:
+        """The metrics of the samples added so far (see the module docstring), for a run
+        that ended with ``status``; the accumulator is left as it was."""
+        totals, steady = copy.deepcopy(self._totals), list(self._steady)
+        self._fold(totals, steady)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._metrics(totals, steady, status)
+
+    def _metrics(self, totals: _Totals, steady: list[np.ndarray], status: str
+                 ) -> dict[str, Any]:
+        n, dt = totals.samples, self.dt
+        rms = np.sqrt(totals.squared_error.value() / max(n, 1))
+        iae, itae = totals.abs_error.value() * dt, totals.itae.value() * dt
+        tv = totals.variation.value() / max(n * dt, dt)
+        energy = totals.energy.value() * dt
+        out: dict[str, Any] = {}
+        for j, name in enumerate(self.names):
+            entry, settle = self._band_times(totals, j)
+            torque = np.concatenate([c[j] for c in steady]) if steady else np.zeros(0)
+            out[name] = {
+                "max_abs_error": float(totals.max_abs_error[j]) if n else math.nan,
+                "max_steady_error": (float(totals.max_steady_error[j])
+                                     if totals.steady_samples else math.nan),
+                "rmse": float(rms[j]) if n else math.nan,
+                "iae": float(iae[j]),
+                "itae": float(itae[j]),
+                "tv_per_s": float(tv[j]),
+                "hf_power_share": hf_power_share(torque, dt, self.cutoff),
+                "control_energy": float(energy[j]),
+                "peak_torque": float(totals.peak_torque[j]) if n else math.nan,
+                "band_entry_time": entry,
+                "settling_time": settle,
+            }
+        if n < 2:
+            lyapunov = math.nan
+        else:
+            lyapunov = totals.violations / totals.outside if totals.outside else 0.0
+        out["run"] = {
+            "lyapunov_violation_share": lyapunov,
+            # A diverged or interrupted run is measured over a prefix: say so beside the numbers.
+            "complete": status == "ok",
+            "samples": n,
+        }
+        return out
+
+    def _band_times(self, totals: _Totals, j: int) -> tuple[float, float]:
+        """Band entry and settling time of joint ``j``, relative to the step."""
+        if self.step is None:
+            return math.nan, math.nan
+        at, size = self.step
+        if size[j] == 0 or not totals.after_step:
+            return math.nan, math.nan
+        if math.isnan(totals.entry[j]):
+            return math.inf, math.inf
+        entry = float(totals.entry[j] - at)
+        if math.isnan(totals.settled_from[j]):
+            return entry, math.inf
+        # Settled from the sample after the last one outside the band (or from the step).
+        return entry, float(totals.settled_from[j] - at) if totals.left_band[j] else 0.0
+
+    def _fold(self, totals: _Totals, steady: list[np.ndarray]) -> None:
+        """Fold the buffered samples into ``totals`` and ``steady``."""
+        m = self._fill
+        if m == 0:
+            return
+        t, err, tau, s = self._t[:m], np.abs(self._e[:, :m]), self._tau[:, :m], self._s[:, :m]
+        with np.errstate(over="ignore", invalid="ignore"):
+            totals.samples += m
+            totals.max_abs_error = np.maximum(totals.max_abs_error, err.max(axis=1))
+            totals.peak_torque = np.maximum(totals.peak_torque, np.abs(tau).max(axis=1))
+            totals.squared_error.add((err**2).sum(axis=1))
+            totals.abs_error.add(err.sum(axis=1))
+            totals.energy.add((tau**2).sum(axis=1))
+            after_fault = t >= self.onset
+            totals.itae.add(((t[after_fault] - self.onset) * err[:, after_fault]).sum(axis=1))
+            since = tau if totals.last_torque is None else np.concatenate(
+                [totals.last_torque[:, None], tau], axis=1)
+            totals.variation.add(np.abs(np.diff(since, axis=1)).sum(axis=1))
+            totals.last_torque = tau[:, -1].copy()
+            in_steady = t >= self.steady_from
+            if in_steady.any():
+                totals.steady_samples += int(in_steady.sum())
+                totals.max_steady_error = np.maximum(
+                    totals.max_steady_error, err[:, in_steady].max(axis=1))
+                steady.append(tau[:, in_steady].copy())
+            if self.step is not None:
+                self._fold_band(totals, t, err, *self.step)
+            self._fold_lyapunov(totals, s)
+
+    def _fold_band(self, totals: _Totals, t: np.ndarray, err: np.ndarray, at: float,
+                   size: np.ndarray) -> None:
+        after = t >= at
+        if not after.any():
+            return
+        totals.after_step = True
+        tt = t[after]
+        inside = err[:, after] <= self.band * size[:, None]
+        first = np.isnan(totals.entry) & inside.any(axis=1)
+        totals.entry[first] = tt[np.argmax(inside[first], axis=1)]
+        outside = ~inside
+        left = outside.any(axis=1)
+        last_out = outside.shape[1] - 1 - np.argmax(outside[:, ::-1], axis=1)
+        # Inside from the sample after the last one outside, nan when that is the block's end.
+        later = np.append(tt, np.nan)[last_out + 1]
+        totals.settled_from = np.where(
+            left, later, np.where(np.isnan(totals.settled_from), tt[0], totals.settled_from))
+        totals.left_band |= left
+
+    def _fold_lyapunov(self, totals: _Totals, s: np.ndarray) -> None:
+        v = 0.5 * np.sum(s**2, axis=0)
+        outside = np.abs(s).max(axis=0) > self.layer
+        if totals.last_v is not None:
+            v = np.concatenate([[totals.last_v], v])
+            outside = np.concatenate([[totals.last_outside], outside])
+        counted = outside[:-1]
+        totals.outside += int(counted.sum())
+        totals.violations += int((counted & (np.diff(v) > 0)).sum())
+        totals.last_v, totals.last_outside = float(v[-1]), bool(outside[-1])
+
+
+def compute(result: RunResult, scenario: sc.Scenario) -> dict[str, Any]:
+    """Metrics of one run: ``{joint name: {...} for each joint, "run": {...}}``, an
+    `Accumulator` fed the whole run.
+
+    A diverged or interrupted run is measured over the samples it has; where its
+    values overflow (a torque of 1e200 squared), a metric is ``inf`` or ``nan``.
+    """
+    acc = Accumulator(scenario)
+    acc.add(result)
+    return acc.metrics(result.status)

@@ -1,0 +1,167 @@
+"""`RunResult`: the one currency of fsmc-mj.
+
+`simulate` returns it, `load_log` rebuilds it from an MCAP file, metrics, reports
+and plots take it. Every array is sampled once per control period: row ``k`` holds
+the state measured at ``t[k]``, the reference at ``t[k]``, the torque the controller
+commanded from that state and the torque the (possibly faulty) actuator applied
+during the following control period.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+#: Names of the (N, n) per-joint arrays, in the order recorders write them.
+JOINT_ARRAYS: tuple[str, ...] = (
+    "q",
+    "qdot",
+    "q_ref",
+    "qdot_ref",
+    "qddot_ref",
+    "e",
+    "edot",
+    "tau_cmd",
+    "tau_applied",
+    "s",
+    "disturbance",
+    "fault_gain",
+    "fault_offset",
+)
+
+#: Run statuses. ``diverged`` and ``interrupted`` carry the time in ``status_time``.
+STATUSES: tuple[str, ...] = ("ok", "diverged", "interrupted")
+
+
+@dataclass
+class RunResult:
+    """Sampled trajectories of one run.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Simulation time of each sample, s.
+    q, qdot : ndarray, shape (N, n)
+        Measured joint angles (rad) and rates (rad/s).
+    q_ref, qdot_ref, qddot_ref : ndarray, shape (N, n)
+        Reference :math:`q_d, \\dot q_d, \\ddot q_d`.
+    e, edot : ndarray, shape (N, n)
+        Tracking error :math:`e = q_d - q` (the paper's sign) and its rate.
+    tau_cmd : ndarray, shape (N, n)
+        Torque commanded by the controller, N·m.
+    tau_applied : ndarray, shape (N, n)
+        Torque the actuator applied (MuJoCo's ``actuator_force``), N·m.
+    s : ndarray, shape (N, n)
+        The controller's sliding variable (zeros for controllers without one).
+    disturbance : ndarray, shape (N, n)
+        External generalized force ω of eq. (7), N·m.
+    fault_gain, fault_offset : ndarray, shape (N, n)
+        Active actuator gain ρ and offset :math:`T_{off}` per joint.
+    fault_active : ndarray of bool, shape (N, F)
+        Which of the scenario's F ``faults:`` entries is active in each control period
+        (column i is entry i). Defaults to no fault entries, shape (N, 0).
+    status : str
+        ``"ok"``, ``"diverged"`` or ``"interrupted"``.
+    status_time : float or None
+        Simulation time at which the run diverged or was interrupted.
+    status_reason : str
+        Human-readable cause of a non-``ok`` status.
+    metrics : dict
+        Filled by :func:`fsmc_mj.core.metrics.compute`.
+    scenario_name : str
+        Name of the scenario that produced the run.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    q_ref: np.ndarray
+    qdot_ref: np.ndarray
+    qddot_ref: np.ndarray
+    e: np.ndarray
+    edot: np.ndarray
+    tau_cmd: np.ndarray
+    tau_applied: np.ndarray
+    s: np.ndarray
+    disturbance: np.ndarray
+    fault_gain: np.ndarray
+    fault_offset: np.ndarray
+    fault_active: np.ndarray | None = None
+    status: str = "ok"
+    status_time: float | None = None
+    status_reason: str = ""
+    metrics: dict[str, Any] = field(default_factory=dict)
+    scenario_name: str = ""
+
+    def __post_init__(self) -> None:
+        n = self.t.shape[0]
+        if self.t.ndim != 1:
+            raise ValueError(f"t must have shape (N,), got {self.t.shape}")
+        if self.q.ndim != 2:
+            raise ValueError(f"q must have shape (N, n), got {self.q.shape}")
+        shape = (n, self.joints)
+        for name in JOINT_ARRAYS:
+            arr = getattr(self, name)
+            if arr.shape != shape:
+                raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+        if self.fault_active is None:
+            self.fault_active = np.zeros((n, 0), dtype=bool)
+        if self.fault_active.ndim != 2 or self.fault_active.shape[0] != n:
+            raise ValueError(
+                f"fault_active must have shape ({n}, F), got {self.fault_active.shape}"
+            )
+        if self.fault_active.dtype != bool:
+            raise ValueError(f"fault_active must be boolean, got {self.fault_active.dtype}")
+        if self.status not in STATUSES:
+            raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
+
+    @property
+    def joints(self) -> int:
+        """Number of joints n (columns of every per-joint array)."""
+        return int(self.q.shape[1])
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """All sampled arrays by name: ``t``, every entry of `JOINT_ARRAYS`, ``fault_active``."""
+        return {
+            "t": self.t,
+            **{name: getattr(self, name) for name in JOINT_ARRAYS},
+            "fault_active": self.fault_active,
+        }
+
+    def window(self, start: int, stop: int) -> RunResult:
+        """Samples ``start:stop`` as a new `RunResult` (status and metrics are not carried)."""
+        rows = slice(start, stop)
+        return RunResult(
+            **{name: arr[rows] for name, arr in self.arrays().items()},
+            scenario_name=self.scenario_name,
+        )
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[RunResult]) -> RunResult:
+        """Consecutive blocks of one run as one `RunResult` (status and metrics are not
+        carried)."""
+        if not parts:
+            raise ValueError("concatenate needs at least one RunResult")
+        arrays = [part.arrays() for part in parts]
+        return cls(
+            **{name: np.concatenate([a[name] for a in arrays]) for name in arrays[0]},
+            scenario_name=parts[0].scenario_name,
+        )
+
+    def equal_arrays(self, other: RunResult) -> bool:
+        """True when every sampled array of ``other`` is bit-identical to ours."""
+        return all(
+            np.array_equal(getattr(self, f.name), getattr(other, f.name))
+            for f in fields(self)
+            if isinstance(getattr(self, f.name), np.ndarray)
+        )

@@ -1,0 +1,1238 @@
+"""Scenario files: one YAML document describes one run, validated strictly.
+
+`load_scenario` reads a file (or takes a mapping), applies ``--set`` style
+overrides, validates every key with pydantic and returns a `Scenario` with every
+default filled in. Any mistake raises `UserError` naming the file, the key path
+and the line, e.g. ``cgf.yaml:7: controller.alpha: must be in (0, 1), got 1.5``.
+
+Only ``yaml.safe_load``-level YAML is accepted (no Python object tags), with one
+YAML 1.2 rule: ``1e-3`` is a float (`YamlLoader`).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+import sys
+import unicodedata
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal, TypeVar, get_args, get_origin
+
+import yaml
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    PrivateAttr,
+    Tag,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.model import PAPER, GravityConvention
+from fsmc_mj.core.yamlfiles import apply_override, dotted, has_part, parse_yaml, read_text
+
+# --------------------------------------------------------------------------- types
+
+
+def _too_big(x: Any) -> bool:
+    # A YAML integer can exceed any float; math.isfinite would raise OverflowError on it.
+    return isinstance(x, int) and abs(x) > sys.float_info.max
+
+
+def _finite(x: Any) -> Any:
+    # bool is an int in Python; a YAML `true` in a number field is a mistake.
+    if isinstance(x, bool):
+        raise ValueError(f"must be a number, got {x!r}")
+    if _too_big(x):  # not repr'd: it may have more digits than str() converts
+        raise ValueError("must be finite, got an integer beyond the float range")
+    if isinstance(x, int | float) and not math.isfinite(x):
+        raise ValueError(f"must be finite, got {x!r}")
+    return x
+
+
+def plant_joints(info: ValidationInfo) -> tuple[str, ...]:
+    """The plant's joint names a validation is for: ``context["joints"]``
+    (`joint_context`), or the default plant's without a context."""
+    joints = (info.context or {}).get("joints")
+    if joints is not None:
+        return joints
+    from fsmc_mj.core.arm import default_model_path, file_joints
+
+    return file_joints(default_model_path())
+
+
+def joint_context(joints: Iterable[str]) -> dict[str, Any]:
+    """The pydantic validation context of a plant with the joints ``joints``: per-joint
+    values get their length, fault joints their names, conditions their names."""
+    return {"joints": tuple(joints)}
+
+
+def has_joints(joints: tuple[str, ...]) -> str:
+    """``the plant has 3 joints (joint1, joint2, joint3)``, for messages."""
+    return f"the plant has {len(joints)} joints ({', '.join(joints)})"
+
+
+def _per_joint(x: Any, info: ValidationInfo) -> Any:
+    """Per-joint values: a scalar applies to every joint, a list gives each (one per
+    joint of the plant, in its MJCF's order)."""
+    joints = plant_joints(info)
+    if isinstance(x, list | tuple):
+        if len(x) != len(joints):
+            raise ValueError(f"{len(x)} values given, {has_joints(joints)}")
+        return tuple(x)
+    if isinstance(x, int | float) and not isinstance(x, bool):
+        return (x,) * len(joints)
+    raise ValueError(f"must be a number or a list of {len(joints)} numbers (one per joint: "
+                     f"{', '.join(joints)}), got {x!r}")
+
+
+class AtKey(ValueError):
+    """A validator's mistake at ``keys`` below the key path it validates (a model
+    validator that checks one of the section's keys); `validation_error` places it."""
+
+    def __init__(self, keys: tuple[str, ...], message: str) -> None:
+        super().__init__(message)
+        self.keys = keys
+
+
+Real = Annotated[float, BeforeValidator(_finite)]
+#: One value per joint of the plant.
+JointValues = Annotated[tuple[Real, ...], BeforeValidator(_per_joint)]
+#: A `JointValues` key whose default (a scalar) is validated too, to get n values.
+PerJoint = Annotated[JointValues, Field(validate_default=True)]
+
+
+class Strict(BaseModel):
+    """Base of every scenario section: unknown keys and type coercion are errors."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, populate_by_name=True)
+
+
+def _positive_each(v: tuple[float, ...]) -> tuple[float, ...]:
+    if min(v) <= 0:
+        raise ValueError(f"must be > 0 for each joint, got {list(v)}")
+    return v
+
+
+def _nonneg_each(v: tuple[float, ...]) -> tuple[float, ...]:
+    if min(v) < 0:
+        raise ValueError(f"must be >= 0 for each joint, got {list(v)}")
+    return v
+
+
+# ------------------------------------------------------------------ initial state
+
+
+class Initial(Strict):
+    """Initial plant state; ``from_reference: true`` starts on the reference."""
+
+    q: PerJoint = 0.0
+    qdot: PerJoint = 0.0
+    from_reference: bool = False
+
+
+# --------------------------------------------------------------------- references
+
+
+class PaperSinusoid(Strict):
+    """The paper's references (section 4.2): q1d = cos(π t), q2d = sin(π t)."""
+
+    kind: Literal["paper_sinusoid"]
+
+
+class StepReference(Strict):
+    """A step from ``initial`` to ``final`` at time ``at`` (s)."""
+
+    kind: Literal["step"]
+    initial: PerJoint = 0.0
+    final: PerJoint = 1.0
+    at: Real = Field(default=0.0, ge=0.0)
+
+
+class SinusoidReference(Strict):
+    """q_d = offset + amplitude·sin(2π·frequency·t + phase); frequency in Hz."""
+
+    kind: Literal["sinusoid"]
+    amplitude: PerJoint = 1.0
+    frequency: PerJoint = 0.5
+    phase: PerJoint = 0.0
+    offset: PerJoint = 0.0
+
+
+class ConstantReference(Strict):
+    """A constant set point."""
+
+    kind: Literal["constant"]
+    value: PerJoint = 0.0
+
+
+Reference = Annotated[
+    PaperSinusoid | StepReference | SinusoidReference | ConstantReference,
+    Field(discriminator="kind"),
+]
+
+# -------------------------------------------------------------------- controllers
+
+
+class NominalModel(Strict):
+    """``kind: paper`` (the default): the controller's own eq. (8) coefficients
+    (default: the paper's; `fsmc_mj.core.dynamics.PaperDynamics`)."""
+
+    # Left out of the resolved scenario, which is then what it was before the key
+    # existed: the sweeps' scenario hashes of every paper-kind run stay valid.
+    kind: Literal["paper"] = Field(default="paper", exclude=True)
+    # The paper's values live once, in fsmc_mj.core.model.PAPER.
+    v: Real = PAPER.v
+    q01: Real = PAPER.q01
+    q02: Real = PAPER.q02
+    gc1: Real = PAPER.gc1
+    gc2: Real = PAPER.gc2
+    g: Real = PAPER.g
+    #: Sign convention of the gravity term the model assumes (`fsmc_mj.core.model.ModelParams`).
+    gravity: GravityConvention = "eq7"
+
+
+class MujocoNominalModel(Strict):
+    """``kind: mujoco``: the controller's own MuJoCo model (`fsmc_mj.core.dynamics.MujocoDynamics`).
+
+    ``mjcf``: the file, relative to the scenario file (default: the plant's own,
+    ``plant.model``, without its ``plant:`` variants). ``mass_scale``, ``length_scale``
+    and ``gravity: template`` edit it as the same ``plant:`` keys edit the plant.
+    """
+
+    kind: Literal["mujoco"]
+    mjcf: str | None = None
+    mass_scale: PerJoint = 1.0
+    length_scale: PerJoint = 1.0
+    gravity: GravityConvention = "eq7"
+
+    _positive = field_validator("mass_scale", "length_scale")(_positive_each)
+
+
+def _model_kind(value: Any) -> str:
+    """The ``kind`` of a ``controller.model`` section; ``paper`` when not given."""
+    return value.get("kind", "paper") if isinstance(value, dict) else value.kind
+
+
+ControllerModel = Annotated[
+    Annotated[NominalModel, Tag("paper")] | Annotated[MujocoNominalModel, Tag("mujoco")],
+    Discriminator(_model_kind),
+]
+
+
+class SmcConfig(Strict):
+    """Conventional SMC, eq. (9)–(10): s = ė + λe, switching gain k (paper: 1, 1)."""
+
+    kind: Literal["smc"]
+    lambda_: PerJoint = Field(default=1.0, alias="lambda")
+    k: PerJoint = 1.0
+    model: ControllerModel = NominalModel()
+
+    _positive = field_validator("lambda_", "k")(_positive_each)
+
+
+def _alpha_range(v: float) -> float:
+    if not 0.0 < v < 1.0:
+        raise ValueError(f"must be in (0, 1), got {v}")
+    return v
+
+
+FractionalMethod = Literal["soe", "l1", "gl", "gl_short", "oustaloup"]
+
+
+class FractionalConfig(Strict):
+    """How D^α e and D^(1+α) e are computed (see docs/fractional.md).
+
+    ``derivative``: ``caputo`` computes D^(1+α) e as the Caputo derivative of
+    order 1 + α; ``difference`` differentiates the D^α e output by a backward
+    difference, which makes ṡ = −K s − ε tanh(s/φ) hold exactly even when
+    ė(0) ≠ 0 (at the price of a t^(−α) torque spike at the start).
+    ``options`` are passed to the operator (e.g. ``tol`` for soe, ``memory``
+    for gl_short, ``band``/``order`` for oustaloup).
+    """
+
+    method: FractionalMethod = "soe"
+    derivative: Literal["caputo", "difference"] = "caputo"
+    options: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("options", mode="before")
+    @classmethod
+    def _options_are_plain(cls, v: Any) -> Any:
+        if not isinstance(v, dict):
+            raise ValueError(f"must be a mapping, got {v!r}")
+        for key, value in v.items():
+            if not isinstance(key, str):
+                raise ValueError(f"option names must be strings, got {key!r}")
+            items = value if isinstance(value, list) else [value]
+            for item in items:
+                if isinstance(item, bool) or not isinstance(item, int | float):
+                    raise ValueError(f"option {key!r} must be a number or a list of numbers")
+                if _too_big(item) or not math.isfinite(item):
+                    raise ValueError(f"option {key!r} must be finite, got {item!r}")
+        return v
+
+
+class FsmcConfig(Strict):
+    """Fractional-order SMC, eq. (11)–(16), law derived consistently (docs/reproduction.md).
+
+    s = ė + C e + D^α e;  τ = M[q̈_d + C ė + D^(1+α) e + K s + ε tanh(s/φ)] + B q̇ + G.
+    Paper: C = 20 I, K = 5 I. α, ε and φ are not given by the paper: the defaults
+    (α = 0.5, ε = 1 as the SMC's k, φ = 1 as the printed tanh(S2)) are ours.
+    """
+
+    kind: Literal["fsmc"]
+    alpha: Real = 0.5
+    C: PerJoint = 20.0
+    K: PerJoint = 5.0
+    epsilon: PerJoint = 1.0
+    phi: PerJoint = 1.0
+    fractional: FractionalConfig = FractionalConfig()
+    model: ControllerModel = NominalModel()
+
+    _alpha = field_validator("alpha")(_alpha_range)
+    _positive = field_validator("C", "phi")(_positive_each)
+    _nonneg = field_validator("K", "epsilon")(_nonneg_each)
+
+
+class PdConfig(Strict):
+    """Computed-torque PD baseline: τ = M[q̈_d + K_d ė + K_p e] + B q̇ + G.
+
+    Defaults put both closed-loop poles at −20 rad/s (critically damped,
+    the bandwidth of the FSMC's C = 20).
+    """
+
+    kind: Literal["pd"]
+    kp: PerJoint = 400.0
+    kd: PerJoint = 40.0
+    model: ControllerModel = NominalModel()
+
+    _nonneg = field_validator("kp", "kd")(_nonneg_each)
+
+
+class TemplateSmcConfig(Strict):
+    """The textbook template's bound-based SMC (`fsmc_mj.core.controllers.template`).
+
+    s = ė + C e;  τ = M0 (q̈_d + C ė) + B0 (q̇_d + C e) + G0 + Γ sign(s), with the
+    nominal model ``nominal_scale`` × ``model`` (template: 0.8) and
+    Γ = |ΔM| |q̈_d + C ė| + |ΔB| |q̇_d + C e| + |ΔG| + ``eta`` computed from the
+    model error against ``true_model`` (default: eq. 8 with the paper's values).
+    """
+
+    kind: Literal["template_smc"]
+    C: PerJoint = 20.0
+    eta: PerJoint = 0.1
+    nominal_scale: Real = Field(default=0.8, gt=0.0)
+    model: ControllerModel = NominalModel()
+    true_model: ControllerModel = NominalModel()
+
+    _positive = field_validator("C")(_positive_each)
+    _nonneg = field_validator("eta")(_nonneg_each)
+
+    @model_validator(mode="after")
+    def _one_convention(self) -> TemplateSmcConfig:
+        for key in ("model", "true_model"):
+            if isinstance(getattr(self, key), MujocoNominalModel):
+                # B0 v_r with v_r != q̇ needs B itself; MuJoCo's bias force is only B q̇.
+                raise ValueError(f"{key}.kind mujoco: the template laws need the Coriolis "
+                                 "matrix B(q, q̇) itself, which a MuJoCo model does not give; "
+                                 "use kind paper")
+        if self.true_model.gravity != self.model.gravity:
+            raise ValueError(f"true_model.gravity ({self.true_model.gravity}) must equal "
+                             f"model.gravity ({self.model.gravity}): Γ compares the two models")
+        return self
+
+
+class TemplateFsmcConfig(TemplateSmcConfig):
+    """The template's law with the paper's fractional terms, K and tanh (eq. 11, 13).
+
+    s = ė + C e + D^α e;  τ = M0 (q̈_d + C ė + D^(1+α) e) + B0 (q̇_d + C e + D^α e) + G0
+    + K s + Γ tanh(s/φ).
+    """
+
+    kind: Literal["template_fsmc"]  # type: ignore[assignment]
+    alpha: Real = 0.5
+    K: PerJoint = 5.0
+    phi: PerJoint = 1.0
+    fractional: FractionalConfig = FractionalConfig()
+
+    _alpha = field_validator("alpha")(_alpha_range)
+    _phi = field_validator("phi")(_positive_each)
+    _k = field_validator("K")(_nonneg_each)
+
+
+Controller = Annotated[
+    SmcConfig | FsmcConfig | PdConfig | TemplateSmcConfig | TemplateFsmcConfig,
+    Field(discriminator="kind"),
+]
+
+# ------------------------------------------------------------------------- faults
+
+def _interval(x: Any) -> Any:
+    if isinstance(x, list | tuple) and len(x) == 2:
+        return tuple(x)
+    raise ValueError(f"must be a list [t0, t1], got {x!r}")
+
+
+Interval = Annotated[tuple[Real, Real], BeforeValidator(_interval)]
+
+
+class _FaultWindow(Strict):
+    """When a fault is on: inside [start, end) and, if ``when`` is given, while that
+    state condition holds (docs/faults.md) — from its first true period to ``end``
+    with ``latch: true``."""
+
+    joint: str
+    start: Real = Field(default=0.0, ge=0.0)
+    end: Real | None = None
+    when: str | None = None
+    latch: bool = False
+    _joint_index: int = PrivateAttr()
+
+    @model_validator(mode="after")
+    def _window(self) -> _FaultWindow:
+        if self.end is not None and self.end <= self.start:
+            raise ValueError(f"end must be after start ({self.start}), got {self.end}")
+        return self
+
+    @model_validator(mode="after")
+    def _place(self, info: ValidationInfo) -> _FaultWindow:
+        self._joint_index = plant_joints(info).index(self.joint)
+        return self
+
+    @property
+    def joint_index(self) -> int:
+        """Where ``joint`` is in the plant's joints (those it was validated for): the
+        index of its actuator and of its column in every per-joint array."""
+        return self._joint_index
+
+    @field_validator("joint")
+    @classmethod
+    def _plant_joint(cls, v: str, info: ValidationInfo) -> str:
+        joints = plant_joints(info)
+        if v not in joints:
+            raise ValueError(f"must be one of the plant's joints ({', '.join(joints)}), "
+                             f"got {v!r}")
+        return v
+
+    @field_validator("when")
+    @classmethod
+    def _condition(cls, v: str | None, info: ValidationInfo) -> str | None:
+        if v is not None:
+            from fsmc_mj.core.conditions import parse
+
+            parse(v, len(plant_joints(info)))  # raises ValueError naming what it expected
+        return v
+
+
+#: Where a gain fault's ρ enters (docs/faults.md "Fault-model readings"): ``applied``
+#: the applied torque (the paper's text), ``model`` the controller's nominal model
+#: (M0 = diag(ρ) M, B0, G0 likewise; the torque is applied whole), ``both``.
+RhoOn = Literal["applied", "model", "both"]
+#: Where T_off enters: ``applied`` T_a = ρ u + T_off (the paper's text), ``command``
+#: T_a = ρ (u + T_off) (the offset joins the command before the gain).
+OffsetOn = Literal["applied", "command"]
+
+
+class _ModelReading(_FaultWindow):
+    """A fault whose ρ may enter the controller's nominal model (``rho_on``)."""
+
+    rho_on: RhoOn = "applied"
+
+    @model_validator(mode="after")
+    def _timed(self) -> _ModelReading:
+        if self.rho_on != "applied" and self.when is not None:
+            raise ValueError(f"rho_on: {self.rho_on} needs a time window; a `when` condition "
+                             "is not supported")
+        return self
+
+
+class GainFault(_ModelReading):
+    """Constant gain fault: applied = ρ·u (ρ = ``value``; 0.4 keeps 40 % of the torque)."""
+
+    kind: Literal["gain"]
+    value: Real = Field(ge=0.0)
+
+
+class OffsetFault(_FaultWindow):
+    """Constant deviation fault: applied = u + T_off (``value`` in N·m)."""
+
+    kind: Literal["offset"]
+    value: Real
+    offset_on: OffsetOn = "applied"
+
+
+class MixedFault(_ModelReading):
+    """Both at once: applied = ρ·u + T_off (``offset_on: command``: ρ·(u + T_off))."""
+
+    kind: Literal["mixed"]
+    gain: Real = Field(ge=0.0)
+    offset: Real
+    offset_on: OffsetOn = "applied"
+
+
+class FloatFault(_FaultWindow):
+    """Loss of actuator (the joint floats): applied = 0, whatever the command."""
+
+    kind: Literal["float"]
+
+
+class StuckFault(_FaultWindow):
+    """Lock-in-place: applied = the torque applied in the period before onset, or ``value``."""
+
+    kind: Literal["stuck"]
+    value: Real | None = None
+
+
+class SaturationFault(_FaultWindow):
+    """Saturation: applied = clip(actuator output, −``limit``, ``limit``), N·m."""
+
+    kind: Literal["saturation"]
+    limit: Real = Field(gt=0.0)
+
+
+class DriftFault(_FaultWindow):
+    """Incipient fault: applied = u + ``rate``·(t − start), |offset| ≤ ``cap`` (N·m/s, N·m)."""
+
+    kind: Literal["drift"]
+    rate: Real
+    cap: Real | None = Field(default=None, gt=0.0)
+
+
+class NoiseFault(_FaultWindow):
+    """Additive Gaussian noise: applied = u + n, n ~ N(0, ``std``²) drawn once per period."""
+
+    kind: Literal["noise"]
+    std: Real = Field(ge=0.0)
+
+
+class DelayFault(_FaultWindow):
+    """Transport delay: applied = u(t − ``value``), the command ``value`` s earlier (0 before
+    the run started)."""
+
+    kind: Literal["delay"]
+    value: Real = Field(gt=0.0)
+
+
+class IntermittentFault(_FaultWindow):
+    """``fault`` switched on for ``duty``·``period`` at the start of each ``period``
+    (counted from ``start``), or during the given ``windows`` [[t0, t1], ...] (s)."""
+
+    kind: Literal["intermittent"]
+    fault: Fault
+    period: Real | None = Field(default=None, gt=0.0)
+    duty: Real | None = None
+    windows: list[Interval] | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _inner_joint(cls, data: Any) -> Any:
+        # The wrapped fault acts on the wrapper's joint; writing it twice is optional.
+        inner = data.get("fault") if isinstance(data, dict) else None
+        if isinstance(inner, dict) and "joint" not in inner and "joint" in data:
+            return {**data, "fault": {**inner, "joint": data["joint"]}}
+        return data
+
+    @field_validator("duty")
+    @classmethod
+    def _duty_range(cls, v: float | None) -> float | None:
+        if v is not None and not 0.0 < v <= 1.0:
+            raise ValueError(f"must be in (0, 1], got {v}")
+        return v
+
+    @field_validator("windows")
+    @classmethod
+    def _windows_forward(cls, v: list[tuple[float, float]] | None
+                         ) -> list[tuple[float, float]] | None:
+        for t0, t1 in v or ():
+            if t0 < 0 or t1 <= t0:
+                raise ValueError(f"each window must be [t0, t1] with 0 <= t0 < t1, got {[t0, t1]}")
+        return v
+
+    @model_validator(mode="after")
+    def _one_schedule(self) -> IntermittentFault:
+        if self.fault.joint != self.joint:
+            raise ValueError(f"fault.joint must be the wrapper's joint ({self.joint})")
+        if getattr(self.fault, "rho_on", "applied") != "applied":
+            raise ValueError("an intermittent fault's ρ must enter the applied torque "
+                             "(fault.rho_on: applied)")
+        if self.windows is not None:
+            if self.period is not None or self.duty is not None:
+                raise ValueError("give either windows or period and duty, not both")
+        elif self.period is None or self.duty is None:
+            raise ValueError("needs period and duty, or windows")
+        return self
+
+
+Fault = Annotated[
+    GainFault | OffsetFault | MixedFault | FloatFault | StuckFault | SaturationFault
+    | DriftFault | NoiseFault | DelayFault | IntermittentFault,
+    Field(discriminator="kind"),
+]
+IntermittentFault.model_rebuild()  # its `fault` field refers to the union defined after it
+
+# -------------------------------------------------------------------- disturbance
+
+
+class NoDisturbance(Strict):
+    """ω = 0."""
+
+    kind: Literal["none"]
+    # The length of ω, which no key of this kind gives: the plant's joint count.
+    _joints: int = PrivateAttr()
+
+    @model_validator(mode="after")
+    def _sized(self, info: ValidationInfo) -> NoDisturbance:
+        self._joints = len(plant_joints(info))
+        return self
+
+    @property
+    def joints(self) -> int:
+        """Number of joints ω is for (the plant's)."""
+        return self._joints
+
+
+class ConstantDisturbance(Strict):
+    """ω = value (N·m per joint)."""
+
+    kind: Literal["constant"]
+    value: PerJoint
+
+
+class SinusoidDisturbance(Strict):
+    """ω = offset + amplitude·sin(2π·frequency·t + phase); frequency in Hz."""
+
+    kind: Literal["sinusoid"]
+    amplitude: PerJoint
+    frequency: PerJoint = 1.0
+    phase: PerJoint = 0.0
+    offset: PerJoint = 0.0
+
+
+class StepDisturbance(Strict):
+    """ω = 0 before ``at`` (s), ``value`` (N·m per joint) from then on."""
+
+    kind: Literal["step"]
+    value: PerJoint
+    at: Real = Field(default=0.0, ge=0.0)
+
+
+class ImpulseDisturbance(Strict):
+    """ω = ``value`` (N·m per joint) for ``duration`` s from ``at``, 0 otherwise
+    (default duration: one control period)."""
+
+    kind: Literal["impulse"]
+    value: PerJoint
+    at: Real = Field(ge=0.0)
+    duration: Real | None = Field(default=None, gt=0.0)
+
+
+class NoiseDisturbance(Strict):
+    """ω ~ N(mean, std²) per joint, one draw per control period, from a generator
+    seeded by the scenario's ``seed`` (identical for identical seeds)."""
+
+    kind: Literal["noise"]
+    std: PerJoint
+    mean: PerJoint = 0.0
+
+    _nonneg = field_validator("std")(_nonneg_each)
+
+
+Disturbance = Annotated[
+    NoDisturbance | ConstantDisturbance | SinusoidDisturbance | StepDisturbance
+    | ImpulseDisturbance | NoiseDisturbance,
+    Field(discriminator="kind"),
+]
+
+# ------------------------------------------------------------------- the scenario
+
+
+class Plant(Strict):
+    """The simulated arm: an MJCF file and the variants built from it (docs/model.md).
+
+    ``model`` is an MJCF path relative to the scenario file (default: the packaged
+    models/two_link.xml). ``payload_mass``: a point mass at the ``tip`` site, kg.
+    ``mass_scale``, ``length_scale``: per-link factors on mass and inertia, and on
+    the link's geometry (I ∝ s²). ``joint_damping`` (N·m·s/rad) and
+    ``joint_friction`` (N·m, dry friction): added to the MJCF's own.
+    ``torque_limit``: saturation of each applied torque, N·m (null: none).
+    ``gravity``: ``eq7`` the file's gravity (eq. 7 as printed), ``template`` the
+    gravity direction reversed, which gives the textbook template's
+    q̈ = M⁻¹(τ − B q̇ + w). At the defaults the plant is the MJCF file unchanged.
+    """
+
+    model: str | None = None
+    payload_mass: Real = Field(default=0.0, ge=0.0)
+    mass_scale: PerJoint = 1.0
+    length_scale: PerJoint = 1.0
+    joint_damping: PerJoint = 0.0
+    joint_friction: PerJoint = 0.0
+    torque_limit: JointValues | None = None
+    gravity: GravityConvention = "eq7"
+
+    _positive = field_validator("mass_scale", "length_scale")(_positive_each)
+    _nonneg = field_validator("joint_damping", "joint_friction")(_nonneg_each)
+
+    @field_validator("torque_limit")
+    @classmethod
+    def _limit_positive(cls, v: tuple[float, ...] | None) -> tuple[float, ...] | None:
+        return None if v is None else _positive_each(v)
+
+
+class Metrics(Strict):
+    """How runs are measured (docs/metrics.md).
+
+    ``steady_state_from``: start of the steady-state window, s (null: the second half
+    of the run); ``band``: the settling band as a fraction of the step size;
+    ``chatter_cutoff``: frequency above which torque power counts as chattering, Hz;
+    ``boundary_layer``: |s| below which the Lyapunov monitor ignores V̇ > 0.
+    """
+
+    steady_state_from: Real | None = Field(default=None, ge=0.0)
+    band: Real = Field(default=0.05, gt=0.0, lt=1.0)
+    chatter_cutoff: Real = Field(default=20.0, gt=0.0)
+    boundary_layer: Real = Field(default=0.01, ge=0.0)
+
+
+class Divergence(Strict):
+    """A run whose joint speed exceeds ``max_velocity`` (rad/s), or whose state or
+    torque turns non-finite, ends with status ``diverged``."""
+
+    max_velocity: Real = Field(default=1000.0, gt=0.0)
+
+
+#: A scenario name: it becomes part of log file names. At most 200 characters: the log
+#: file adds 46 and a file name holds 255.
+NAME_PATTERN = r"^[A-Za-z0-9_.\-]+$"
+NAME_MAX = 200
+
+
+class ScenarioSpec(Strict):
+    """The validated content of a scenario file, every default filled in."""
+
+    name: str = Field(min_length=1, max_length=NAME_MAX, pattern=NAME_PATTERN)
+    description: str = ""
+    duration: Real = Field(gt=0.0)
+    timestep: Real = Field(default=0.001, gt=0.0)
+    control_period: Real | None = Field(default=None, gt=0.0)
+    integrator: Literal["rk4", "euler", "implicitfast"] = "rk4"
+    seed: int = Field(default=0, ge=0)
+    # The defaults of sections with per-joint values are validated for the plant's joints.
+    initial: Initial = Field(default_factory=dict, validate_default=True)
+    reference: Reference = Field(default_factory=lambda: {"kind": "paper_sinusoid"},
+                                 validate_default=True)
+    controller: Controller = Field(default_factory=lambda: {"kind": "fsmc"},
+                                   validate_default=True)
+    faults: list[Fault] = Field(default_factory=list)
+    disturbance: Disturbance = Field(default_factory=lambda: {"kind": "none"},
+                                     validate_default=True)
+    plant: Plant = Field(default_factory=dict, validate_default=True)
+    metrics: Metrics = Metrics()
+    divergence: Divergence = Divergence()
+
+    @field_validator("duration")
+    @classmethod
+    def _not_huge(cls, v: float) -> float:
+        if v > 1e6:
+            raise ValueError(f"must be at most 1e6 s, got {v}")
+        return v
+
+    @field_validator("control_period")
+    @classmethod
+    def _whole_multiple(cls, v: float | None, info: ValidationInfo) -> float | None:
+        step = info.data.get("timestep")
+        if v is None or step is None:
+            return v
+        ratio = v / step
+        # An infinite ratio (1e300 / 1e-308) would make round() raise OverflowError.
+        if not math.isfinite(ratio) or ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ValueError(f"must be a whole multiple of timestep ({step}), got {v}")
+        return v
+
+    @field_validator("metrics")
+    @classmethod
+    def _window_inside_run(cls, v: Metrics, info: ValidationInfo) -> Metrics:
+        duration = info.data.get("duration")
+        if duration is not None and v.steady_state_from is not None and (
+            v.steady_state_from >= duration
+        ):
+            raise ValueError(
+                f"steady_state_from ({v.steady_state_from}) must be before the end of the run "
+                f"({duration})"
+            )
+        return v
+
+    @model_validator(mode="after")
+    def _two_joint_sections(self, info: ValidationInfo) -> ScenarioSpec:
+        # The paper's reference and eq. (8) (the nominal model of `kind: paper`, the
+        # template laws' M, B, G and their bound) describe its two-joint arm only.
+        joints = plant_joints(info)
+        if len(joints) == 2:
+            return self
+        if isinstance(self.reference, PaperSinusoid):
+            raise AtKey(("reference", "kind"), f"paper_sinusoid is the paper's two-joint "
+                        f"reference, {has_joints(joints)}: use sinusoid, step or constant")
+        if isinstance(self.controller, TemplateSmcConfig):
+            raise AtKey(("controller", "kind"), f"{self.controller.kind} needs eq. (8) of the "
+                        f"paper's two-joint arm, {has_joints(joints)}: use smc, fsmc or pd")
+        if isinstance(self.controller.model, NominalModel):
+            raise AtKey(("controller", "model", "kind"), f"paper (eq. 8) is the paper's "
+                        f"two-joint arm, {has_joints(joints)}: use kind mujoco")
+        return self
+
+    @model_validator(mode="after")
+    def _samples(self) -> ScenarioSpec:
+        period = self.control_period if self.control_period is not None else self.timestep
+        if self.duration < period:
+            raise ValueError(f"duration ({self.duration}) is shorter than one control period")
+        if self.duration / period > 1e8:
+            raise ValueError(f"duration / control_period is {self.duration / period:.3g} samples")
+        return self
+
+
+def beside(given: str, source: Path | None) -> Path:
+    """A path written in the scenario file ``source``: relative to that file."""
+    path = Path(given)
+    if not path.is_absolute() and source is not None:
+        path = source.parent / path
+    return path.resolve()
+
+
+class Scenario(ScenarioSpec):
+    """A validated scenario plus where it came from.
+
+    Attributes beyond the YAML keys: ``source_path`` (the file, or None),
+    ``source_text`` (the file as given), ``plant_path`` (resolved MJCF path).
+    """
+
+    _source_path: Path | None = PrivateAttr(default=None)
+    _source_text: str | None = PrivateAttr(default=None)
+
+    @property
+    def source_path(self) -> Path | None:
+        return self._source_path
+
+    @property
+    def source_text(self) -> str | None:
+        return self._source_text
+
+    @property
+    def period(self) -> float:
+        """Control period, s (the physics step when not given)."""
+        return self.control_period if self.control_period is not None else self.timestep
+
+    @property
+    def steady_state_from(self) -> float:
+        """Start of the steady-state window, s (default: half the duration)."""
+        given = self.metrics.steady_state_from
+        return given if given is not None else self.duration / 2
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control period."""
+        return round(self.period / self.timestep)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of control periods in the run."""
+        return max(1, round(self.duration / self.period))
+
+    @property
+    def plant_path(self) -> Path:
+        from fsmc_mj.core.arm import default_model_path
+
+        if self.plant.model is None:
+            return default_model_path()
+        return beside(self.plant.model, self._source_path)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The plant's joints, from its MJCF (`fsmc_mj.core.arm.file_joints`): their count
+        is the length of every per-joint array of a run."""
+        from fsmc_mj.core.arm import file_joints
+
+        return file_joints(self.plant_path)
+
+    @property
+    def nominal_mjcf(self) -> Path | None:
+        """The MJCF of a ``controller.model.kind: mujoco`` nominal model (relative to the
+        scenario file; default `plant_path`), None for ``kind: paper``."""
+        model = self.controller.model
+        if not isinstance(model, MujocoNominalModel):
+            return None
+        return self.plant_path if model.mjcf is None else beside(model.mjcf, self._source_path)
+
+    def resolved(self) -> dict[str, Any]:
+        """Every key with its value (defaults filled), as plain data."""
+        return self.model_dump(mode="json", by_alias=True)
+
+    def resolved_yaml(self) -> str:
+        return yaml.safe_dump(self.resolved(), sort_keys=False)
+
+
+# --------------------------------------------------------------------- loading
+
+def _field_names(model: type[BaseModel], out: set[str],
+                 seen: set[type[BaseModel]] | None = None) -> set[str]:
+    seen = set() if seen is None else seen
+    if model in seen:  # IntermittentFault holds a Fault: the models are recursive
+        return out
+    seen.add(model)
+    for name, info in model.model_fields.items():
+        out.add(info.alias or name)
+        for arg in _model_args(info.annotation):
+            _field_names(arg, out, seen)
+    return out
+
+
+def _model_args(tp: Any) -> Iterable[type[BaseModel]]:
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        yield tp
+    for arg in getattr(tp, "__args__", ()) or ():
+        yield from _model_args(arg)
+
+
+KNOWN_KEYS: frozenset[str] = frozenset(_field_names(ScenarioSpec, set()))
+#: A configuration class (`validated`).
+M = TypeVar("M", bound=BaseModel)
+
+
+#: The kind of the one union whose ``kind`` may be left out (``controller.model``).
+_IMPLIED_KIND = NominalModel.model_fields["kind"].default
+
+
+def _clean_loc(loc: tuple[Any, ...], data: Any) -> tuple[Any, ...]:
+    """Drop pydantic's union tags from ``loc``: keep only steps into the raw data."""
+    out: list[Any] = []
+    node = data
+    for part in loc:
+        if has_part(node, part):
+            node = node[part]
+        elif isinstance(node, dict) and part == node.get("kind", _IMPLIED_KIND):
+            continue  # the discriminated-union member pydantic descended into
+        else:
+            out.append(part)  # a missing key (or a value inside a non-container)
+            break
+        out.append(part)
+    return tuple(out)
+
+
+def _describe(err: dict[str, Any]) -> str:
+    """A one-line message for one pydantic error."""
+    kind = err["type"]
+    ctx = err.get("ctx", {}) or {}
+    if kind == "extra_forbidden":
+        return "unknown key"
+    if kind == "missing":
+        return "missing required key"
+    if kind == "string_pattern_mismatch" and ctx.get("pattern") == NAME_PATTERN:
+        return (f"must be letters, digits, '_', '.' and '-' only (it names files), "
+                f"got {err.get('input')!r}")
+    if kind == "union_tag_invalid":
+        expected = ctx.get("expected_tags", "")
+        return f"unknown kind {ctx.get('tag')!r} (expected one of {expected})"
+    if kind == "union_tag_not_found":
+        return "missing key 'kind'"
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    msg = msg.replace("Input should be", "must be").replace("Input should", "must")
+    msg = msg.replace("String should", "must").replace("List should", "must")
+    value = err.get("input")
+    if "got" not in msg and isinstance(value, int | float | str | bool) and value is not None:
+        msg = f"{msg}, got {value!r}"
+    return msg
+
+
+def error_at(message: str, file: str, index: dict, loc: tuple[Any, ...]) -> UserError:
+    """A `UserError` at key path ``loc``, on the line of its deepest part the file has
+    (``index`` from `parse_yaml`)."""
+    line = next((index[loc[:n]] for n in range(len(loc), -1, -1) if loc[:n] in index), None)
+    return UserError(message, file=file, key=dotted(loc) or None, line=line)
+
+
+def _models(tp: Any) -> list[type[BaseModel]]:
+    """The section classes a field annotation admits (every member of a union)."""
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return [tp]
+    return [m for arg in getattr(tp, "__args__", ()) or () for m in _models(arg)]
+
+
+def _kind_of(model: type[BaseModel]) -> str | None:
+    """The ``kind`` a discriminated-union member stands for, if it is one."""
+    field = model.model_fields.get("kind")
+    args = getattr(field.annotation, "__args__", ()) if field is not None else ()
+    return args[0] if len(args) == 1 and isinstance(args[0], str) else None
+
+
+def _keys(model: type[BaseModel]) -> set[str]:
+    return {info.alias or name for name, info in model.model_fields.items()}
+
+
+def _pick(members: list[type[BaseModel]], node: Any) -> type[BaseModel] | None:
+    """The member describing ``node``: the only one, or the one its ``kind`` names."""
+    if len(members) == 1:
+        return members[0]
+    kind = node.get("kind") if isinstance(node, dict) else None
+    return next((m for m in members if _kind_of(m) == kind
+                 or (kind is None and not m.model_fields["kind"].is_required())), None)
+
+
+def _sections_at(root: type[BaseModel], path: tuple[Any, ...], data: Any
+                 ) -> list[type[BaseModel]]:
+    """The classes that may describe the mapping at ``path`` of ``data``: the one that
+    does first, then the other members of the discriminated union it belongs to (empty
+    when ``path`` leads nowhere the schema knows)."""
+    annotation: Any = root
+    node = data
+    for part in path:
+        while get_origin(annotation) is Annotated:
+            annotation = get_args(annotation)[0]
+        if isinstance(part, int):
+            if get_origin(annotation) is not list:
+                return []
+            annotation = get_args(annotation)[0]
+        else:
+            model = _pick(_models(annotation), node)
+            field = next((f for n, f in model.model_fields.items() if (f.alias or n) == part),
+                         None) if model is not None else None
+            if field is None:
+                return []
+            annotation = field.annotation
+        node = node[part] if has_part(node, part) else None
+    members = _models(annotation)
+    chosen = _pick(members, node)
+    return [chosen, *(m for m in members if m is not chosen)] if chosen is not None else []
+
+
+def _unknown_key(key: Any, loc: tuple[Any, ...], data: Any, root: type[BaseModel] | None,
+                 known_keys: Iterable[str]) -> str:
+    """Why ``key`` is not allowed at ``loc``: another kind's key, or a likely typo."""
+    sections = _sections_at(root, loc[:-1], data) if root is not None else []
+    if sections:
+        own = sections[0]
+        kind = _kind_of(own)
+        owners = [k for m in sections[1:] if key in _keys(m) and (k := _kind_of(m))]
+        if kind is not None and owners:
+            kinds = " or ".join(repr(k) for k in owners)
+            where = dotted((*loc[:-1], "kind"))
+            return f"unknown key: {key!r} is a key of kind {kinds}, and {where} is {kind!r}"
+        known_keys = _keys(own)
+    close = difflib.get_close_matches(str(key), sorted(known_keys), n=1)
+    return "unknown key" + (f" (did you mean {close[0]!r}?)" if close else "")
+
+
+def validation_error(exc: ValidationError, data: Any, index: dict, file: str,
+                     known_keys: Iterable[str], root: type[BaseModel] | None = None,
+                     arguments: Mapping[tuple[Any, ...], str] | None = None) -> UserError:
+    """The first error of a pydantic validation of ``data`` (parsed from ``file``) as one
+    line. An unknown key is explained from the section class of ``root`` it is in (a key
+    of another kind, or the closest of that section's keys; else of ``known_keys``).
+    ``arguments`` maps the key paths that ``KEY=VALUE`` overrides set to those overrides:
+    an error inside one of them is blamed on it (`OverrideError`), not on the file."""
+    err = exc.errors(include_url=False)[0]
+    loc = _clean_loc(tuple(err["loc"]), data)
+    cause = (err.get("ctx") or {}).get("error")
+    if isinstance(cause, AtKey):
+        loc = (*loc, *cause.keys)
+    message = _describe(err)
+    if err["type"] == "union_tag_invalid":
+        loc = (*loc, "kind")
+    if err["type"] == "extra_forbidden" and loc:
+        message = _unknown_key(loc[-1], loc, data, root, known_keys)
+    # An argument is to blame when the error is inside what it set, or in a section that
+    # only it created (`--set faults.0.kind=gain` where the file has no `faults:`).
+    given = [text for path, text in (arguments or {}).items()
+             if loc[: len(path)] == path or (loc and path[: len(loc)] == loc
+                                              and loc not in index)]
+    if given:
+        return OverrideError(message, key=dotted(loc) or None, overrides=(given[-1],))
+    return error_at(message, file, index, loc)
+
+
+def validated(model: type[M], data: Any, index: dict, file: str) -> M:
+    """``data`` (parsed from ``file`` by `parse_yaml`) validated as ``model``: the first
+    mistake is one located `UserError` (`validation_error`). Scenario, sweep and profile
+    files are all checked this way."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise validation_error(exc, data, index, file, _field_names(model, set()),
+                               model) from None
+    except RecursionError:
+        raise UserError("nesting is too deep", file=file) from None
+
+
+class OverrideError(UserError):
+    """A mistake made by ``KEY=VALUE`` overrides (``--set``), named as those arguments.
+
+    ``overrides`` are the ones to blame, as given; a caller that took them from a file of
+    its own (a paper profile) can place the mistake there instead.
+    """
+
+    def __init__(self, message: str, *, key: str | None, overrides: tuple[str, ...]) -> None:
+        super().__init__(message, key=key,
+                         argument=", ".join(f"--set {text}" for text in overrides))
+        self.overrides = overrides
+
+
+def name_from_file(path: Path) -> str:
+    """The scenario name a file without ``name:`` gets: its stem, with accents dropped and
+    every other character outside ``A-Z a-z 0-9 _ . -`` made ``_``
+    (``my run é.yaml`` → ``my_run_e``)."""
+    ascii_stem = unicodedata.normalize("NFKD", path.stem).encode("ascii", "ignore").decode()
+    name = re.sub(r"[^A-Za-z0-9_.\-]+", "_", ascii_stem).strip("_")[:NAME_MAX]
+    return name or "scenario"
+
+
+def load_scenario(
+    source: str | Path | Mapping[str, Any], overrides: Iterable[str] = ()
+) -> Scenario:
+    """Read, override and validate a scenario.
+
+    Parameters
+    ----------
+    source : path, name or mapping
+        A scenario YAML file, the name of a shipped one (``paper/cgf_40``; a path that
+        exists wins, `fsmc_mj.core.shipped`), or an already-parsed mapping.
+    overrides : iterable of str
+        ``KEY=VALUE`` strings (``controller.alpha=0.7``, ``faults.0.value=0.4``);
+        values are parsed as YAML scalars.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    UserError
+        Naming the file, key path and line of the first mistake.
+    """
+    text: str | None = None
+    path: Path | None = None
+    if isinstance(source, Mapping):
+        file = "<scenario>"
+        data: Any = _deep_copy(source)
+        index: dict[tuple[Any, ...], int] = {}
+    else:
+        from fsmc_mj.core.shipped import resolve
+
+        path = resolve(source, "scenario")
+        file = str(path)
+        text = read_text(path)
+        data, index = parse_yaml(text, file)
+        if data is None:
+            raise UserError("empty scenario file", file=file)
+    if not isinstance(data, dict):
+        kind = type(data).__name__
+        raise UserError(f"a scenario must be a mapping of keys, got {kind}", file=file)
+    if "duration" not in data:
+        # The other YAML files of fsmc-mj, given where a scenario goes.
+        other = ("a sweep file: run it with `fsmc-mj sweep`" if {"axes", "base"} & data.keys()
+                 else "a paper profile: use `fsmc-mj paper --profile FILE`"
+                 if "overrides" in data else None)
+        if other:
+            raise UserError(f"not a scenario but {other}", file=file)
+    if path is not None and "name" not in data:
+        data["name"] = name_from_file(path)
+    as_given = _deep_copy(data)
+    arguments = {apply_override(data, text): text for text in overrides}
+    _model_path_from_cwd(data, arguments)
+    source = path.resolve() if path is not None else None
+    context = joint_context(_plant_joints(data, source, file, index))
+    try:
+        scenario = Scenario.model_validate(data, context=context)
+    except ValidationError as exc:
+        error = validation_error(exc, data, index, file, KNOWN_KEYS, Scenario, arguments)
+        if arguments and not isinstance(error, OverrideError) and _valid(as_given, source):
+            # Valid as written: the overrides made the mistake, together with the file's
+            # values (`--set duration=1` before a steady-state window starting at 3 s).
+            where = f" ({error.file}:{error.line})" if error.line is not None else ""
+            key = f"{error.key}: " if error.key else ""
+            error = OverrideError(f"{key}{error.message}{where}", key=error.key,
+                                  overrides=tuple(arguments.values()))
+        raise error from None
+    except RecursionError:
+        raise UserError("scenario nesting is too deep", file=file) from None
+    scenario._source_path = source
+    scenario._source_text = text
+    try:
+        nominal = scenario.nominal_mjcf
+        nominal_missing = nominal is not None and not nominal.is_file()
+    except (OSError, ValueError) as exc:
+        raise UserError(f"invalid MJCF path: {exc}", file=file, key="controller.model.mjcf",
+                        line=index.get(("controller", "model", "mjcf"))) from None
+    if nominal_missing:
+        raise UserError(f"no such MJCF file {str(nominal)!r}", file=file,
+                        key="controller.model.mjcf",
+                        line=index.get(("controller", "model", "mjcf")))
+    return scenario
+
+
+def _plant_joints(data: dict[str, Any], source: Path | None, file: str, index: dict
+                  ) -> tuple[str, ...]:
+    """The joints of the plant ``data`` names (`fsmc_mj.core.arm.file_joints`), read before
+    validating: they size its per-joint values. A ``plant.model`` that is not a string is
+    left to the validation (the default plant's joints meanwhile).
+
+    Raises
+    ------
+    UserError
+        If the MJCF file is missing or does not compile.
+    """
+    from fsmc_mj.core.arm import default_model_path, file_joints
+
+    plant = data.get("plant")
+    given = plant.get("model") if isinstance(plant, dict) else None
+    if not isinstance(given, str):
+        return file_joints(default_model_path())
+    line = index.get(("plant", "model"))
+    try:
+        model = beside(given, source)
+        missing = not model.is_file()
+    except (OSError, ValueError) as exc:  # a NUL byte, a name too long for the OS
+        raise UserError(f"invalid MJCF path: {exc}", file=file, key="plant.model",
+                        line=line) from None
+    if missing:
+        raise UserError(f"no such MJCF file {str(model)!r}", file=file, key="plant.model",
+                        line=line)
+    return file_joints(model)
+
+
+def _valid(data: Any, source: Path | None) -> bool:
+    try:
+        joints = _plant_joints(data, source, "", {})
+        Scenario.model_validate(data, context=joint_context(joints))
+    except (ValidationError, RecursionError, UserError):
+        return False
+    return True
+
+
+def _model_path_from_cwd(data: dict[str, Any], arguments: Mapping[tuple[Any, ...], str]
+                         ) -> None:
+    """An MJCF path given by an override is relative to the working directory, where the
+    user typed it, not to the scenario file (where a path written in the file is)."""
+    for path in (("plant", "model"), ("controller", "model", "mjcf")):
+        section: Any = data
+        for part in path[:-1]:
+            section = section.get(part) if isinstance(section, dict) else None
+        key = path[-1]
+        if not isinstance(section, dict) or not isinstance(section.get(key), str):
+            continue
+        if any(path[:i] in arguments for i in range(1, len(path) + 1)):
+            model = Path(section[key])
+            if not model.is_absolute():
+                section[key] = str(Path.cwd() / model)
+
+
+def _deep_copy(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: _deep_copy(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_deep_copy(v) for v in value]
+    return value
