@@ -12,7 +12,7 @@ import yaml
 from fsmc_mj import UserError, build_model, load_scenario, simulate
 from fsmc_mj.core.model import ModelParams
 from fsmc_mj.core.plant import INTEGRATORS, model_check, variant_mjcf
-from fsmc_mj.core.scenario import Plant
+from fsmc_mj.core.scenario import PlantConfig
 from tests.conftest import MODEL_PATH, SCENARIOS, base_scenario
 
 G = 9.8
@@ -68,7 +68,7 @@ def test_pymjcf_round_trip_changes_no_physics():
     # The variant path with nothing to change: only names may differ (PyMJCF names
     # the unnamed light), never a number the dynamics use.
     base = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
-    root = variant_mjcf(MODEL_PATH, Plant(), base)
+    root = variant_mjcf(MODEL_PATH, PlantConfig(), base)
     model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
     got, want = array_fields(model), array_fields(base)
     for name, value in want.items():
@@ -232,7 +232,7 @@ def test_example_scenarios_validate_and_run(name):
     path = SCENARIOS / "examples" / f"{name}.yaml"
     scenario = load_scenario(path)
     assert scenario.description
-    assert scenario.plant.model_copy(update={"model": None}) != Plant()
+    assert scenario.plant.model_copy(update={"model": None}) != PlantConfig()
     result = simulate(load_scenario(path, ["duration=1.0", "metrics.steady_state_from=0.5"]))
     assert result.status == "ok"
 

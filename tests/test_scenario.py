@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from fsmc_mj import UserError, load_scenario
+from fsmc_mj import UserError, build_model, load_scenario
 from tests.conftest import SCENARIOS
 
 GOOD = """\
@@ -402,3 +402,26 @@ def test_a_name_that_cannot_name_a_file_says_which_characters_it_may_have():
         load_scenario(SCENARIOS / "paper" / "cgf_40.yaml", ["name=my run é"])
     assert str(err.value) == ("--set name=my run é: must be letters, digits, '_', '.' and '-' "
                               "only (it names files), got 'my run é'")
+
+
+def test_every_value_the_schema_accepts_is_one_the_implementation_knows():
+    # Integrators, fractional methods and derivative forms are each listed once; the
+    # schema's choices are exactly what the plant and the operators take.
+    from typing import get_args
+
+    from fsmc_mj.core import fractional, scenario
+    from fsmc_mj.core.controllers import FSMC
+    from fsmc_mj.core.plant import INTEGRATORS
+
+    fields = scenario.FractionalConfig.model_fields
+    assert get_args(scenario.ScenarioSpec.model_fields["integrator"].annotation) == tuple(
+        INTEGRATORS)
+    assert get_args(fields["method"].annotation) == fractional.METHODS
+    assert get_args(fields["derivative"].annotation) == fractional.DERIVATIVES
+    for method in fractional.METHODS:
+        fractional.Caputo(0.5, 1e-3, method=method)
+    for derivative in fractional.DERIVATIVES:
+        FSMC(1e-3, derivative=derivative)
+    for name in INTEGRATORS:
+        assert build_model(load_scenario({"name": "x", "duration": 0.01,
+                                          "integrator": name})).opt.integrator == INTEGRATORS[name]

@@ -19,7 +19,7 @@ from fsmc_mj.core.references import Sinusoid
 _STREAM = 0xD157
 
 
-def make_disturbance(cfg: sc.Disturbance, seed: int = 0, period: float = 1e-3
+def make_disturbance(cfg: sc.DisturbanceConfig, seed: int = 0, period: float = 1e-3
                      ) -> Callable[[float], np.ndarray]:
     """ω(t) for a scenario's ``disturbance:`` section (a fresh generator each call).
 

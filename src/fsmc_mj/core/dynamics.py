@@ -288,10 +288,10 @@ def nominal_model(cfg: sc.NominalModel | sc.MujocoNominalModel,
         raise UserError(f"the nominal model needs the plant's {joints} hinge or slide joints, "
                         f"the MJCF has nq = {model.nq}, nv = {model.nv}", file=where, key=key)
     context = sc.joint_context(joint_names(model))
-    variant = sc.Plant.model_validate({"mass_scale": cfg.mass_scale,
+    variant = sc.PlantConfig.model_validate({"mass_scale": cfg.mass_scale,
                                        "length_scale": cfg.length_scale,
                                        "gravity": cfg.gravity}, context=context)
-    if variant != sc.Plant.model_validate({}, context=context):
+    if variant != sc.PlantConfig.model_validate({}, context=context):
         try:
             root = variant_mjcf(mjcf, variant, model)
         except UserError as exc:  # it names the plant's keys

@@ -65,7 +65,7 @@ def _effect(fault: sc.GainFault | sc.OffsetFault | sc.MixedFault) -> tuple[float
     raise TypeError(f"unknown fault {fault!r}")
 
 
-def is_active(fault: sc.Fault, t: float) -> bool:
+def is_active(fault: sc.FaultConfig, t: float) -> bool:
     """Whether ``t`` is inside the fault's window: start ≤ t < end."""
     return fault.start <= t + _TIME_EPS and (fault.end is None or t + _TIME_EPS < fault.end)
 
@@ -101,7 +101,7 @@ class _Hook:
     #: (False for kinds that override `varying` or `record`).
     steady: ClassVar[bool] = True
 
-    def __init__(self, cfg: sc.Fault, joints: int) -> None:
+    def __init__(self, cfg: sc.FaultConfig, joints: int) -> None:
         self.cfg = cfg
         self.condition = parse_condition(cfg.when, joints) if cfg.when is not None else None
         self.latched = False
@@ -256,7 +256,7 @@ class _Intermittent(_Hook):
         self.inner.apply(act, t, onset, previous)
 
 
-def _hook(cfg: sc.Fault, joints: int, seed: np.random.SeedSequence) -> _Hook:
+def _hook(cfg: sc.FaultConfig, joints: int, seed: np.random.SeedSequence) -> _Hook:
     """The hook of one fault entry on an arm of ``joints`` joints (what its condition may
     read); ``seed`` seeds its noise, if any."""
     match cfg:
@@ -279,7 +279,7 @@ def _hook(cfg: sc.Fault, joints: int, seed: np.random.SeedSequence) -> _Hook:
     raise TypeError(f"unknown fault {cfg!r}")
 
 
-def _conditional(cfg: sc.Fault) -> bool:
+def _conditional(cfg: sc.FaultConfig) -> bool:
     """Whether a fault entry, or the fault it wraps, is state-triggered."""
     inner = getattr(cfg, "fault", None)
     return cfg.when is not None or (inner is not None and _conditional(inner))
@@ -294,7 +294,7 @@ def state_of(t: float, q, qdot, e, tau) -> dict[str, float]:
     return state
 
 
-def label(index: int, cfg: sc.Fault) -> str:
+def label(index: int, cfg: sc.FaultConfig) -> str:
     """A short name of ``faults:`` entry ``index`` for logs and plots, e.g.
     ``"0: gain joint1 [1, 3) s"``."""
     window = f"[{cfg.start:g}, {'∞' if cfg.end is None else f'{cfg.end:g}'}) s"
@@ -328,7 +328,8 @@ class ActuatorFaults:
         ``default_rng(SeedSequence([seed, i]))``, so two noise faults are independent.
     """
 
-    def __init__(self, faults: Sequence[sc.Fault], model: mujoco.MjModel, seed: int = 0) -> None:
+    def __init__(self, faults: Sequence[sc.FaultConfig], model: mujoco.MjModel,
+                 seed: int = 0) -> None:
         self.faults = list(faults)
         self.model = model
         joints = self._joints = model.nu
@@ -426,7 +427,8 @@ class ActuatorFaults:
         model.actuator_forcerange[:] = np.where(limited[:, None], narrowed, self._healthy_range)
 
 
-def _model_entries(faults: Sequence[sc.Fault]) -> list[tuple[int, sc.GainFault | sc.MixedFault]]:
+def _model_entries(faults: Sequence[sc.FaultConfig]
+                   ) -> list[tuple[int, sc.GainFault | sc.MixedFault]]:
     """(joint index, fault) of the entries whose ρ enters the nominal model."""
     return [(f.joint_index, f) for f in faults
             if getattr(f, "rho_on", "applied") in ("model", "both")]
@@ -460,7 +462,7 @@ class ModelFaults(Controller):
         The scenario's ``faults:`` list.
     """
 
-    def __init__(self, inner: Controller, faults: Sequence[sc.Fault]) -> None:
+    def __init__(self, inner: Controller, faults: Sequence[sc.FaultConfig]) -> None:
         super().__init__(inner.period, inner.model)
         self.inner = inner
         self._entries = _model_entries(faults)
@@ -481,7 +483,7 @@ class ModelFaults(Controller):
         return self.inner.compute(t, q, qdot, ref)
 
 
-def with_model_faults(controller: Controller, faults: Sequence[sc.Fault]) -> Controller:
+def with_model_faults(controller: Controller, faults: Sequence[sc.FaultConfig]) -> Controller:
     """``controller`` wrapped in `ModelFaults` if a fault's ρ enters the nominal model,
     else ``controller`` itself (the default reading changes nothing)."""
     return ModelFaults(controller, faults) if _model_entries(faults) else controller

@@ -33,24 +33,33 @@ import numbers
 import warnings
 from collections.abc import Callable
 from functools import lru_cache
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
 from scipy import integrate, special
 
 __all__ = [
+    "DERIVATIVES",
     "METHODS",
     "Caputo",
+    "Derivative",
     "GrunwaldLetnikov",
     "L1Caputo",
+    "Method",
     "Oustaloup",
     "SOECaputo",
     "ShortMemoryGL",
     "caputo_reference",
 ]
 
-METHODS: tuple[str, ...] = ("l1", "soe", "gl", "gl_short", "oustaloup")
+#: A discretisation of the Caputo operator (docs/fractional.md); ``soe`` is the default.
+Method = Literal["soe", "l1", "gl", "gl_short", "oustaloup"]
+METHODS: tuple[str, ...] = get_args(Method)
 """The values accepted by ``Caputo(..., method=...)``."""
+#: How an FSMC forms D^(1+α) e: a Caputo operator of order 1 + α, or the backward
+#: difference of its D^α e.
+Derivative = Literal["caputo", "difference"]
+DERIVATIVES: tuple[str, ...] = get_args(Derivative)
 
 # Options every method accepts; the rest are method-specific keyword arguments.
 _COMMON = frozenset({"self", "alpha", "dt", "method", "channels"})

@@ -13,7 +13,7 @@ import dataclasses
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, get_args
 
 import mujoco
 import numpy as np
@@ -21,16 +21,14 @@ import numpy as np
 from fsmc_mj.core import model as paper_model
 from fsmc_mj.core.arm import check_arm, compiled, joint_names
 from fsmc_mj.core.errors import UserError
-from fsmc_mj.core.scenario import Plant, Scenario, joint_context
+from fsmc_mj.core.scenario import Integrator, PlantConfig, Scenario, joint_context
 
 if TYPE_CHECKING:
     from dm_control import mjcf
 
-INTEGRATORS = {
-    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
-    "euler": mujoco.mjtIntegrator.mjINT_EULER,
-    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-}
+#: Each `fsmc_mj.core.scenario.Integrator` as MuJoCo's ``mjtIntegrator``.
+INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}")
+               for name in get_args(Integrator)}
 #: Name of the body `build_model` adds for ``plant.payload_mass``.
 PAYLOAD_BODY = "payload"
 
@@ -65,7 +63,7 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     model = compiled(lambda: mujoco.MjModel.from_xml_path(where), where)
     check_arm(model, where)
     xml = path.read_text()
-    defaults = Plant.model_validate({}, context=joint_context(joint_names(model)))
+    defaults = PlantConfig.model_validate({}, context=joint_context(joint_names(model)))
     if scenario.plant.model_copy(update={"model": None}) != defaults:
         root = variant_mjcf(path, scenario.plant, model)
         xml = root.to_xml_string()
@@ -76,7 +74,7 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     return model, xml
 
 
-def variant_mjcf(path: Path, plant: Plant, base: mujoco.MjModel) -> mjcf.RootElement:
+def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel) -> mjcf.RootElement:
     """The MJCF of ``path`` edited to the plant variant ``plant`` (docs/model.md).
 
     Values the file may leave to defaults or to its geoms (inertia, damping,
@@ -107,7 +105,7 @@ def variant_mjcf(path: Path, plant: Plant, base: mujoco.MjModel) -> mjcf.RootEle
     ----------
     path : Path
         The MJCF file.
-    plant : Plant
+    plant : PlantConfig
         The scenario's ``plant:`` section.
     base : mujoco.MjModel
         ``path`` compiled as it is (not a variant: its values are scaled again).

@@ -58,7 +58,7 @@ class Step:
         return ReferenceSample(q.copy(), self._zero.copy(), self._zero.copy())
 
 
-def make_reference(cfg: sc.Reference) -> Sinusoid | Step:
+def make_reference(cfg: sc.ReferenceConfig) -> Sinusoid | Step:
     """The reference object for a scenario's ``reference:`` section."""
     match cfg:
         case sc.PaperSinusoid():

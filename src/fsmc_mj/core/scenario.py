@@ -36,6 +36,7 @@ from pydantic import (
 )
 
 from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.fractional import Derivative, Method
 from fsmc_mj.core.model import PAPER, GravityConvention
 from fsmc_mj.core.yamlfiles import apply_override, dotted, has_part, parse_yaml, read_text
 
@@ -174,7 +175,7 @@ class ConstantReference(Strict):
     value: PerJoint = 0.0
 
 
-Reference = Annotated[
+ReferenceConfig = Annotated[
     PaperSinusoid | StepReference | SinusoidReference | ConstantReference,
     Field(discriminator="kind"),
 ]
@@ -245,9 +246,6 @@ def _alpha_range(v: float) -> float:
     return v
 
 
-FractionalMethod = Literal["soe", "l1", "gl", "gl_short", "oustaloup"]
-
-
 class FractionalConfig(Strict):
     """How D^α e and D^(1+α) e are computed (see docs/fractional.md).
 
@@ -259,8 +257,8 @@ class FractionalConfig(Strict):
     for gl_short, ``band``/``order`` for oustaloup).
     """
 
-    method: FractionalMethod = "soe"
-    derivative: Literal["caputo", "difference"] = "caputo"
+    method: Method = "soe"
+    derivative: Derivative = "caputo"
     options: dict[str, Any] = Field(default_factory=dict)
 
     @field_validator("options", mode="before")
@@ -368,7 +366,7 @@ class TemplateFsmcConfig(TemplateSmcConfig):
     _k = field_validator("K")(_nonneg_each)
 
 
-Controller = Annotated[
+ControllerConfig = Annotated[
     SmcConfig | FsmcConfig | PdConfig | TemplateSmcConfig | TemplateFsmcConfig,
     Field(discriminator="kind"),
 ]
@@ -526,7 +524,7 @@ class IntermittentFault(_FaultWindow):
     (counted from ``start``), or during the given ``windows`` [[t0, t1], ...] (s)."""
 
     kind: Literal["intermittent"]
-    fault: Fault
+    fault: FaultConfig
     period: Real | None = Field(default=None, gt=0.0)
     duty: Real | None = None
     windows: list[Interval] | None = None
@@ -571,7 +569,7 @@ class IntermittentFault(_FaultWindow):
         return self
 
 
-Fault = Annotated[
+FaultConfig = Annotated[
     GainFault | OffsetFault | MixedFault | FloatFault | StuckFault | SaturationFault
     | DriftFault | NoiseFault | DelayFault | IntermittentFault,
     Field(discriminator="kind"),
@@ -645,7 +643,7 @@ class NoiseDisturbance(Strict):
     _nonneg = field_validator("std")(_nonneg_each)
 
 
-Disturbance = Annotated[
+DisturbanceConfig = Annotated[
     NoDisturbance | ConstantDisturbance | SinusoidDisturbance | StepDisturbance
     | ImpulseDisturbance | NoiseDisturbance,
     Field(discriminator="kind"),
@@ -654,7 +652,7 @@ Disturbance = Annotated[
 # ------------------------------------------------------------------- the scenario
 
 
-class Plant(Strict):
+class PlantConfig(Strict):
     """The simulated arm: an MJCF file and the variants built from it (docs/model.md).
 
     ``model`` is an MJCF path relative to the scenario file (default: the packaged
@@ -686,7 +684,7 @@ class Plant(Strict):
         return None if v is None else _positive_each(v)
 
 
-class Metrics(Strict):
+class MetricsConfig(Strict):
     """How runs are measured (docs/metrics.md).
 
     ``steady_state_from``: start of the steady-state window, s (null: the second half
@@ -714,6 +712,10 @@ NAME_PATTERN = r"^[A-Za-z0-9_.\-]+$"
 NAME_MAX = 200
 
 
+#: MuJoCo's integrators a scenario may name (`fsmc_mj.core.plant.INTEGRATORS`).
+Integrator = Literal["rk4", "euler", "implicitfast"]
+
+
 class ScenarioSpec(Strict):
     """The validated content of a scenario file, every default filled in."""
 
@@ -722,19 +724,19 @@ class ScenarioSpec(Strict):
     duration: Real = Field(gt=0.0)
     timestep: Real = Field(default=0.001, gt=0.0)
     control_period: Real | None = Field(default=None, gt=0.0)
-    integrator: Literal["rk4", "euler", "implicitfast"] = "rk4"
+    integrator: Integrator = "rk4"
     seed: int = Field(default=0, ge=0)
     # The defaults of sections with per-joint values are validated for the plant's joints.
     initial: Initial = Field(default_factory=dict, validate_default=True)
-    reference: Reference = Field(default_factory=lambda: {"kind": "paper_sinusoid"},
+    reference: ReferenceConfig = Field(default_factory=lambda: {"kind": "paper_sinusoid"},
                                  validate_default=True)
-    controller: Controller = Field(default_factory=lambda: {"kind": "fsmc"},
+    controller: ControllerConfig = Field(default_factory=lambda: {"kind": "fsmc"},
                                    validate_default=True)
-    faults: list[Fault] = Field(default_factory=list)
-    disturbance: Disturbance = Field(default_factory=lambda: {"kind": "none"},
+    faults: list[FaultConfig] = Field(default_factory=list)
+    disturbance: DisturbanceConfig = Field(default_factory=lambda: {"kind": "none"},
                                      validate_default=True)
-    plant: Plant = Field(default_factory=dict, validate_default=True)
-    metrics: Metrics = Metrics()
+    plant: PlantConfig = Field(default_factory=dict, validate_default=True)
+    metrics: MetricsConfig = MetricsConfig()
     divergence: Divergence = Divergence()
 
     @field_validator("duration")
@@ -758,7 +760,7 @@ class ScenarioSpec(Strict):
 
     @field_validator("metrics")
     @classmethod
-    def _window_inside_run(cls, v: Metrics, info: ValidationInfo) -> Metrics:
+    def _window_inside_run(cls, v: MetricsConfig, info: ValidationInfo) -> MetricsConfig:
         duration = info.data.get("duration")
         if duration is not None and v.steady_state_from is not None and (
             v.steady_state_from >= duration

@@ -21,7 +21,7 @@ __all__ = ["FSMC", "PD", "SMC", "Command", "Controller", "TemplateFSMC", "Templa
            "make_controller"]
 
 
-def make_controller(cfg: sc.Controller, period: float, mjcf: Path | None = None
+def make_controller(cfg: sc.ControllerConfig, period: float, mjcf: Path | None = None
                     ) -> Controller:
     """The controller for a scenario's ``controller:`` section.
 

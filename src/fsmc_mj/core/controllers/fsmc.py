@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Hashable
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from fsmc_mj.core.controllers.base import Command, Controller
 from fsmc_mj.core.dynamics import PAPER_DYNAMICS, DynamicsModel
-from fsmc_mj.core.fractional import Caputo
+from fsmc_mj.core.fractional import DERIVATIVES, Caputo, Derivative
 from fsmc_mj.core.references import ReferenceSample
 
 
@@ -40,8 +40,8 @@ class FractionalTerms:
                  derivative: str, options: dict[str, Any] | None = None) -> None:
         if not 0.0 < alpha < 1.0:
             raise ValueError(f"alpha must be in (0, 1), got {alpha}")
-        if derivative not in ("caputo", "difference"):
-            raise ValueError(f"derivative must be 'caputo' or 'difference', got {derivative!r}")
+        if derivative not in DERIVATIVES:
+            raise ValueError(f"derivative must be one of {DERIVATIVES}, got {derivative!r}")
         options = dict(options or {})
         self.period, self.shape = period, shape
         self._d_alpha = Caputo(alpha, period, method=method, channels=shape, **options)
@@ -140,7 +140,7 @@ class FSMC(Controller):
         epsilon=(1.0, 1.0),
         phi=(1.0, 1.0),
         method: str = "soe",
-        derivative: Literal["caputo", "difference"] = "caputo",
+        derivative: Derivative = "caputo",
         options: dict[str, Any] | None = None,
         model: DynamicsModel = PAPER_DYNAMICS,
     ) -> None:

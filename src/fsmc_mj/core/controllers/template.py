@@ -17,13 +17,14 @@ itself, not only :math:`B\\dot q`.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from fsmc_mj.core.controllers.base import Command, Controller
 from fsmc_mj.core.controllers.fsmc import FractionalTerms
 from fsmc_mj.core.dynamics import PAPER_DYNAMICS, PaperDynamics
+from fsmc_mj.core.fractional import Derivative
 from fsmc_mj.core.references import ReferenceSample
 
 
@@ -166,7 +167,7 @@ class TemplateFSMC(TemplateSMC):
 
     def __init__(self, period: float, alpha: float = 0.5, C=(20.0, 20.0), K=(5.0, 5.0),
                  eta=(0.1, 0.1), phi=(1.0, 1.0), method: str = "soe",
-                 derivative: Literal["caputo", "difference"] = "caputo",
+                 derivative: Derivative = "caputo",
                  options: dict[str, Any] | None = None, nominal_scale: float = 0.8,
                  model: PaperDynamics = PAPER_DYNAMICS,
                  true_model: PaperDynamics = PAPER_DYNAMICS) -> None:
