@@ -496,7 +496,7 @@ def _run_job(job: Job) -> list[dict[str, Any]]:
 
 
 def _row(point: Point, result: RunResult) -> dict[str, Any]:
-    from fsmc_mj.recorders.mcap_log import flatten_metrics
+    from fsmc_mj.core.metrics import flatten_metrics
 
     row = {ID_COLUMN: point.run_id, **point.values, "status": result.status,
            "status_time": result.status_time, "status_reason": result.status_reason,
@@ -832,8 +832,7 @@ def check_plot(sweep: Sweep, metric: str | None = None) -> None:
     """Before any run: a `UserError` if `plot_sweep` would refuse ``metric`` (None: its
     default) on this sweep's table. The metric columns are the metrics of a run of no
     sample (their names do not depend on the values)."""
-    from fsmc_mj.core.metrics import compute
-    from fsmc_mj.recorders.mcap_log import flatten_metrics
+    from fsmc_mj.core.metrics import compute, flatten_metrics
 
     scenario = sweep.points[0].scenario
     shape = (0, len(scenario.joint_names))

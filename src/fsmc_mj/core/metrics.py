@@ -35,6 +35,7 @@ block; `compute` is that accumulator fed a whole run.
 from __future__ import annotations
 
 import copy
+import json
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -65,6 +66,19 @@ def joints_of(metrics: Mapping[str, Any]) -> list[str]:
     """The joints a metrics dict (`compute`) measures, in the plant's order: every key
     but ``"run"``."""
     return [key for key in metrics if key != "run"]
+
+
+def flatten_metrics(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
+    """Nested metrics as ``{"joint1.rmse": json}``: the columns of a sweep table and the
+    metadata of a log (JSON text keeps every float digit, and nan and inf)."""
+    flat: dict[str, str] = {}
+    for key, value in tree.items():
+        if isinstance(value, Mapping):
+            flat.update(flatten_metrics(value, f"{prefix}{key}."))
+        else:
+            # tolist() turns NumPy scalars and arrays into plain JSON types.
+            flat[f"{prefix}{key}"] = json.dumps(value, default=lambda v: v.tolist())
+    return flat
 
 
 def format_value(value: Any) -> str:

@@ -80,6 +80,7 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 from fsmc_mj.core.arm import joint_names
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.io import PART, commit, create_part, discard, open_for_reading, open_for_writing
+from fsmc_mj.core.metrics import flatten_metrics
 from fsmc_mj.core.provenance import version as package_version
 from fsmc_mj.core.recording import RunInfo
 from fsmc_mj.core.result import JOINT_ARRAYS, RunResult
@@ -277,18 +278,6 @@ def mjcf_attachment(model: mujoco.MjModel) -> str:
     """Name of the MJCF attachment: the model's name (``two_link.xml``), made a safe file
     name, ``model.xml`` for a model without one."""
     return f"{re.sub(r'[^A-Za-z0-9._-]+', '_', model_name(model)) or 'model'}.xml"
-
-
-def flatten_metrics(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
-    """Nested metrics as ``{"a.b": json}`` (json keeps every float digit)."""
-    flat: dict[str, str] = {}
-    for key, value in tree.items():
-        if isinstance(value, Mapping):
-            flat.update(flatten_metrics(value, f"{prefix}{key}."))
-        else:
-            # tolist() turns NumPy scalars and arrays into plain JSON types.
-            flat[f"{prefix}{key}"] = json.dumps(value, default=lambda v: v.tolist())
-    return flat
 
 
 def _unflatten(flat: Mapping[str, str]) -> dict[str, Any]:
