@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -74,3 +76,24 @@ def test_computed_torque_is_eq7_with_eq8_terms():
         q, qd, a = rng.normal(size=(3, 2)) * 2
         expected = eq8.mass_matrix(q) @ a + eq8.coriolis_matrix(q, qd) @ qd + eq8.gravity(q)
         assert np.allclose(eq8.computed_torque(q, qd, a), expected, rtol=1e-13, atol=1e-10)
+
+
+@pytest.mark.parametrize("params", [
+    eq8.PAPER, dataclasses.replace(eq8.PAPER, gravity="template"),
+    dataclasses.replace(eq8.PAPER, actuator_gain=(0.4, 1.7)),
+    dataclasses.replace(eq8.PAPER, actuator_gain=(0.0, 0.5), gravity="template"),
+], ids=["paper", "template", "gain", "gain template"])
+@pytest.mark.parametrize("shape", [(2,), (7, 2), (3, 4, 2)])
+def test_computed_torque_is_m_a_plus_b_qdot_plus_g_to_the_bit(params, shape):
+    # computed_torque sums the terms without building M and B: the same bits as
+    # M a + B q̇ (each product by columns) + G.
+    def product(matrix: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return matrix[..., 0] * x[..., :1] + matrix[..., 1] * x[..., 1:]
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        q = rng.uniform(-10.0, 10.0, shape) * rng.choice([1.0, 1e-300, 1e10], shape)
+        qdot, accel = rng.normal(0.0, 50.0, shape), rng.normal(0.0, 1e3, shape)
+        terms = (product(eq8.mass_matrix(q, params), accel)
+                 + product(eq8.coriolis_matrix(q, qdot, params), qdot)) + eq8.gravity(q, params)
+        np.testing.assert_array_equal(eq8.computed_torque(q, qdot, accel, params), terms)

@@ -202,11 +202,32 @@ def computed_torque(
     -------
     ndarray, shape (..., 2)
     """
-    accel = _check_state(accel, "accel")
-    qdot = _check_state(qdot, "qdot")
-    return _matvec(mass_matrix(q, p), accel) + _matvec(coriolis_matrix(q, qdot, p), qdot) + (
-        gravity(q, p)
-    )
+    # The sum of `mass_matrix` @ a, `coriolis_matrix` @ q̇ and `gravity`, element by
+    # element with the same operations in the same order (the same bits), without
+    # building the matrices: a control period calls this once per run.
+    q, qdot, accel = _check_state(q), _check_state(qdot, "qdot"), _check_state(accel, "accel")
+    if q.ndim == 1 and qdot.ndim == 1 and accel.ndim == 1:
+        # One run: NumPy scalars (what unpacking gives) cost less than 0-d arrays.
+        (q1, q2), (w1, w2), (a1, a2) = q, qdot, accel
+    else:
+        q1, q2, w1, w2 = q[..., 0], q[..., 1], qdot[..., 0], qdot[..., 1]
+        a1, a2 = accel[..., 0], accel[..., 1]
+    c2, h = np.cos(q2), p.q02 * np.sin(q2)
+    m00, m01, m11 = p.v + p.q01 + 2.0 * p.q02 * c2, p.q01 + p.q02 * c2, p.q01
+    b00, b01, b10, b11 = -h * w2, -h * (w1 + w2), h * w1, 0.0
+    g1 = p.gc2 * p.g * np.cos(q1 + q2)
+    g0 = p.gc1 * p.g * np.cos(q1) + g1
+    if p.gravity == "template":
+        g0, g1 = -g0, -g1
+    m10 = m01
+    if p.actuator_gain != _HEALTHY:  # row i of M, B and G times rho_i, as `_rows` does
+        r0, r1 = (float(r) for r in p.actuator_gain)
+        m00, m01, b00, b01, g0 = m00 * r0, m01 * r0, b00 * r0, b01 * r0, g0 * r0
+        m10, m11, b10, b11, g1 = m10 * r1, m11 * r1, b10 * r1, b11 * r1, g1 * r1
+    out = np.empty(np.broadcast_shapes(q.shape, qdot.shape, accel.shape))
+    out[..., 0] = m00 * a1 + m01 * a2 + (b00 * w1 + b01 * w2) + g0
+    out[..., 1] = m10 * a1 + m11 * a2 + (b10 * w1 + b11 * w2) + g1
+    return out
 
 
 def _matvec(m: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -326,6 +326,8 @@ class Lockstep:
                        for s, m in zip(scenarios, models, strict=True)]
         self._due = _update_periods(self.faults, self.n, self.period)
         self._vmax = [s.divergence.max_velocity for s in scenarios]
+        # One run's warning counts as a memoryview: `any` is cheapest on it.
+        self._counts = memoryview(physics.warning_counts[0]) if self.size == 1 else None
         self._vmax_array = np.array(self._vmax)
 
         self.keep = keep
@@ -346,6 +348,7 @@ class Lockstep:
 
         self.live = np.ones(size, dtype=bool)
         self.going = size  # runs still going: a count is cheaper to test than `live`
+        self._running = np.arange(size)  # their indices, what `actuate` returns
         #: Samples each run has (its length once it ended).
         self.stop = np.full(size, self.n)
         self.status = ["ok"] * size
@@ -380,9 +383,8 @@ class Lockstep:
             The runs to step (those still going).
         """
         t, q, qdot, ref = self.measured
-        finite = np.isfinite(tau).all(axis=1)
-        if not finite.all():
-            for i in np.flatnonzero(self.live & ~finite):
+        if not np.isfinite(tau).all():
+            for i in np.flatnonzero(self.live & ~np.isfinite(tau).all(axis=1)):
                 self._end(i, "diverged", f"controller torque {tau[i]}", t, k)
         changed = False
         force = self.physics.actuator_force
@@ -404,7 +406,7 @@ class Lockstep:
         self._tau, self._s = tau, s
         self.physics.ctrl[:] = tau
         self.physics.qfrc_applied[:] = self._omega
-        return np.flatnonzero(self.live)
+        return self._running
 
     def settle(self, k: int) -> None:
         """Stage 5 of period k, after its physics steps: record sample k; end each run
@@ -426,6 +428,7 @@ class Lockstep:
         counts, infos = physics.warning_counts, physics.warning_infos
         if self.size == 1:  # the common case: no vectorised screening
             suspects: Sequence[int] = (0,) if live[0] else ()
+            counts = (self._counts,)
         else:  # the runs `divergence` may end, found at once
             suspects = np.flatnonzero(
                 live & (counts.any(axis=1) | (np.abs(qvel).max(axis=1) > self._vmax_array)
@@ -443,6 +446,7 @@ class Lockstep:
     def _end(self, i: int, status: str, why: str, when: float, samples: int) -> None:
         self.live[i] = False
         self.going -= 1
+        self._running = np.flatnonzero(self.live)
         self.status[i], self.status_time[i], self.status_reason[i] = status, when, why
         self.stop[i] = samples
 
