@@ -121,7 +121,7 @@ def paper_suite(quick: bool = False) -> dict[str, Any]:
             paper.run_cells(paper.all_cells(), profile, log_dir=Path(tmp))
             out["suite_wall_s"] = time.perf_counter() - start
         out["suite_runs"] = len(paper.all_cells())
-        out["target_s"] = 20.0
+        out["target_s"] = 5.0
     return out
 
 
