@@ -28,7 +28,7 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
-    help="MuJoCo testbench for actuator fault-tolerant control of a two-link arm.",
+    help="MuJoCo testbench for fault-tolerant control of robot arms under actuator faults.",
 )
 console = Console(width=max(Console().width, 110))
 
