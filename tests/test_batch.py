@@ -151,3 +151,34 @@ def test_runs_in_lockstep_write_the_logs_they_write_alone(tmp_path) -> None:
         assert simulate(scenario, recorders=[alone]).equal_arrays(result)
         assert load_log(recorder.path).equal_arrays(result)
         assert messages(recorder.path) == messages(alone.path)
+
+
+def test_no_run_starts_once_a_signal_interrupted_one(monkeypatch) -> None:
+    # Two groups (durations differ): a Ctrl-C in the first leaves the second unstarted.
+    compute = PD.compute
+
+    def interrupted_at_02(self, t, q, qdot, ref):
+        if t >= 0.2:
+            raise KeyboardInterrupt
+        return compute(self, t, q, qdot, ref)
+
+    monkeypatch.setattr(PD, "compute", interrupted_at_02)
+    first, second = simulate_batch([load_scenario(CGF, [*SHORT, "controller.kind=pd"]),
+                                    load_scenario(CGF, ["duration=0.7", "controller.kind=pd",
+                                                        "metrics.steady_state_from=0.3"])])
+    assert (first.status, len(first), first.status_time) == ("interrupted", 200, 0.2)
+    assert (second.status, len(second), second.status_time) == ("interrupted", 0, 0.0)
+    assert second.status_reason == first.status_reason == "interrupted by the user"
+    assert second.metrics["run"]["samples"] == 0
+
+
+def test_every_plant_is_built_before_any_run_starts(tmp_path) -> None:
+    from fsmc_mj import UserError
+    from fsmc_mj.recorders.mcap_log import McapRecorder
+
+    good = load_scenario(CGF, SHORT)
+    bad = load_scenario(CGF, ["duration=0.7", "metrics.steady_state_from=0.3",
+                              "plant.length_scale=1e300"])
+    with pytest.raises(UserError, match="plant variant cannot be built"):
+        simulate_batch([good, bad], recorders=[[McapRecorder(tmp_path)], []])
+    assert list(tmp_path.iterdir()) == []

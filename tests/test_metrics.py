@@ -242,3 +242,11 @@ def test_a_diverged_run_s_overflowing_metrics_are_inf_without_a_warning():
                        load_scenario(base_scenario(duration=20.0)))
     assert huge["joint1"]["control_energy"] == math.inf
     assert huge["joint2"]["rmse"] == math.inf and huge["joint2"]["iae"] == 3 * BLOCK * 1e197
+
+
+@pytest.mark.parametrize("bad", [np.nan, -1e308, 1e200])
+def test_a_non_finite_torque_power_has_no_high_frequency_share(bad) -> None:
+    x = np.full(64, 1.0)
+    x[7] = bad
+    with np.errstate(all="ignore"):
+        assert math.isnan(hf_power_share(x, 1e-3, 20.0))

@@ -344,3 +344,30 @@ def test_no_figures_removes_the_figures_of_a_previous_run(expected, tmp_path, mo
     code, _, err = cli("paper", "--out", out, "--no-figures")
     assert code == 0, err
     assert sorted(p.name for p in out.iterdir()) == sorted([*paper.REPORT_FILES, "mine.png"])
+
+
+def test_an_empty_log_folder_is_replaced(tmp_path, monkeypatch):
+    log_dir = tmp_path / "mcap"
+    log_dir.mkdir()
+    monkeypatch.setattr(paper.cells, "run_cells", lambda *a, **k: [])
+    paper.run_replacing_logs(paper.all_cells()[:1], SHORT_PROFILE, log_dir, workers=1)
+    assert [p.name for p in log_dir.iterdir()] == [paper.LOG_MARKER]
+
+
+def test_no_job_starts_once_a_cell_was_interrupted(monkeypatch):
+    from fsmc_mj.core import interrupts
+
+    jobs = []
+
+    def interrupted(args):
+        cells = args[0]
+        jobs.append(len(cells))
+        runs = [_fake_run(cell, 0.1) for cell, _ in cells]
+        runs[0].result.status, runs[0].result.status_reason = ("interrupted",
+                                                               "interrupted by SIGTERM")
+        return runs
+
+    monkeypatch.setattr(paper.cells, "_run_cells", interrupted)
+    with pytest.raises(interrupts.Interrupted) as info:
+        paper.run_cells(paper.all_cells(), SHORT_PROFILE, workers=1)
+    assert info.value.signum == interrupts.signal.SIGTERM and len(jobs) == 1

@@ -3,12 +3,14 @@ the same arrays, bit for bit, for every law and fault kind, a diverging run incl
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
 from fsmc_mj import load_scenario, simulate
 from fsmc_mj.core.batch import simulate_batch
-from fsmc_mj.core.controllers import make_controller
+from fsmc_mj.core.controllers import PD, make_controller
 from fsmc_mj.core.result import RunResult
 from fsmc_mj.core.scenario import Scenario
 from fsmc_mj.env import make_env, policy_from
@@ -94,3 +96,41 @@ def test_simulate_batch_and_environment_agree_bit_for_bit(law: str, fault: str) 
     if fault == "diverging":
         assert alone.status == "diverged" and len(alone) < sc.n_samples
         assert alone.status_reason == "joint speed above 3 rad/s"
+
+
+def test_a_bad_initial_state_is_reset_alike_in_simulate_and_the_environment() -> None:
+    sc = load_scenario(CGF, [*SHORT, "controller.kind=pd", "initial.q=[1e300, 0.0]"])
+    alone = simulate(sc)
+    seen, end = episode(sc)
+    assert alone.status == "diverged" and "mjWARN_BADQPOS" in alone.status_reason
+    assert end == (alone.status, alone.status_time, alone.status_reason)
+    np.testing.assert_array_equal(seen.q, alone.q)  # MuJoCo's reset state at t = 0
+
+
+class Meddling(PD):
+    """A user's law that changes its inputs, and may return a bad sliding variable."""
+
+    bad_s: object = ...  # ... : the law's own
+
+    def compute(self, t, q, qdot, ref):
+        command = super().compute(t, q, qdot, ref)
+        q += 1.0  # must not reach the record
+        return command if self.bad_s is ... else (command.tau, self.bad_s)
+
+
+def test_a_user_controller_cannot_change_the_record_and_is_checked() -> None:
+    from fsmc_mj import UserError
+
+    sc = load_scenario(CGF, [*SHORT, "controller.kind=pd"])
+    np.testing.assert_array_equal(simulate(sc, controller=Meddling(sc.period)).q,
+                                  simulate(sc).q)
+    for bad, said in (([0.0, 0.0, 0.0], "sliding variable [0.0, 0.0, 0.0]: expected 2"),
+                      (None, "sliding variable None: expected 2"), (1j, "sliding variable 1j")):
+        law = Meddling(sc.period)
+        law.bad_s = bad
+        with pytest.raises(UserError, match=re.escape(said)):
+            simulate(sc, controller=law)
+    with pytest.raises(UserError, match="expected a Command"):
+        simulate(sc, controller=type("Bare", (PD,), {
+            "compute": lambda self, t, q, qdot, ref: PD.compute(self, t, q, qdot, ref).tau})(
+                sc.period))

@@ -1,4 +1,4 @@
-"""fsmc-mj: a MuJoCo testbench for actuator fault-tolerant control of a two-link arm.
+"""fsmc-mj: a MuJoCo testbench for fault-tolerant control of robot arms under faults.
 
 The contract: ``load_scenario`` → ``simulate`` → `RunResult` (arrays, status, metrics);
 ``load_log`` rebuilds the `RunResult` of a run from its MCAP log.

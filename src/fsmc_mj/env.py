@@ -36,7 +36,8 @@ with warnings.catch_warnings():
     from dm_control.rl import control
     from dm_control.suite import base
 
-#: Observation keys, in order; each value is a float64 array of shape (2,), t of (1,).
+#: Observation keys, in order; each value is a float64 array of shape (n,) for the plant's n
+#: joints, t of (1,).
 OBSERVATION_KEYS = ("q", "qdot", "q_d", "qdot_d", "qddot_d", "t")
 
 
@@ -124,9 +125,10 @@ class TrackingTask(base.Task):
                 getattr(model, name)[:] = healthy
         # A fresh lockstep each episode: the fault layer, a noise disturbance's stream
         # and the state restart as in `simulate`. dm_control steps the physics.
-        self._lockstep = Lockstep([self.scenario], [model], OneRun(model, physics.data.ptr),
-                                  keep=False)
+        physics_ = OneRun(model, physics.data.ptr)
+        self._lockstep = Lockstep([self.scenario], [model], physics_, keep=False)
         self._lockstep.start()
+        physics_.forward()  # a bad initial state is reset and counted, as in `simulate`
         self._k, self._acting = 0, False
         self.status, self.status_reason, self.status_time = "ok", "", None
         super().initialize_episode(physics)  # calls after_step: samples t_0
@@ -209,7 +211,7 @@ def make_env(scenario: Scenario) -> control.Environment:
     -------
     dm_control.rl.control.Environment
         Observations: an OrderedDict with `OBSERVATION_KEYS`; action: the commanded
-        torques (2,); one step per control period; episodes of ``duration`` seconds.
+        torques (n,); one step per control period; episodes of ``duration`` seconds.
     """
     physics = Physics.from_model(dm_mujoco.wrapper.MjModel(build_model(scenario)))
     # TrackingTask ends the episode after exactly n_samples steps: a time_limit would

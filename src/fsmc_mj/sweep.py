@@ -45,7 +45,7 @@ from pydantic import Field, field_validator, model_validator
 from fsmc_mj.core import shipped
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.io import output_dir, write_atomic, writing
-from fsmc_mj.core.result import JOINT_ARRAYS, STATUSES, RunResult
+from fsmc_mj.core.result import STATUSES, RunResult
 from fsmc_mj.core.scenario import Real, Scenario, Strict, error_at, load_scenario, validated
 from fsmc_mj.core.yamlfiles import parse_yaml, read_text
 
@@ -835,8 +835,7 @@ def check_plot(sweep: Sweep, metric: str | None = None) -> None:
     from fsmc_mj.core.metrics import compute, flatten_metrics
 
     scenario = sweep.points[0].scenario
-    shape = (0, len(scenario.joint_names))
-    empty = RunResult(**{"t": np.zeros(0), **dict.fromkeys(JOINT_ARRAYS, np.zeros(shape))})
+    empty = RunResult.empty(len(scenario.joint_names))
     metrics = list(flatten_metrics(compute(empty, scenario)))
     _check_plot(_metric_or_default(metric, metrics), metrics, len(sweep.axis_keys),
                 str(sweep.path))

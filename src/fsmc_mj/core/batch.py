@@ -29,7 +29,7 @@ from fsmc_mj.core.period import Controllers, Lockstep, ManyRuns, drive, stepping
 from fsmc_mj.core.recording import Recorder
 from fsmc_mj.core.result import RunResult
 from fsmc_mj.core.scenario import Scenario
-from fsmc_mj.core.sim import Recording, Setup, prepare, simulate
+from fsmc_mj.core.sim import Recording, Setup, prepare, run_prepared
 
 __all__ = ["physics_key", "simulate_batch"]
 
@@ -71,35 +71,55 @@ def simulate_batch(scenarios: Sequence[Scenario], nthread: int = 1,
     Returns
     -------
     list of RunResult
-        One per scenario, in their order, each equal to ``simulate(scenario)``.
+        One per scenario, in their order, each equal to ``simulate(scenario)``. Once a
+        signal interrupted a run (SIGINT, or SIGTERM and SIGHUP under
+        `fsmc_mj.core.interrupts.handled`), no further run starts: those are
+        ``interrupted`` with no sample.
 
     Raises
     ------
     UserError
-        As `fsmc_mj.core.sim.prepare`, for a scenario whose plant or controller cannot be built.
+        As `fsmc_mj.core.sim.prepare`, for a scenario whose plant or controller cannot be
+        built; every one is built before any run starts.
     """
     sinks = list(recorders) if recorders is not None else [()] * len(scenarios)
-    results: list[RunResult | None] = [None] * len(scenarios)
+    if len(sinks) != len(scenarios):
+        raise ValueError(f"recorders has {len(sinks)} entries for {len(scenarios)} scenarios")
     groups: dict[str, list[int]] = {}
     for i, scenario in enumerate(scenarios):
         groups.setdefault(physics_key(scenario), []).append(i)
+    # Every plant and controller is built before any run starts: a bad one writes nothing.
+    setups = [prepare(scenario) for scenario in scenarios]
+    results: list[RunResult | None] = [None] * len(scenarios)
     for members in groups.values():
-        setups = [prepare(scenarios[i]) for i in members]
-        together = [j for j, s in enumerate(setups) if s.controller.batchable]
+        together = [i for i in members if setups[i].controller.batchable]
         if len(together) < 2:
             together = []
-        for j, setup in enumerate(setups):
-            if j not in together:
-                results[members[j]] = simulate(setup.scenario, sinks[members[j]])
-        if together:
-            group = [setups[j] for j in together]
-            own = [sinks[members[j]] for j in together]
+        for i in members:
+            if i not in together and not _stopped(results):
+                results[i] = run_prepared(setups[i], sinks[i])
+        if together and not _stopped(results):
+            group, own = [setups[i] for i in together], [sinks[i] for i in together]
             with stepping(), Recording(group, own) as recording:
                 done = _lockstep(group, nthread, own)
                 recording.finish(done)
-            for j, result in zip(together, done, strict=True):
-                results[members[j]] = result
+            for i, result in zip(together, done, strict=True):
+                results[i] = result
+    why = _stopped(results)
+    for i, result in enumerate(results):
+        if result is None:  # a signal ended the runs before this one started
+            scenario = scenarios[i]
+            results[i] = result = RunResult.empty(setups[i].model.nu, len(scenario.faults),
+                                                  scenario.name)
+            result.status, result.status_time, result.status_reason = "interrupted", 0.0, why
+            result.metrics = metrics_mod.compute(result, scenario)
     return results  # type: ignore[return-value]
+
+
+def _stopped(results: Sequence[RunResult | None]) -> str:
+    """The reason of the first interrupted run, or ``""``: no further run starts then."""
+    return next((r.status_reason for r in results if r is not None and r.status == "interrupted"),
+                "")
 
 
 def _lockstep(setups: Sequence[Setup], nthread: int,

@@ -59,6 +59,8 @@ def hf_power_share(x: np.ndarray, dt: float, cutoff: float) -> float:
     power = np.abs(np.fft.rfft(x - x.mean())) ** 2
     freq = np.fft.rfftfreq(len(x), dt)
     total = power[1:].sum()
+    if not math.isfinite(total):  # an overflowing or non-finite torque has no share
+        return math.nan
     return float(power[freq > cutoff].sum() / total) if total > 0 else 0.0
 
 

@@ -246,8 +246,9 @@ class Controllers:
         """(tau, s), each (R, n), for the measured (R, n) state."""
         tau, s = self.tau, self.s
         if self._one is not None:
-            command, s[0] = self._one.compute(t, q[0], qdot[0], ref)
-            tau[0] = _torque(command, self._one, self.joints)
+            # Copies: what a controller does to its inputs must not reach the record.
+            command = self._one.compute(t, q[0].copy(), qdot[0].copy(), ref)
+            tau[0], s[0] = _command(command, self._one, self.joints)
             return tau, s
         with np.errstate(all="ignore"):  # rows that ended may overflow: ignored
             for rows, controller in self._groups:
@@ -255,16 +256,29 @@ class Controllers:
         return tau, s
 
 
-def _torque(tau: object, controller: Controller, joints: int) -> np.ndarray:
-    """A controller's torque as an (n,) array; a user's controller that returns anything
-    else is told what it returned."""
+def _command(command: object, controller: Controller, joints: int
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """A single controller's `Command` as (n,) torque and sliding-variable arrays; a user's
+    controller that returns anything else is told, in one line, what it returned."""
+    name = f"{type(controller).__name__}.compute"
     try:
-        array = np.asarray(tau, dtype=float)
+        if not isinstance(command, tuple):  # a bare array unpacks as two numbers
+            raise TypeError
+        tau, s = command
+    except (TypeError, ValueError):
+        raise UserError(f"{name} returned {command!r}: expected a Command(tau, s), one "
+                        f"torque and one sliding variable per joint") from None
+    return _per_joint(tau, f"{name} returned the torque", joints), _per_joint(
+        s, f"{name} returned the sliding variable", joints)
+
+
+def _per_joint(value: object, what: str, joints: int) -> np.ndarray:
+    try:
+        array = None if np.iscomplexobj(value) else np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         array = None
     if array is None or array.shape != (joints,):
-        raise UserError(f"{type(controller).__name__}.compute returned the torque "
-                        f"{tau!r}: expected {joints} values, one per joint") from None
+        raise UserError(f"{what} {value!r}: expected {joints} values, one per joint") from None
     return array
 
 
@@ -310,7 +324,7 @@ class Lockstep:
     physics : Physics
         The runs' MuJoCo data.
     keep : bool
-        Keep every sample for `results` (else only the last `CHUNK`, for the sinks).
+        Keep every sample for `result` (else only the last `CHUNK`, for the sinks).
     """
 
     def __init__(self, scenarios: Sequence[Scenario], models: Sequence[mujoco.MjModel],
@@ -325,10 +339,9 @@ class Lockstep:
         self.faults = [ActuatorFaults(s.faults, m, s.seed)
                        for s, m in zip(scenarios, models, strict=True)]
         self._due = _update_periods(self.faults, self.n, self.period)
-        self._vmax = [s.divergence.max_velocity for s in scenarios]
+        self._vmax = np.array([s.divergence.max_velocity for s in scenarios])
         # One run's warning counts as a memoryview: `any` is cheapest on it.
         self._counts = memoryview(physics.warning_counts[0]) if self.size == 1 else None
-        self._vmax_array = np.array(self._vmax)
 
         self.keep = keep
         rows = self.n if keep else min(self.n, CHUNK)
@@ -431,10 +444,10 @@ class Lockstep:
             counts = (self._counts,)
         else:  # the runs `divergence` may end, found at once
             suspects = np.flatnonzero(
-                live & (counts.any(axis=1) | (np.abs(qvel).max(axis=1) > self._vmax_array)
+                live & (counts.any(axis=1) | (np.abs(qvel).max(axis=1) > self._vmax)
                         | ~np.isfinite(qpos.sum(axis=1) + qvel.sum(axis=1))))
         for i in suspects:
-            why = divergence(qpos[i], qvel[i], counts[i], infos[i], self._vmax[i])
+            why = divergence(qpos[i], qvel[i], counts[i], infos[i], float(self._vmax[i]))
             if why:
                 self._end(i, "diverged", why, t + self.period, k + 1)
 

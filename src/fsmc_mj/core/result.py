@@ -138,6 +138,12 @@ class RunResult:
             "fault_active": self.fault_active,
         }
 
+    @classmethod
+    def empty(cls, joints: int, faults: int = 0, scenario_name: str = "") -> RunResult:
+        """A run of no sample, for an arm of ``joints`` joints with ``faults`` entries."""
+        return cls(t=np.zeros(0), **{name: np.zeros((0, joints)) for name in JOINT_ARRAYS},
+                   fault_active=np.zeros((0, faults), dtype=bool), scenario_name=scenario_name)
+
     def window(self, start: int, stop: int) -> RunResult:
         """Samples ``start:stop`` as a new `RunResult` (status and metrics are not carried)."""
         rows = slice(start, stop)

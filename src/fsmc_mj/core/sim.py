@@ -133,7 +133,13 @@ def simulate(
         Sampled once per control period, with ``status`` and ``metrics`` (no samples with
         ``keep=False``).
     """
-    setup = prepare(scenario, controller)
+    return run_prepared(prepare(scenario, controller), recorders, keep)
+
+
+def run_prepared(setup: Setup, recorders: Sequence[Recorder] = (), keep: bool = True
+                 ) -> RunResult:
+    """`simulate` of a run already prepared (`prepare`): its recorders started, the run,
+    their finish (or abort), inside `fsmc_mj.core.period.stepping`."""
     with stepping(), Recording([setup], [recorders]) as recording:
         result = run(setup, recorders, keep)
         recording.finish([result])

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fsmc_mj.core import interrupts
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.io import write_atomic
 from fsmc_mj.core.result import RunResult
@@ -158,6 +159,11 @@ def run_cells(
     ``ros2`` writes the logs into ``log_dir`` in the all-ROS 2 flavour.
     Results do not depend on the worker count: every run is independent and
     deterministic, alone or in lockstep. Returned in the order of ``cells``.
+
+    Raises
+    ------
+    fsmc_mj.core.interrupts.Interrupted
+        Once a signal interrupted a run (its logs finished); no further job starts.
     """
     from fsmc_mj.core.batch import physics_key
     from fsmc_mj.core.scenario import load_scenario
@@ -179,6 +185,8 @@ def run_cells(
             for i, run in zip(job, job_runs, strict=True):
                 runs[i] = run
                 yield run
+                if run.result.status == "interrupted":  # a signal: no further job starts
+                    raise interrupts.Interrupted(interrupts.signal_for(run.result.status_reason))
 
     if workers == 1:
         done = placed(map(_run_cells, jobs))
@@ -187,22 +195,27 @@ def run_cells(
     else:
         context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
         with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            done = placed(pool.map(_run_cells, jobs))
-            for _ in progress(done, len(given)) if progress else done:
-                pass
+            try:
+                done = placed(pool.map(_run_cells, jobs))
+                for _ in progress(done, len(given)) if progress else done:
+                    pass
+            except BaseException:
+                pool.shutdown(cancel_futures=True)  # the jobs not yet started never start
+                raise
     return runs  # type: ignore[return-value]
 
 
 def _written_by_paper(log_dir: Path) -> bool:
-    """Whether ``log_dir`` holds a paper run's logs: it has `LOG_MARKER`, or (written before
-    the marker existed) nothing but logs named as the suite names them, ``CELL-STAMP.mcap``
-    (a sweep's have the run id between: ``cgf_40-0317ca4d4cd4-STAMP.mcap``)."""
+    """Whether ``log_dir`` may be replaced by a paper run's logs: it has `LOG_MARKER`, or
+    it holds nothing but logs named as the suite names them, ``CELL-STAMP.mcap`` (written
+    before the marker existed; a sweep's have the run id between:
+    ``cgf_40-0317ca4d4cd4-STAMP.mcap``), or nothing at all."""
     if (log_dir / LOG_MARKER).is_file():
         return True
     cells = "|".join(sorted({s for row in EXPERIMENTS.values() for s in row.values()}))
     log = re.compile(rf"(?:{cells})-\d{{8}}T\d{{6}}_\d{{6}}(?:-\d+)?\.mcap(?:\.part)?")
     entries = list(log_dir.iterdir())
-    return bool(entries) and all(e.is_file() and log.fullmatch(e.name) for e in entries)
+    return all(e.is_file() and log.fullmatch(e.name) for e in entries)
 
 
 def run_replacing_logs(cells: Sequence[Cell], profile: Profile, log_dir: Path,
