@@ -8,8 +8,12 @@ freedom, in qpos order) is the order of q, q̇ and every per-joint array and YAM
 from __future__ import annotations
 
 import functools
+import importlib.util
+import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import mujoco
 
@@ -30,18 +34,114 @@ def default_model_path() -> Path:
     return shipped.path("models", "two_link.xml")
 
 
+def dm_control_file(*parts: str) -> Path:
+    """A file of the installed dm_control package, found without importing it."""
+    spec = importlib.util.find_spec("dm_control")
+    if spec is None or spec.origin is None:
+        raise UserError("the Jaco plant needs dm_control installed")
+    return Path(spec.origin).parent.joinpath(*parts)
+
+
+@dataclass(frozen=True)
+class Builtin:
+    """A plant by name (``plant.builtin``): where its MJCF is and the defaults it
+    brings.
+
+    ``torque_limit``: the default ``plant.torque_limit``, N·m per joint (None: none).
+    ``home``: the default ``initial.q``, per joint (None: zero).
+    """
+
+    mjcf: Callable[[], Path]
+    torque_limit: tuple[float, ...] | None = None
+    home: tuple[float, ...] | None = None
+
+
+#: Every plant by name (docs/model.md); ``two_link`` is the plant of a scenario that
+#: names none. The Jaco's limits are the peak torques dm_control's
+#: entities/manipulators/kinova/jaco_arm.py gives (Kinova's datasheet): 30.5 N·m on
+#: joints 1-3, 6.8 N·m on joints 4-6. Its home pose has the upper arm upright and the
+#: forearm level (q = 0 folds the arm outside the ranges of joint_2 and joint_3).
+BUILTINS: dict[str, Builtin] = {
+    "two_link": Builtin(lambda: default_model_path()),
+    "jaco": Builtin(lambda: dm_control_file("third_party", "kinova", "jaco_arm.xml"),
+                    torque_limit=(30.5, 30.5, 30.5, 6.8, 6.8, 6.8),
+                    home=(0.0, math.pi, math.pi / 2, 0.0, 0.0, 0.0)),
+}
+
+
 def joint_names(model: mujoco.MjModel) -> tuple[str, ...]:
     """The arm's joints by name, in the order of q, q̇ and every per-joint array."""
     return tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
                  for j in range(model.njnt))
 
 
-@functools.lru_cache(maxsize=64)
-def _file_joints(path: Path, stamp: tuple[int, int]) -> tuple[str, ...]:
+def with_motors(path: Path, torque_limit: tuple[float, ...] | None = None) -> str:
+    """The MJCF of ``path`` with one torque motor per joint added (MuJoCo's `MjSpec`):
+    for a model that has no actuators, such as dm_control's Jaco.
+
+    Motor i drives joint i, named as it, with gear 1 and ctrl unlimited, so that
+    `check_arm` holds and the fault layer drives it like any arm's;
+    ``torque_limit`` L gives motor i ``forcerange = [-L_i, L_i]``. The asset folders
+    are made absolute: the text compiles on its own where the file's assets are
+    (logs attach it, and replays compile it from the text).
+    """
+    spec = mujoco.MjSpec.from_file(str(path))
+    for i, joint in enumerate(spec.joints):
+        motor = spec.add_actuator(name=joint.name, target=joint.name,
+                                  trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        motor.set_to_motor()
+        if torque_limit is not None:
+            motor.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            motor.forcerange = [-torque_limit[i], torque_limit[i]]
+    folder = path.resolve().parent
+    spec.meshdir = str(folder / spec.meshdir)
+    spec.texturedir = str(folder / spec.texturedir)
+    return spec.to_xml()
+
+
+class Arm(NamedTuple):
+    """An arm compiled from its MJCF file (`arm_model`)."""
+
+    model: mujoco.MjModel
+    #: The MJCF text ``model`` was compiled from.
+    xml: str
+    #: Whether the motors are `with_motors`' (the file has no actuators).
+    motors_added: bool
+
+
+def arm_model(path: Path, torque_limit: tuple[float, ...] | None = None) -> Arm:
+    """The arm of the MJCF file ``path``, checked (`check_arm`), and the MJCF text it
+    was compiled from: the file itself, or `with_motors` of it (with ``torque_limit``)
+    when it has no actuators.
+
+    Raises
+    ------
+    UserError
+        If the file does not compile or is not an arm.
+    """
     where = str(path)
     model = compiled(lambda: mujoco.MjModel.from_xml_path(where), where)
+    added = model.nu == 0 and model.njnt > 0
+    if added:
+        xml = with_motors(path, torque_limit)
+        model = compiled(lambda: mujoco.MjModel.from_xml_string(xml), where)
+    else:
+        xml = path.read_text()
     check_arm(model, where)
-    return joint_names(model)
+    return Arm(model, xml, added)
+
+
+#: A joint's range, or None for an unlimited joint.
+Range = tuple[float, float] | None
+
+
+@functools.lru_cache(maxsize=64)
+def _file_joints(path: Path, stamp: tuple[int, int]
+                 ) -> tuple[tuple[str, ...], tuple[Range, ...]]:
+    model = arm_model(path).model
+    ranges = tuple((float(lo), float(hi)) if limited else None
+                   for limited, (lo, hi) in zip(model.jnt_limited, model.jnt_range, strict=True))
+    return joint_names(model), ranges
 
 
 def file_joints(path: Path) -> tuple[str, ...]:
@@ -51,10 +151,16 @@ def file_joints(path: Path) -> tuple[str, ...]:
     Raises
     ------
     UserError
-        If the file does not compile or is not an arm (`check_arm`).
+        If the file does not compile or is not an arm (`arm_model`).
     """
     stat = path.stat()
-    return _file_joints(path, (stat.st_mtime_ns, stat.st_size))
+    return _file_joints(path, (stat.st_mtime_ns, stat.st_size))[0]
+
+
+def file_ranges(path: Path) -> tuple[Range, ...]:
+    """The ranges of the joints of `file_joints` (None: unlimited)."""
+    stat = path.stat()
+    return _file_joints(path, (stat.st_mtime_ns, stat.st_size))[1]
 
 
 def check_arm(model: mujoco.MjModel, where: str) -> None:

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from fsmc_mj.core import model as paper_model
-from fsmc_mj.core.arm import check_arm, compiled, joint_names
+from fsmc_mj.core.arm import arm_model, check_arm, compiled, joint_names
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.scenario import Integrator, PlantConfig, Scenario, joint_context
 
@@ -41,8 +41,10 @@ def build_model(scenario: Scenario) -> mujoco.MjModel:
 def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     """The MjModel the scenario runs on and the MJCF text it was compiled from.
 
-    With every ``plant:`` key but ``model`` at its default this is the MJCF file
-    compiled as it is. Otherwise the file is edited with PyMJCF (`variant_mjcf`) and
+    With every ``plant:`` key but ``model`` and ``builtin`` at its default this is the
+    MJCF file compiled as it is, with a motor per joint added to a file without
+    actuators (`fsmc_mj.core.arm.arm_model`; those motors carry ``torque_limit``).
+    Otherwise the file is edited with PyMJCF (`variant_mjcf`) and
     compiled again; joint and actuator names stay, and the result passes the same
     `check_arm`.
 
@@ -60,12 +62,12 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     """
     path = scenario.plant_path
     where = str(path)
-    model = compiled(lambda: mujoco.MjModel.from_xml_path(where), where)
-    check_arm(model, where)
-    xml = path.read_text()
+    model, xml, added = arm_model(path, scenario.plant.torque_limit)
     defaults = PlantConfig.model_validate({}, context=joint_context(joint_names(model)))
-    if scenario.plant.model_copy(update={"model": None}) != defaults:
-        root = variant_mjcf(path, scenario.plant, model)
+    # Motors `arm_model` added carry the torque limit already.
+    done = {"model": None, "builtin": None, **({"torque_limit": None} if added else {})}
+    if scenario.plant.model_copy(update=done) != defaults:
+        root = variant_mjcf(path, scenario.plant, model, xml if added else None)
         xml = root.to_xml_string()
         model = compiled(lambda: mujoco.MjModel.from_xml_string(xml, root.get_assets()), where)
         check_arm(model, where)
@@ -74,8 +76,10 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     return model, xml
 
 
-def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel) -> mjcf.RootElement:
-    """The MJCF of ``path`` edited to the plant variant ``plant`` (docs/model.md).
+def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
+                 xml: str | None = None) -> mjcf.RootElement:
+    """The MJCF of ``path`` (or ``xml``, its text as `fsmc_mj.core.arm.arm_model` gives
+    it) edited to the plant variant ``plant`` (docs/model.md).
 
     Values the file may leave to defaults or to its geoms (inertia, damping,
     friction) are read from ``base``, the file compiled as it is, so each edit
@@ -108,7 +112,9 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel) -> mjcf.R
     plant : PlantConfig
         The scenario's ``plant:`` section.
     base : mujoco.MjModel
-        ``path`` compiled as it is (not a variant: its values are scaled again).
+        The arm compiled as it is (not a variant: its values are scaled again).
+    xml : str, optional
+        The arm's MJCF text, read from ``path``'s folder (default: the file).
 
     Returns
     -------
@@ -126,7 +132,8 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel) -> mjcf.R
         warnings.filterwarnings("ignore", module="glfw")
         from dm_control import mjcf
     try:
-        root = mjcf.from_path(where)
+        root = (mjcf.from_path(where) if xml is None
+                else mjcf.from_xml_string(xml, model_dir=str(path.parent)))
     except (KeyError, AttributeError, ValueError) as exc:
         raise UserError(f"plant variants need an MJCF that dm_control.mjcf reads: {exc}",
                         file=where, key="plant") from None

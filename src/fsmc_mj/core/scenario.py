@@ -70,10 +70,12 @@ def plant_joints(info: ValidationInfo) -> tuple[str, ...]:
     return file_joints(default_model_path())
 
 
-def joint_context(joints: Iterable[str]) -> dict[str, Any]:
+def joint_context(joints: Iterable[str],
+                  ranges: Iterable[tuple[float, float] | None] | None = None) -> dict[str, Any]:
     """The pydantic validation context of a plant with the joints ``joints``: per-joint
-    values get their length, fault joints their names, conditions their names."""
-    return {"joints": tuple(joints)}
+    values get their length, fault joints their names, conditions their names;
+    ``ranges`` (per joint, None for an unlimited one) bound ``initial.q``."""
+    return {"joints": tuple(joints), "ranges": None if ranges is None else tuple(ranges)}
 
 
 def has_joints(joints: tuple[str, ...]) -> str:
@@ -652,11 +654,24 @@ DisturbanceConfig = Annotated[
 # ------------------------------------------------------------------- the scenario
 
 
+def unknown_builtin(name: Any) -> str:
+    """The message for a ``plant.builtin`` that names no plant."""
+    from fsmc_mj.core.arm import BUILTINS
+
+    return f"unknown builtin plant {name!r} (expected one of {', '.join(BUILTINS)})"
+
+
+#: The message for a ``plant:`` section that gives both ``builtin`` and ``model``.
+BUILTIN_AND_MODEL = "builtin and model exclude each other: give one (the plant by name or its MJCF)"
+
+
 class PlantConfig(Strict):
     """The simulated arm: an MJCF file and the variants built from it (docs/model.md).
 
-    ``model`` is an MJCF path relative to the scenario file (default: the packaged
-    models/two_link.xml). ``payload_mass``: a point mass at the ``tip`` site, kg.
+    ``builtin`` names a plant (`fsmc_mj.core.arm.BUILTINS`: ``two_link``, the paper's
+    arm, or ``jaco``); ``model`` is an MJCF path relative to the scenario file. They
+    exclude each other; with neither the plant is ``two_link`` (models/two_link.xml).
+    ``payload_mass``: a point mass at the ``tip`` site, kg.
     ``mass_scale``, ``length_scale``: per-link factors on mass and inertia, and on
     the link's geometry (I ∝ s²). ``joint_damping`` (N·m·s/rad) and
     ``joint_friction`` (N·m, dry friction): added to the MJCF's own.
@@ -666,6 +681,9 @@ class PlantConfig(Strict):
     q̈ = M⁻¹(τ − B q̇ + w). At the defaults the plant is the MJCF file unchanged.
     """
 
+    # Left out of the resolved scenario when not given: a scenario of the paper's arm
+    # resolves as it always has.
+    builtin: str | None = Field(default=None, exclude_if=lambda v: v is None)
     model: str | None = None
     payload_mass: Real = Field(default=0.0, ge=0.0)
     mass_scale: PerJoint = 1.0
@@ -682,6 +700,21 @@ class PlantConfig(Strict):
     @classmethod
     def _limit_positive(cls, v: tuple[float, ...] | None) -> tuple[float, ...] | None:
         return None if v is None else _positive_each(v)
+
+    @field_validator("builtin")
+    @classmethod
+    def _known_builtin(cls, v: str | None) -> str | None:
+        from fsmc_mj.core.arm import BUILTINS
+
+        if v is not None and v not in BUILTINS:
+            raise ValueError(unknown_builtin(v))
+        return v
+
+    @model_validator(mode="after")
+    def _one_source(self) -> PlantConfig:
+        if self.builtin is not None and self.model is not None:
+            raise AtKey(("builtin",), BUILTIN_AND_MODEL)
+        return self
 
 
 class MetricsConfig(Strict):
@@ -848,10 +881,10 @@ class Scenario(ScenarioSpec):
 
     @property
     def plant_path(self) -> Path:
-        from fsmc_mj.core.arm import default_model_path
+        from fsmc_mj.core.arm import BUILTINS
 
         if self.plant.model is None:
-            return default_model_path()
+            return BUILTINS[self.plant.builtin or "two_link"].mjcf()
         return beside(self.plant.model, self._source_path)
 
     @property
@@ -1146,7 +1179,7 @@ def load_scenario(
     arguments = {apply_override(data, text): text for text in overrides}
     _model_path_from_cwd(data, arguments)
     source = path.resolve() if path is not None else None
-    context = joint_context(_plant_joints(data, source, file, index))
+    context = _plant_context(data, source, file, index)
     try:
         scenario = Scenario.model_validate(data, context=context)
     except ValidationError as exc:
@@ -1176,23 +1209,39 @@ def load_scenario(
     return scenario
 
 
-def _plant_joints(data: dict[str, Any], source: Path | None, file: str, index: dict
-                  ) -> tuple[str, ...]:
-    """The joints of the plant ``data`` names (`fsmc_mj.core.arm.file_joints`), read before
-    validating: they size its per-joint values. A ``plant.model`` that is not a string is
-    left to the validation (the default plant's joints meanwhile).
+def _plant_context(data: dict[str, Any], source: Path | None, file: str, index: dict
+                   ) -> dict[str, Any]:
+    """The validation context (`joint_context`) of the plant ``data`` names, read before
+    validating: its joints size the per-joint values, its joint ranges bound
+    ``initial.q``. A ``plant.model`` or ``plant.builtin`` that is not a string is left
+    to the validation (the default plant's joints meanwhile).
 
     Raises
     ------
     UserError
-        If the MJCF file is missing or does not compile.
+        If the plant is named twice or by an unknown name, or its MJCF file is
+        missing or does not compile.
     """
-    from fsmc_mj.core.arm import default_model_path, file_joints
+    from fsmc_mj.core.arm import BUILTINS, file_joints, file_ranges
 
     plant = data.get("plant")
-    given = plant.get("model") if isinstance(plant, dict) else None
-    if not isinstance(given, str):
-        return file_joints(default_model_path())
+    plant = plant if isinstance(plant, dict) else {}
+    given, builtin = plant.get("model"), plant.get("builtin")
+    if given is not None and builtin is not None:
+        raise UserError(BUILTIN_AND_MODEL, file=file, key="plant.builtin",
+                        line=index.get(("plant", "builtin")))
+    if isinstance(builtin, str) and builtin not in BUILTINS:
+        raise UserError(unknown_builtin(builtin), file=file, key="plant.builtin",
+                        line=index.get(("plant", "builtin")))
+    if isinstance(given, str):
+        model = _model_file(given, source, file, index)
+    else:
+        model = BUILTINS[builtin if isinstance(builtin, str) else "two_link"].mjcf()
+    return joint_context(file_joints(model), file_ranges(model))
+
+
+def _model_file(given: str, source: Path | None, file: str, index: dict) -> Path:
+    """The existing MJCF file ``plant.model`` names (relative to ``source``)."""
     line = index.get(("plant", "model"))
     try:
         model = beside(given, source)
@@ -1203,13 +1252,12 @@ def _plant_joints(data: dict[str, Any], source: Path | None, file: str, index: d
     if missing:
         raise UserError(f"no such MJCF file {str(model)!r}", file=file, key="plant.model",
                         line=line)
-    return file_joints(model)
+    return model
 
 
 def _valid(data: Any, source: Path | None) -> bool:
     try:
-        joints = _plant_joints(data, source, "", {})
-        Scenario.model_validate(data, context=joint_context(joints))
+        Scenario.model_validate(data, context=_plant_context(data, source, "", {}))
     except (ValidationError, RecursionError, UserError):
         return False
     return True
