@@ -28,8 +28,11 @@ from fsmc_mj.recorders.wire import (
     little_endian,
     mcap_message_records,
     pb_doubles,
+    pb_doubles_size,
+    pb_doubles_values,
     pb_message,
     pb_packed_bools,
+    pb_tag,
     pb_varint,
     varint,
 )
@@ -153,8 +156,38 @@ def test_submessages_and_varint_fields() -> None:
         if b:
             body += b"\x10" + _VarintBytes(int(b))
         assert raw == b"\x1a" + _VarintBytes(len(body)) + body
-    with pytest.raises(ValueError, match="one-byte tags"):
-        pb_varint(16, values)
+    # Field 16 on has a two-byte tag.
+    assert pb_varint(16, values).strings()[1] == _VarintBytes(16 << 3) + b"\x01"
+    with pytest.raises(ValueError, match="start at 1"):
+        pb_varint(0, values)
+
+
+def test_messages_of_more_than_15_fields_are_protobuf_s_own() -> None:
+    # A six-joint arm: Reference has t and 18 doubles, Fault 13 and its flags at field 14;
+    # a nine-joint arm's Fault puts its flags at field 20.
+    for joints in (tuple(f"joint_{i}" for i in range(1, 7)),
+                   tuple(f"joint_{i}" for i in range(1, 10))):
+        for message in ("Reference", "Fault"):
+            cls = mcap_log.flat_types(joints)[message]
+            fields = ("t", *mcap_log.flat_messages(joints)[message])
+            columns = RNG.standard_normal((N, len(fields))) + 3.0
+            rows = pb_doubles(columns)
+            active = RNG.random((N, 2)) < 0.5
+            if message == "Fault":
+                rows = concat(rows, pb_packed_bools(mcap_log.fault_active_number(joints),
+                                                    active))
+            strings = rows.strings()
+            # The flags: their tag, their count (one byte) and one byte each.
+            flags = len(pb_tag(mcap_log.fault_active_number(joints), 2)) + 1 + 2
+            assert len(strings[0]) == pb_doubles_size(len(fields)) + (
+                0 if message == "Reference" else flags)
+            matrix = np.frombuffer(b"".join(strings), np.uint8).reshape(N, -1)
+            np.testing.assert_array_equal(pb_doubles_values(matrix, len(fields)), columns)
+            for raw, row, flags in zip(strings, columns, active, strict=True):
+                kwargs = dict(zip(fields, row.tolist(), strict=True))
+                if message == "Fault":
+                    kwargs["active"] = flags.tolist()
+                assert raw == cls(**kwargs).SerializeToString()
 
 
 def test_message_records_are_mcap_records() -> None:

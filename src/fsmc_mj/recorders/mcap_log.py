@@ -101,8 +101,11 @@ from fsmc_mj.recorders.wire import (
     concat,
     constant,
     pb_doubles,
+    pb_doubles_size,
+    pb_doubles_values,
     pb_message,
     pb_packed_bools,
+    pb_tag,
     pb_varint,
 )
 
@@ -516,14 +519,16 @@ class _ProtobufFlavour(_Flavour):
 
     def read_signal(self, topic: str, stamps: np.ndarray, matrix: np.ndarray,
                     n_faults: int) -> tuple[np.ndarray, np.ndarray | None] | None:
-        n = len(matrix)
         k = 1 + len(flat_messages(self.joints)[FLAT_TOPICS[topic][0]])
-        if matrix.shape[1] < 9 * k:
+        size = pb_doubles_size(k)
+        if matrix.shape[1] < size:
             return None
-        values = matrix[:, : 9 * k].reshape(n, k, 9)[:, :, 1:].copy().view("<f8").reshape(n, k)
+        values = pb_doubles_values(matrix, k)
         active = None
         if topic == FAULT_TOPIC:
-            head = 9 * k + (0 if n_faults == 0 else 2)  # the packed field's tag and length
+            # The packed field's tag and length (fewer than 128 flags: one byte).
+            flags = len(pb_tag(fault_active_number(self.joints), 2)) + 1
+            head = size + (0 if n_faults == 0 else flags)
             active = matrix[:, head:].astype(bool)
             if active.shape[1] != n_faults:
                 return None

@@ -17,6 +17,7 @@ message indexes read back through ``mcap``'s readers.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import struct
 
@@ -33,8 +34,11 @@ __all__ = [
     "little_endian",
     "mcap_message_records",
     "pb_doubles",
+    "pb_doubles_size",
+    "pb_doubles_values",
     "pb_message",
     "pb_packed_bools",
+    "pb_tag",
     "pb_varint",
     "varint",
 ]
@@ -161,10 +165,13 @@ def varint(values: np.ndarray) -> Rows:
     return Rows(len(v), ((data, None if count.min() == width else count),))
 
 
-def _tag(field: int, wire_type: int) -> bytes:
-    if not 1 <= field <= 15:
-        raise ValueError(f"field numbers 1..15 have one-byte tags, got {field}")
-    return bytes([field << 3 | wire_type])
+@functools.lru_cache(maxsize=256)
+def pb_tag(field: int, wire_type: int) -> bytes:
+    """A protobuf field's tag: the varint of ``field << 3 | wire_type`` (one byte for
+    fields 1-15, two for 16-2047)."""
+    if field < 1:
+        raise ValueError(f"protobuf field numbers start at 1, got {field}")
+    return varint(np.array([field << 3 | wire_type])).joined()
 
 
 def _omit(rows: Rows, present: np.ndarray) -> Rows:
@@ -184,22 +191,53 @@ def pb_doubles(columns: np.ndarray) -> Rows:
     """
     columns = np.ascontiguousarray(columns, dtype="<f8")
     n, k = columns.shape
-    data = np.empty((n, k, 9), dtype=np.uint8)
-    data[:, :, 0] = [_tag(i + 1, 1)[0] for i in range(k)]
-    data[:, :, 1:] = columns.view(np.uint8).reshape(n, k, 8)
-    return Rows(n, ((data.reshape(n, 9 * k), None),))
+    raw = columns.view(np.uint8).reshape(n, k, 8)
+    data = np.empty((n, pb_doubles_size(k)), dtype=np.uint8)
+    for start, fields, tags in _doubles_layout(k):
+        m, width = tags.shape
+        view = data[:, start:start + m * (width + 8)].reshape(n, m, width + 8)
+        view[:, :, :width] = tags
+        view[:, :, width:] = raw[:, fields]
+    return Rows(n, ((data, None),))
+
+
+@functools.lru_cache(maxsize=64)
+def _doubles_layout(k: int) -> tuple[tuple[int, slice, np.ndarray], ...]:
+    """Per run of fields whose tags have one width (one byte to field 15, then two):
+    its first byte in a `pb_doubles` message, its columns and its tags (m, width)."""
+    runs, start = [], 0
+    for width, group in itertools.groupby(range(k), key=lambda i: len(pb_tag(i + 1, 1))):
+        fields = list(group)
+        tags = np.frombuffer(b"".join(pb_tag(i + 1, 1) for i in fields), dtype=np.uint8)
+        runs.append((start, slice(fields[0], fields[-1] + 1), tags.reshape(len(fields), width)))
+        start += len(fields) * (width + 8)
+    return tuple(runs)
+
+
+def pb_doubles_size(k: int) -> int:
+    """Bytes of one `pb_doubles` message of ``k`` fields."""
+    return sum(tags.shape[0] * (tags.shape[1] + 8) for _, _, tags in _doubles_layout(k))
+
+
+def pb_doubles_values(rows: np.ndarray, k: int) -> np.ndarray:
+    """The (N, k) doubles of N `pb_doubles` messages of ``k`` fields, one per row of
+    ``rows`` (N, at least `pb_doubles_size` bytes)."""
+    # Each value follows its tag: byte start + j (width + 8) + width of field j of a run.
+    at = np.concatenate([start + np.arange(len(tags)) * (tags.shape[1] + 8) + tags.shape[1]
+                         for start, _, tags in _doubles_layout(k)])
+    return rows[:, (at[:, None] + np.arange(8)).ravel()].copy().view("<f8").reshape(len(rows), k)
 
 
 def pb_varint(field: int, values: np.ndarray) -> Rows:
     """A protobuf varint field (``int32``/``int64``/``uint*`` ≥ 0), left out when 0."""
     values = np.asarray(values)
-    rows = concat(constant(len(values), _tag(field, 0)), varint(values))
+    rows = concat(constant(len(values), pb_tag(field, 0)), varint(values))
     return _omit(rows, values != 0)
 
 
 def pb_message(field: int, inner: Rows) -> Rows:
     """A length-delimited field holding ``inner`` (a submessage, always present)."""
-    return concat(constant(len(inner), _tag(field, 2)), varint(inner.lengths), inner)
+    return concat(constant(len(inner), pb_tag(field, 2)), varint(inner.lengths), inner)
 
 
 def pb_packed_bools(field: int, values: np.ndarray) -> Rows:
@@ -208,7 +246,7 @@ def pb_packed_bools(field: int, values: np.ndarray) -> Rows:
     n, k = values.shape
     if k == 0:
         return Rows(n, ())
-    head = _tag(field, 2) + varint(np.array([k])).joined()
+    head = pb_tag(field, 2) + varint(np.array([k])).joined()
     return concat(constant(n, head), Rows(n, ((values.view(np.uint8), None),)))
 
 
