@@ -9,13 +9,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from fsmc_mj import UserError, load_scenario
+from fsmc_mj import UserError, load_log, load_scenario, simulate
 from fsmc_mj.core.arm import BUILTINS, default_model_path, file_joints
-from fsmc_mj.core.plant import build_plant
+from fsmc_mj.core.plant import build_model, build_plant
+from fsmc_mj.recorders.mcap_log import McapRecorder, run_info
+from tests.conftest import cli
 
 JACO_JOINTS = tuple(f"joint_{i}" for i in range(1, 7))
+HOME = BUILTINS["jaco"].home or ()
 JACO = {"name": "jaco", "duration": 0.1, "plant": {"builtin": "jaco"},
-        "reference": {"kind": "constant", "value": list(BUILTINS["jaco"].home or ())},
+        "reference": {"kind": "constant", "value": list(HOME)},
         "controller": {"kind": "pd", "model": {"kind": "mujoco"}}}
 
 
@@ -108,3 +111,115 @@ def test_plant_variants_apply_to_a_model_with_added_motors() -> None:
 
 def test_file_joints_of_the_jaco_check_its_added_motors() -> None:
     assert file_joints(BUILTINS["jaco"].mjcf()) == JACO_JOINTS
+
+
+def test_the_jaco_s_torque_limits_are_dm_control_s() -> None:
+    from dm_control.entities.manipulators.kinova import jaco_arm
+
+    large, small = jaco_arm._LARGE_JOINT_MAX_TORQUE, jaco_arm._SMALL_JOINT_MAX_TORQUE
+    sc = load_scenario(JACO)
+    assert sc.plant.torque_limit == (large,) * 3 + (small,) * 3 == (30.5,) * 3 + (6.8,) * 3
+    model = build_model(sc)
+    np.testing.assert_array_equal(model.actuator_forcerange[:, 1], sc.plant.torque_limit)
+    assert model.actuator_forcelimited.all()
+    # The paper's arm has no default limit; a scenario may lift the Jaco's.
+    assert load_scenario({"name": "a", "duration": 0.1}).plant.torque_limit is None
+    assert load_scenario(JACO, ["plant.torque_limit=null"]).plant.torque_limit is None
+
+
+def test_the_jaco_starts_at_its_home_pose_inside_its_ranges_and_free_of_contacts() -> None:
+    sc = load_scenario(JACO)
+    assert sc.initial.q == HOME
+    model = build_model(sc)
+    data = mujoco.MjData(model)
+    data.qpos[:] = HOME
+    mujoco.mj_forward(model, data)
+    assert data.ncon == 0
+    limited = model.jnt_limited.astype(bool)
+    assert list(np.flatnonzero(limited)) == [1, 2]  # joint_2, joint_3
+    lo, hi = model.jnt_range[limited].T
+    assert np.all((lo < np.array(HOME)[limited]) & (np.array(HOME)[limited] < hi))
+    assert not np.all((lo <= 0) & (hi >= 0))  # q = 0 is outside them
+    # Gravity loads joint_2 beyond its friction loss: holding the pose takes torque.
+    assert abs(data.qfrc_bias[1]) > model.dof_frictionloss[1]
+    # A scenario that gives initial.q keeps it.
+    given = [0.0, 2.0, 2.0, 0.0, 0.0, 0.0]
+    assert load_scenario(JACO, [f"initial.q={given}"]).initial.q == tuple(given)
+
+
+def test_initial_q_outside_a_joint_range_is_one_located_line(tmp_path: Path) -> None:
+    path = scenario_file(tmp_path, "plant: {builtin: jaco}\nreference: {kind: constant}\n"
+                         "controller: {kind: pd, model: {kind: mujoco}}\n"
+                         "initial:\n  q: [0, 2.5, 6.0, 0, 0, 0]\n")
+    with pytest.raises(UserError) as err:
+        load_scenario(path)
+    assert str(err.value) == (f"{path}:7: initial.q: joint 'joint_3' starts at 6, outside "
+                              "its range [0.331613, 5.95157]")
+    code, _, stderr = cli("run", path, "--out", tmp_path / "out")
+    assert code == 2 and stderr.count("\n") == 1 and "joint 'joint_3' starts at 6" in stderr
+    assert not (tmp_path / "out").exists()
+    # Starting on the reference, initial.q is not used.
+    assert load_scenario(path, ["initial.from_reference=true"]).initial.from_reference
+
+
+def contacts(sc, q: np.ndarray) -> list[int]:
+    """``data.ncon`` of the plant of ``sc`` at each row of ``q``."""
+    model = build_model(sc)
+    data = mujoco.MjData(model)
+    counts = []
+    for row in q:
+        data.qpos[:] = row
+        mujoco.mj_forward(model, data)
+        counts.append(data.ncon)
+    return counts
+
+
+def test_computed_torque_pd_holds_the_home_pose() -> None:
+    sc = load_scenario(JACO, ["duration=0.5"])
+    result = simulate(sc)
+    assert result.status == "ok"
+    # The nominal model (MuJoCo's, of the same file) cancels gravity: the arm stays put.
+    assert np.abs(result.e).max() < 1e-9
+    assert result.metrics["joint_2"]["peak_torque"] > 3.0  # gravity's 3.6 N·m on joint_2
+    assert contacts(sc, result.q[::50]) == [0] * 10
+    # With its motors limited to 1e-9 N·m the same arm sags: the controller holds it.
+    unpowered = simulate(load_scenario(JACO, ["duration=0.5", "plant.torque_limit=1e-9"]))
+    assert np.abs(unpowered.e[:, 1]).max() > 1e-2
+
+
+def test_computed_torque_pd_tracks_a_sinusoid_about_home_and_logs_it(tmp_path: Path) -> None:
+    sc = load_scenario(JACO, ["duration=1.0", "initial.from_reference=true",
+                              f"reference={{kind: sinusoid, offset: {list(HOME)}, "
+                              "amplitude: 0.1, frequency: 0.5}"])
+    mcap = McapRecorder(tmp_path)
+    result = simulate(sc, recorders=[mcap])
+    assert result.status == "ok"
+    # The joints' friction loss (2 and 1 N·m) is not in the nominal model: it leaves
+    # about 1.2e-3 rad of error.
+    assert np.abs(result.e).max() < 2e-3
+    peaks = np.array([result.metrics[j]["peak_torque"] for j in sc.joint_names])
+    assert np.all(peaks < sc.plant.torque_limit) and peaks.min() > 1.0
+    assert contacts(sc, result.q[::100]) == [0] * 10
+    assert load_log(mcap.path).equal_arrays(result)
+    # The attached MJCF is the plant with its motors, and compiles from the log alone.
+    info, _ = run_info(mcap.path)
+    assert info.model.nu == 6 and info.mjcf_xml == build_plant(sc)[1]
+
+
+def test_a_faulty_jaco_run_s_log_reads_back_exactly_from_its_payloads(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from fsmc_mj.recorders import mcap_log
+
+    sc = load_scenario(JACO, ["duration=0.2",
+                              "faults=[{kind: gain, joint: joint_6, value: 0.5, start: 0.1}]"])
+    mcap = McapRecorder(tmp_path)
+    result = simulate(sc, recorders=[mcap])
+    assert result.fault_active[-1].all() and not result.fault_active[0].any()
+
+    def refuse(*_: object) -> None:
+        raise AssertionError("the log's payloads were not read directly")
+
+    # Messages of more than 15 fields (Reference: 19) are read as written, not decoded
+    # one by one.
+    monkeypatch.setattr(mcap_log, "_arrays_from_messages", refuse)
+    assert load_log(mcap.path).equal_arrays(result)

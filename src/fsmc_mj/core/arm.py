@@ -59,13 +59,16 @@ class Builtin:
 #: Every plant by name (docs/model.md); ``two_link`` is the plant of a scenario that
 #: names none. The Jaco's limits are the peak torques dm_control's
 #: entities/manipulators/kinova/jaco_arm.py gives (Kinova's datasheet): 30.5 N·m on
-#: joints 1-3, 6.8 N·m on joints 4-6. Its home pose has the upper arm upright and the
-#: forearm level (q = 0 folds the arm outside the ranges of joint_2 and joint_3).
+#: joints 1-3, 6.8 N·m on joints 4-6. Its home pose leans the upper arm 45° from upright
+#: (joint_2 = 3π/4; π is upright) with the forearm at a right angle to it (joint_3 = π/2)
+#: and the wrist at zero: inside the joint ranges (q = 0 folds the arm through itself,
+#: outside the ranges of joint_2 and joint_3), free of contacts, and loading joint_2
+#: with 3.6 N·m of gravity, more than its friction loss holds.
 BUILTINS: dict[str, Builtin] = {
     "two_link": Builtin(lambda: default_model_path()),
     "jaco": Builtin(lambda: dm_control_file("third_party", "kinova", "jaco_arm.xml"),
                     torque_limit=(30.5, 30.5, 30.5, 6.8, 6.8, 6.8),
-                    home=(0.0, math.pi, math.pi / 2, 0.0, 0.0, 0.0)),
+                    home=(0.0, 3 * math.pi / 4, math.pi / 2, 0.0, 0.0, 0.0)),
 }
 
 

@@ -134,12 +134,37 @@ def _nonneg_each(v: tuple[float, ...]) -> tuple[float, ...]:
 # ------------------------------------------------------------------ initial state
 
 
+def builtin_default(builtin: Any, key: str) -> Any:
+    """The default ``key`` (``torque_limit``, ``home``) of the plant named ``builtin``
+    (`fsmc_mj.core.arm.Builtin`); None when it has none or ``builtin`` names no plant."""
+    from fsmc_mj.core.arm import BUILTINS
+
+    plant = BUILTINS.get(builtin) if isinstance(builtin, str) else None
+    value = None if plant is None else getattr(plant, key)
+    return None if value is None else list(value)
+
+
 class Initial(Strict):
-    """Initial plant state; ``from_reference: true`` starts on the reference."""
+    """Initial plant state; ``from_reference: true`` starts on the reference.
+
+    ``q`` must lie inside the range of each limited joint (with the plant's joint
+    ranges in the validation context, `joint_context`).
+    """
 
     q: PerJoint = 0.0
     qdot: PerJoint = 0.0
     from_reference: bool = False
+
+    @model_validator(mode="after")
+    def _inside_ranges(self, info: ValidationInfo) -> Initial:
+        ranges = (info.context or {}).get("ranges")
+        if ranges is None or self.from_reference:
+            return self
+        for name, q, bounds in zip(plant_joints(info), self.q, ranges, strict=True):
+            if bounds is not None and not bounds[0] <= q <= bounds[1]:
+                raise AtKey(("q",), f"joint {name!r} starts at {q:.6g}, outside its range "
+                            f"[{bounds[0]:.6g}, {bounds[1]:.6g}]")
+        return self
 
 
 # --------------------------------------------------------------------- references
@@ -701,6 +726,16 @@ class PlantConfig(Strict):
     def _limit_positive(cls, v: tuple[float, ...] | None) -> tuple[float, ...] | None:
         return None if v is None else _positive_each(v)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _builtin_limits(cls, data: Any) -> Any:
+        # A plant by name brings its torque limits, unless the section sets its own
+        # (null: none).
+        if not isinstance(data, dict) or "torque_limit" in data:
+            return data
+        limit = builtin_default(data.get("builtin"), "torque_limit")
+        return data if limit is None else {**data, "torque_limit": limit}
+
     @field_validator("builtin")
     @classmethod
     def _known_builtin(cls, v: str | None) -> str | None:
@@ -771,6 +806,18 @@ class ScenarioSpec(Strict):
     plant: PlantConfig = Field(default_factory=dict, validate_default=True)
     metrics: MetricsConfig = MetricsConfig()
     divergence: Divergence = Divergence()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _builtin_home(cls, data: Any) -> Any:
+        # A plant by name starts at its home pose unless ``initial.q`` is given.
+        if not isinstance(data, dict):
+            return data
+        plant, initial = data.get("plant"), data.get("initial", {})
+        home = builtin_default(plant.get("builtin"), "home") if isinstance(plant, dict) else None
+        if home is None or not isinstance(initial, dict) or "q" in initial:
+            return data
+        return {**data, "initial": {**initial, "q": home}}
 
     @field_validator("duration")
     @classmethod
