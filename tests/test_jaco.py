@@ -102,11 +102,25 @@ def test_the_added_motors_drive_the_joints_like_any_arm_s() -> None:
     np.testing.assert_array_equal(data.qfrc_actuator, data.ctrl)
 
 
-def test_plant_variants_apply_to_a_model_with_added_motors() -> None:
+def test_plant_variants_apply_to_a_model_with_added_motors(tmp_path: Path) -> None:
     plain = build_plant(load_scenario(JACO))[0]
-    damped = build_plant(load_scenario(JACO, ["plant.joint_damping=0.5"]))[0]
+    sc = load_scenario(JACO, ["plant.joint_damping=0.5", "plant.mass_scale=2"])
+    damped, xml = build_plant(sc)
     assert damped.nu == 6
     np.testing.assert_allclose(damped.dof_damping, plain.dof_damping + 0.5)
+    links = damped.jnt_bodyid  # the base, without a joint, is no link
+    np.testing.assert_array_equal(damped.body_mass[links], 2 * plain.body_mass[links])
+    assert damped.body_mass[1] == plain.body_mass[1]
+    np.testing.assert_array_equal(damped.mesh_vert, plain.mesh_vert)
+    # The variant's text names the mesh files again (not PyMJCF's hashed names): the log
+    # of a run compiles to the plant it ran on.
+    again = mujoco.MjModel.from_xml_string(xml)
+    np.testing.assert_array_equal(again.body_inertia, damped.body_inertia)
+    mcap = McapRecorder(tmp_path)
+    simulate(load_scenario(JACO, ["plant.joint_damping=0.5", "plant.mass_scale=2",
+                                  "duration=0.01"]), recorders=[mcap])
+    info, _ = run_info(mcap.path)
+    np.testing.assert_array_equal(info.model.body_mass, damped.body_mass)
 
 
 def test_file_joints_of_the_jaco_check_its_added_motors() -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, get_args
@@ -68,12 +69,37 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     done = {"model": None, "builtin": None, **({"torque_limit": None} if added else {})}
     if scenario.plant.model_copy(update=done) != defaults:
         root = variant_mjcf(path, scenario.plant, model, xml if added else None)
-        xml = root.to_xml_string()
+        if added:  # logs attach the text: it must compile on its own, as `with_motors`' does
+            xml = with_asset_files(root.to_xml_string(filename_with_hash=False), xml)
+        else:
+            xml = root.to_xml_string()
         model = compiled(lambda: mujoco.MjModel.from_xml_string(xml, root.get_assets()), where)
         check_arm(model, where)
     model.opt.timestep = scenario.timestep
     model.opt.integrator = INTEGRATORS[scenario.integrator]
     return model, xml
+
+
+def with_asset_files(xml: str, base: str) -> str:
+    """PyMJCF's ``xml`` (``to_xml_string(filename_with_hash=False)``), whose compiler
+    has lost the asset folders, with the asset folders and files of ``base``, the text
+    it was made from (`fsmc_mj.core.arm.with_motors`', whose folders are absolute):
+    MJCF that compiles on its own. Only the compiler element and the assets' ``file``
+    attributes change, as text, so no number is rewritten."""
+    tree, original = ET.fromstring(xml), ET.fromstring(base)
+    given = original.find("compiler")
+    compiler = tree.find("compiler")
+    if compiler is None:
+        compiler = ET.SubElement(tree, "compiler")
+    for key in ("meshdir", "texturedir"):
+        if given is not None and key in given.attrib:
+            compiler.set(key, given.attrib[key])
+    for kind in ("mesh", "texture", "hfield", "skin"):
+        files = {a.get("name"): a.get("file") for a in original.iter(kind) if a.get("file")}
+        for asset in tree.iter(kind):
+            if asset.get("name") in files:
+                asset.set("file", files[asset.get("name")])
+    return ET.tostring(tree, encoding="unicode")
 
 
 def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
