@@ -38,7 +38,8 @@ def dm_control_file(*parts: str) -> Path:
     """A file of the installed dm_control package, found without importing it."""
     spec = importlib.util.find_spec("dm_control")
     if spec is None or spec.origin is None:
-        raise UserError("the Jaco plant needs dm_control installed")
+        raise UserError("dm_control is not installed: the plants it ships "
+                        "(plant.builtin: jaco) need it")
     return Path(spec.origin).parent.joinpath(*parts)
 
 
@@ -65,7 +66,7 @@ class Builtin:
 #: outside the ranges of joint_2 and joint_3), free of contacts, and loading joint_2
 #: with 3.6 N·m of gravity, more than its friction loss holds.
 BUILTINS: dict[str, Builtin] = {
-    "two_link": Builtin(lambda: default_model_path()),
+    "two_link": Builtin(default_model_path),
     "jaco": Builtin(lambda: dm_control_file("third_party", "kinova", "jaco_arm.xml"),
                     torque_limit=(30.5, 30.5, 30.5, 6.8, 6.8, 6.8),
                     home=(0.0, 3 * math.pi / 4, math.pi / 2, 0.0, 0.0, 0.0)),
