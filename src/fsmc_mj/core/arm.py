@@ -121,7 +121,7 @@ def arm_model(path: Path, torque_limit: tuple[float, ...] | None = None) -> Arm:
     Raises
     ------
     UserError
-        If the file does not compile or is not an arm.
+        If the file does not compile, is not an arm or is not UTF-8 text.
     """
     where = str(path)
     model = compiled(lambda: mujoco.MjModel.from_xml_path(where), where)
@@ -130,7 +130,10 @@ def arm_model(path: Path, torque_limit: tuple[float, ...] | None = None) -> Arm:
         xml = with_motors(path, torque_limit)
         model = compiled(lambda: mujoco.MjModel.from_xml_string(xml), where)
     else:
-        xml = path.read_text()
+        try:
+            xml = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:  # MuJoCo compiles it, but logs attach it as text
+            raise UserError(f"MJCF is not UTF-8 text (byte {exc.start})", file=where) from None
     check_arm(model, where)
     return Arm(model, xml, added)
 

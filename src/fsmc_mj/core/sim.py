@@ -47,9 +47,6 @@ def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
         check_controller(scenario, controller)
     try:
         model, mjcf_xml = build_plant(scenario)
-    except UnicodeDecodeError as exc:  # MuJoCo compiles it, but logs attach it as text
-        raise UserError(f"MJCF is not UTF-8 text (byte {exc.start})",
-                        file=str(scenario.plant_path)) from None
     except ArithmeticError as exc:  # e.g. plant.length_scale: 1e300, squared for the inertia
         raise UserError(f"the plant variant cannot be built: {exc}",
                         file=_where(scenario), key="plant") from None
