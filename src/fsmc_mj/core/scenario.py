@@ -134,16 +134,6 @@ def _nonneg_each(v: tuple[float, ...]) -> tuple[float, ...]:
 # ------------------------------------------------------------------ initial state
 
 
-def builtin_default(builtin: Any, key: str) -> Any:
-    """The default ``key`` (``torque_limit``, ``home``) of the plant named ``builtin``
-    (`fsmc_mj.core.arm.Builtin`); None when it has none or ``builtin`` names no plant."""
-    from fsmc_mj.core.arm import BUILTINS
-
-    plant = BUILTINS.get(builtin) if isinstance(builtin, str) else None
-    value = None if plant is None else getattr(plant, key)
-    return None if value is None else list(value)
-
-
 class Initial(Strict):
     """Initial plant state; ``from_reference: true`` starts on the reference.
 
@@ -677,6 +667,16 @@ DisturbanceConfig = Annotated[
 ]
 
 # ------------------------------------------------------------------- the scenario
+
+
+def builtin_default(builtin: Any, key: str) -> Any:
+    """The default ``key`` (``torque_limit``, ``home``) of the plant named ``builtin``
+    (`fsmc_mj.core.arm.Builtin`); None when it has none or ``builtin`` names no plant."""
+    from fsmc_mj.core.arm import BUILTINS
+
+    plant = BUILTINS.get(builtin) if isinstance(builtin, str) else None
+    value = None if plant is None else getattr(plant, key)
+    return None if value is None else list(value)
 
 
 def unknown_builtin(name: Any) -> str:
