@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, get_args
@@ -19,7 +20,7 @@ import mujoco
 import numpy as np
 
 from fsmc_mj.core import model as paper_model
-from fsmc_mj.core.arm import check_arm, compiled, joint_names
+from fsmc_mj.core.arm import arm_model, check_arm, compiled, joint_names
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.scenario import Integrator, PlantConfig, Scenario, joint_context
 
@@ -41,8 +42,10 @@ def build_model(scenario: Scenario) -> mujoco.MjModel:
 def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     """The MjModel the scenario runs on and the MJCF text it was compiled from.
 
-    With every ``plant:`` key but ``model`` at its default this is the MJCF file
-    compiled as it is. Otherwise the file is edited with PyMJCF (`variant_mjcf`) and
+    With every ``plant:`` key but ``model`` and ``builtin`` at its default this is the
+    MJCF file compiled as it is, with a motor per joint added to a file without
+    actuators (`fsmc_mj.core.arm.arm_model`; those motors carry ``torque_limit``).
+    Otherwise the file is edited with PyMJCF (`variant_mjcf`) and
     compiled again; joint and actuator names stay, and the result passes the same
     `check_arm`.
 
@@ -60,13 +63,16 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     """
     path = scenario.plant_path
     where = str(path)
-    model = compiled(lambda: mujoco.MjModel.from_xml_path(where), where)
-    check_arm(model, where)
-    xml = path.read_text()
+    model, xml, added = arm_model(path, scenario.plant.torque_limit)
     defaults = PlantConfig.model_validate({}, context=joint_context(joint_names(model)))
-    if scenario.plant.model_copy(update={"model": None}) != defaults:
-        root = variant_mjcf(path, scenario.plant, model)
-        xml = root.to_xml_string()
+    # Motors `arm_model` added carry the torque limit already.
+    done = {"model": None, "builtin": None, **({"torque_limit": None} if added else {})}
+    if scenario.plant.model_copy(update=done) != defaults:
+        root = variant_mjcf(path, scenario.plant, model, xml if added else None)
+        if added:  # logs attach the text: it must compile on its own, as `with_motors`' does
+            xml = with_asset_files(root.to_xml_string(filename_with_hash=False), xml)
+        else:
+            xml = root.to_xml_string()
         model = compiled(lambda: mujoco.MjModel.from_xml_string(xml, root.get_assets()), where)
         check_arm(model, where)
     model.opt.timestep = scenario.timestep
@@ -74,8 +80,32 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     return model, xml
 
 
-def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel) -> mjcf.RootElement:
-    """The MJCF of ``path`` edited to the plant variant ``plant`` (docs/model.md).
+def with_asset_files(xml: str, base: str) -> str:
+    """PyMJCF's ``xml`` (``to_xml_string(filename_with_hash=False)``), whose compiler
+    has lost the asset folders, with the asset folders and files of ``base``, the text
+    it was made from (`fsmc_mj.core.arm.with_motors`', whose folders are absolute):
+    MJCF that compiles on its own. Only the compiler element and the assets' ``file``
+    attributes change, as text, so no number is rewritten."""
+    tree, original = ET.fromstring(xml), ET.fromstring(base)
+    given = original.find("compiler")
+    compiler = tree.find("compiler")
+    if compiler is None:
+        compiler = ET.SubElement(tree, "compiler")
+    for key in ("meshdir", "texturedir"):
+        if given is not None and key in given.attrib:
+            compiler.set(key, given.attrib[key])
+    for kind in ("mesh", "texture", "hfield", "skin"):
+        files = {a.get("name"): a.get("file") for a in original.iter(kind) if a.get("file")}
+        for asset in tree.iter(kind):
+            if asset.get("name") in files:
+                asset.set("file", files[asset.get("name")])
+    return ET.tostring(tree, encoding="unicode")
+
+
+def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
+                 xml: str | None = None) -> mjcf.RootElement:
+    """The MJCF of ``path`` (or ``xml``, its text as `fsmc_mj.core.arm.arm_model` gives
+    it) edited to the plant variant ``plant`` (docs/model.md).
 
     Values the file may leave to defaults or to its geoms (inertia, damping,
     friction) are read from ``base``, the file compiled as it is, so each edit
@@ -108,7 +138,9 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel) -> mjcf.R
     plant : PlantConfig
         The scenario's ``plant:`` section.
     base : mujoco.MjModel
-        ``path`` compiled as it is (not a variant: its values are scaled again).
+        The arm compiled as it is (not a variant: its values are scaled again).
+    xml : str, optional
+        The arm's MJCF text, read from ``path``'s folder (default: the file).
 
     Returns
     -------
@@ -126,7 +158,8 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel) -> mjcf.R
         warnings.filterwarnings("ignore", module="glfw")
         from dm_control import mjcf
     try:
-        root = mjcf.from_path(where)
+        root = (mjcf.from_path(where) if xml is None
+                else mjcf.from_xml_string(xml, model_dir=str(path.parent)))
     except (KeyError, AttributeError, ValueError) as exc:
         raise UserError(f"plant variants need an MJCF that dm_control.mjcf reads: {exc}",
                         file=where, key="plant") from None
