@@ -21,7 +21,7 @@ from fsmc_mj.core.errors import UserError
 #: Per kind: each folder under scenarios/ that holds files of that kind (only its own
 #: ``*.yaml``, not its subfolders), and the prefix of their names.
 FOLDERS: dict[str, dict[str, str]] = {
-    "scenario": {"paper": "paper/", "examples": "examples/"},
+    "scenario": {"paper": "paper/", "examples": "examples/", "jaco": "jaco/"},
     "sweep": {"sweeps": "sweeps/"},
     "profile": {"paper/profiles": ""},
 }
