@@ -237,3 +237,24 @@ def test_a_faulty_jaco_run_s_log_reads_back_exactly_from_its_payloads(
     # one by one.
     monkeypatch.setattr(mcap_log, "_arrays_from_messages", refuse)
     assert load_log(mcap.path).equal_arrays(result)
+
+
+def test_a_payload_is_welded_at_the_plants_payload_site() -> None:
+    # The Jaco's is its wristsite, the paper's arm's the tip; plant.payload_site picks one.
+    def gravity_at_home(plant: dict) -> np.ndarray:
+        model = build_model(load_scenario({**JACO, "plant": {"builtin": "jaco", **plant}}))
+        data = mujoco.MjData(model)
+        data.qpos[:] = HOME
+        mujoco.mj_forward(model, data)
+        return data.qfrc_bias.copy()
+
+    bare, loaded = gravity_at_home({}), gravity_at_home({"payload_mass": 1.0})
+    model = build_model(load_scenario({**JACO, "plant": {"builtin": "jaco",
+                                                         "payload_mass": 1.0}}))
+    wrist = model.site("wristsite").bodyid[0]
+    assert model.body("payload").parentid[0] == wrist
+    assert abs(loaded[1] - bare[1]) > 0.3  # a kilogram at the wrist loads the shoulder
+    assert "payload_site" not in load_scenario(JACO).resolved()["plant"]
+    with pytest.raises(UserError, match=r"needs a site named 'elbow'.*the MJCF has tip"):
+        build_model(load_scenario({"name": "a", "duration": 0.1, "plant": {
+            "payload_mass": 1.0, "payload_site": "elbow"}}))

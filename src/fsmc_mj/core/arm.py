@@ -50,11 +50,13 @@ class Builtin:
 
     ``torque_limit``: the default ``plant.torque_limit``, N·m per joint (None: none).
     ``home``: the default ``initial.q``, per joint (None: zero).
+    ``payload_site``: the default ``plant.payload_site``, where a payload is welded.
     """
 
     mjcf: Callable[[], Path]
     torque_limit: tuple[float, ...] | None = None
     home: tuple[float, ...] | None = None
+    payload_site: str = "tip"
 
 
 #: Every plant by name (docs/model.md); ``two_link`` is the plant of a scenario that
@@ -69,7 +71,8 @@ BUILTINS: dict[str, Builtin] = {
     "two_link": Builtin(default_model_path),
     "jaco": Builtin(lambda: dm_control_file("third_party", "kinova", "jaco_arm.xml"),
                     torque_limit=(30.5, 30.5, 30.5, 6.8, 6.8, 6.8),
-                    home=(0.0, 3 * math.pi / 4, math.pi / 2, 0.0, 0.0, 0.0)),
+                    home=(0.0, 3 * math.pi / 4, math.pi / 2, 0.0, 0.0, 0.0),
+                    payload_site="wristsite"),
 }
 
 

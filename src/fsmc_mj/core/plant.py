@@ -122,7 +122,7 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
     positions and ``fromto`` ends, joints, cameras, lights): the link is scaled
     uniformly about its frame origin, its mass fixed, then its mass and inertia
     are scaled together. Geom radii are kept (the geoms carry no mass here).
-    ``payload_mass`` m adds a body at the (scaled) ``tip`` site with mass m and
+    ``payload_mass`` m adds a body at the (scaled) payload site (``tip``) with mass m and
     zero inertia: a point mass welded to the tip's link. ``joint_damping`` and
     ``joint_friction`` are added to the joints' own ``damping`` and
     ``frictionloss``; ``torque_limit`` L sets each motor's
@@ -180,7 +180,7 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
         if plant.joint_friction[i] > 0:
             joint.frictionloss = base.dof_frictionloss[dof] + plant.joint_friction[i]
     if plant.payload_mass > 0:
-        _add_payload(root, plant.payload_mass, where)
+        _add_payload(root, plant.payload_mass, plant.site_of_payload, where)
     if plant.gravity == "template":
         # Reversing gravity turns MuJoCo's gravity torque G(q) into −G(q): the
         # template's M q̈ + B q̇ − w = τ with w the printed G (docs/model.md).
@@ -217,12 +217,14 @@ def _scale_link(link: mjcf.Element, base: mujoco.MjModel, body: int, mass_scale:
         link.inertial.set_attributes(**inertial)
 
 
-def _add_payload(root: mjcf.RootElement, mass: float, where: str) -> None:
-    """Weld a point mass to the ``tip`` site's body, at the site."""
-    tip = root.find("site", "tip")
+def _add_payload(root: mjcf.RootElement, mass: float, site: str, where: str) -> None:
+    """Weld a point mass to the body of the site ``site``, at the site."""
+    tip = root.find("site", site)
     if tip is None:
-        raise UserError("payload_mass needs a site named 'tip' (where it is welded)", file=where,
-                        key="plant.payload_mass")
+        sites = ", ".join(s.name for s in root.find_all("site") if s.name) or "none"
+        raise UserError(f"payload_mass needs a site named {site!r} (where it is welded; "
+                        f"plant.payload_site picks another: the MJCF has {sites})",
+                        file=where, key="plant.payload_mass")
     if root.find("body", PAYLOAD_BODY) is not None:
         raise UserError(f"payload_mass adds a body {PAYLOAD_BODY!r}, but the MJCF has one",
                         file=where, key="plant.payload_mass")

@@ -696,7 +696,9 @@ class PlantConfig(Strict):
     ``builtin`` names a plant (`fsmc_mj.core.arm.BUILTINS`: ``two_link``, the paper's
     arm, or ``jaco``); ``model`` is an MJCF path relative to the scenario file. They
     exclude each other; with neither the plant is ``two_link`` (models/two_link.xml).
-    ``payload_mass``: a point mass at the ``tip`` site, kg.
+    ``payload_mass``: a point mass at the site ``payload_site``, kg (default site: the
+    builtin plant's, ``tip`` on the paper's arm and an MJCF file, ``wristsite`` on the
+    Jaco).
     ``mass_scale``, ``length_scale``: per-link factors on mass and inertia, and on
     the link's geometry (I ∝ s²). ``joint_damping`` (N·m·s/rad) and
     ``joint_friction`` (N·m, dry friction): added to the MJCF's own.
@@ -711,6 +713,7 @@ class PlantConfig(Strict):
     builtin: str | None = Field(default=None, exclude_if=lambda v: v is None)
     model: str | None = None
     payload_mass: Real = Field(default=0.0, ge=0.0)
+    payload_site: str | None = Field(default=None, exclude_if=lambda v: v is None)
     mass_scale: PerJoint = 1.0
     length_scale: PerJoint = 1.0
     joint_damping: PerJoint = 0.0
@@ -750,6 +753,15 @@ class PlantConfig(Strict):
         if self.builtin is not None and self.model is not None:
             raise AtKey(("builtin",), BUILTIN_AND_MODEL)
         return self
+
+    @property
+    def site_of_payload(self) -> str:
+        """The site a payload is welded to: ``payload_site``, else the builtin's."""
+        if self.payload_site is not None:
+            return self.payload_site
+        from fsmc_mj.core.arm import BUILTINS
+
+        return BUILTINS[self.builtin or "two_link"].payload_site
 
 
 class MetricsConfig(Strict):
