@@ -204,6 +204,8 @@ LINK = '<body name="b{i}"><joint name="j{i}" type="{kind}"/><geom size="0.1" mas
      "actuator 'm1' must drive joint 'j0'"),
     ("hinge slide", '<motor joint="j0"/><position name="p" joint="j1"/>',
      "actuator 'p' must be a <motor>"),
+    ("hinge hinge", '<motor joint="j0"/><motor name="g" joint="j1" gear="2"/>',
+     "actuator 'g' has gear 2: the motors of an arm must have gear 1"),
 ])
 def test_check_arm_names_the_joint_or_actuator_that_does_not_fit(kinds, actuators, message):
     links = kinds.split()

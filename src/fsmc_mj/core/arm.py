@@ -211,5 +211,10 @@ def check_arm(model: mujoco.MjModel, where: str) -> None:
                 or model.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_NONE):
             raise UserError(f"actuator {label} must be a <motor> (fixed gain, no bias, "
                             "no dynamics)", file=where)
+        # Commands, faults and the logged applied torque are joint torques: a gear would
+        # scale what the joint gets and leave `actuator_force` in the actuator's units.
+        if model.actuator_gear[i, 0] != 1.0:
+            raise UserError(f"actuator {label} has gear {model.actuator_gear[i, 0]:g}: the "
+                            "motors of an arm must have gear 1", file=where)
 
 
