@@ -283,13 +283,15 @@ LONG_RUN = ["controller.kind=pd", "duration=60"]
 @contextlib.contextmanager
 def fsmc_mj_process(*argv: str | Path) -> Iterator[subprocess.Popen[str]]:
     """``fsmc-mj ARGV`` in its own process, killed if still alive at the end."""
+    # Its own session: the cleanup kills its pool workers too, which hold its pipes.
     proc = subprocess.Popen([sys.executable, "-m", "fsmc_mj.cli", *map(str, argv)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     try:
         yield proc
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate(timeout=30)
 
 
@@ -306,8 +308,11 @@ def wait_for_part(out: Path, proc: subprocess.Popen[str], min_bytes: int,
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
         found = parts(out)
-        if found and found[0].stat().st_size >= min_bytes and len(logs(out)) >= finished:
-            return found[0]
+        try:
+            if found and found[0].stat().st_size >= min_bytes and len(logs(out)) >= finished:
+                return found[0]
+        except FileNotFoundError:  # that log was finished meanwhile: look again
+            pass
         time.sleep(0.02)
     pytest.fail(f"no .part of {min_bytes} bytes after {timeout} s")
 
