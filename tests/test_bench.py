@@ -1,4 +1,4 @@
-"""`fsmc-mj bench`: the issue-7 contract keys come from the sections that were run."""
+"""`fsmc-mj bench`: the summary keys of `--json` come from the sections that were run."""
 
 from __future__ import annotations
 
