@@ -125,10 +125,9 @@ class TrackingTask(base.Task):
                 getattr(model, name)[:] = healthy
         # A fresh lockstep each episode: the fault layer, a noise disturbance's stream
         # and the state restart as in `simulate`. dm_control steps the physics.
-        physics_ = OneRun(model, physics.data.ptr)
-        self._lockstep = Lockstep([self.scenario], [model], physics_, keep=False)
+        self._lockstep = Lockstep([self.scenario], [model], OneRun(model, physics.data.ptr),
+                                  keep=False)
         self._lockstep.start()
-        physics_.forward()  # a bad initial state is reset and counted, as in `simulate`
         self._k, self._acting = 0, False
         self.status, self.status_reason, self.status_time = "ok", "", None
         super().initialize_episode(physics)  # calls after_step: samples t_0

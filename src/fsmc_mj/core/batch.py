@@ -25,11 +25,11 @@ from collections.abc import Sequence
 
 from fsmc_mj.core import metrics as metrics_mod
 from fsmc_mj.core import scenario as sc
-from fsmc_mj.core.period import Controllers, Lockstep, ManyRuns, drive, stepping
+from fsmc_mj.core.period import ManyRuns
 from fsmc_mj.core.recording import Recorder
 from fsmc_mj.core.result import RunResult
 from fsmc_mj.core.scenario import Scenario
-from fsmc_mj.core.sim import Recording, Setup, prepare, run_prepared
+from fsmc_mj.core.sim import prepare, run_lockstep, run_prepared
 
 __all__ = ["physics_key", "simulate_batch"]
 
@@ -99,10 +99,9 @@ def simulate_batch(scenarios: Sequence[Scenario], nthread: int = 1,
             if i not in together and not _stopped(results):
                 results[i] = run_prepared(setups[i], sinks[i])
         if together and not _stopped(results):
-            group, own = [setups[i] for i in together], [sinks[i] for i in together]
-            with stepping(), Recording(group, own) as recording:
-                done = _lockstep(group, nthread, own)
-                recording.finish(done)
+            group = [setups[i] for i in together]
+            done = run_lockstep(group, ManyRuns([s.model for s in group], nthread),
+                                [sinks[i] for i in together])
             for i, result in zip(together, done, strict=True):
                 results[i] = result
     why = _stopped(results)
@@ -122,19 +121,3 @@ def _stopped(results: Sequence[RunResult | None]) -> str:
                 "")
 
 
-def _lockstep(setups: Sequence[Setup], nthread: int,
-              recorders: Sequence[Sequence[Recorder]]) -> list[RunResult]:
-    """The runs of one group (equal `physics_key`, batchable controllers), in one Batch."""
-    models = [s.model for s in setups]
-    physics = ManyRuns(models, nthread)
-    lockstep = Lockstep([s.scenario for s in setups], models, physics)
-    lockstep.start()
-    physics.forward()
-    drive(lockstep, Controllers([s.controller for s in setups], models[0].nu),
-          [[rec.write for rec in recs] for recs in recorders])
-    results = []
-    for i, setup in enumerate(setups):
-        result = lockstep.result(i)
-        result.metrics = metrics_mod.compute(result, setup.scenario)
-        results.append(result)
-    return results

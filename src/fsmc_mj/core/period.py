@@ -216,7 +216,7 @@ class Controllers:
     Runs whose controllers have equal `Controller.batch_key` (same law, order α,
     operator and nominal model; any per-joint gains) are computed as one stacked
     controller (`Controller.stack`). A single run keeps its own controller, which may
-    be any `Controller` (a user's: its torque is checked, `_torque`).
+    be any `Controller` (a user's: its whole `Command` is checked, `_command`).
     """
 
     def __init__(self, controllers: Sequence[Controller], joints: int) -> None:
@@ -352,7 +352,6 @@ class Lockstep:
         self.own["fault_active"] = np.empty((size, rows, max(self._widths)), dtype=bool)
         #: Sample index of buffer row 0 (kept runs: always 0).
         self.base = 0
-        self._rows = rows
         # The fault layer's outputs of the last update, per run (rows change at events).
         self._gain = np.array([f.gain for f in self.faults])
         self._offset = np.array([f.offset for f in self.faults])
@@ -371,10 +370,12 @@ class Lockstep:
         self.measured: tuple[float, np.ndarray, np.ndarray, ReferenceSample] | None = None
 
     def start(self) -> None:
-        """Put each run in its initial state (`initial_state`)."""
+        """Put each run in its initial state (`initial_state`) and check it
+        (`Physics.forward`: a bad one is reset and counted, in every engine alike)."""
         for i, scenario in enumerate(self.scenarios):
             self.physics.qpos[i], self.physics.qvel[i] = initial_state(scenario,
                                                                        self.reference)
+        self.physics.forward()
 
     def measure(self, k: int) -> tuple[float, np.ndarray, np.ndarray, ReferenceSample]:
         """Stage 1 of period k: (t_k, q, q̇, reference); q, q̇ are (R, n) copies (zeros
@@ -492,7 +493,7 @@ class Lockstep:
     def recycle(self, k: int) -> None:
         """Samples before k were handed to the sinks: buffers that do not keep every
         sample start again at sample k."""
-        if self._rows < self.n:
+        if not self.keep:
             self.base = k
 
 

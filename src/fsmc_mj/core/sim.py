@@ -23,7 +23,7 @@ from fsmc_mj.core.controllers import Controller, make_controller
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.faults import label as fault_label
 from fsmc_mj.core.faults import with_model_faults
-from fsmc_mj.core.period import Controllers, Lockstep, OneRun, drive, stepping
+from fsmc_mj.core.period import Controllers, Lockstep, OneRun, Physics, drive, stepping
 from fsmc_mj.core.plant import build_plant
 from fsmc_mj.core.recording import Recorder, RunInfo
 from fsmc_mj.core.result import RunResult
@@ -135,12 +135,8 @@ def simulate(
 
 def run_prepared(setup: Setup, recorders: Sequence[Recorder] = (), keep: bool = True
                  ) -> RunResult:
-    """`simulate` of a run already prepared (`prepare`): its recorders started, the run,
-    their finish (or abort), inside `fsmc_mj.core.period.stepping`."""
-    with stepping(), Recording([setup], [recorders]) as recording:
-        result = run(setup, recorders, keep)
-        recording.finish([result])
-    return result
+    """`simulate` of a run already prepared (`prepare`)."""
+    return run_lockstep([setup], OneRun(setup.model), [recorders], keep)[0]
 
 
 class Recording:
@@ -196,19 +192,27 @@ class Recording:
         self._open.clear()
 
 
-def run(setup: Setup, recorders: Sequence[Recorder] = (), keep: bool = True) -> RunResult:
-    """The control periods of one prepared run (inside `fsmc_mj.core.period.stepping`), its
-    samples written to ``recorders`` as they come; the result with its metrics, which
-    are computed as the samples come when they are not kept."""
-    sc = setup.scenario
-    physics = OneRun(setup.model)
-    lockstep = Lockstep([sc], [setup.model], physics, keep=keep)
-    lockstep.start()
-    physics.forward()
-    online = None if keep else metrics_mod.Accumulator(sc)
-    takers = [rec.write for rec in recorders] + ([] if online is None else [online.add])
-    drive(lockstep, Controllers([setup.controller], setup.model.nu), [takers])
-    result = lockstep.result(0)
-    result.metrics = (metrics_mod.compute(result, sc) if online is None
-                      else online.metrics(result.status))
-    return result
+def run_lockstep(setups: Sequence[Setup], physics: Physics,
+                 recorders: Sequence[Sequence[Recorder]], keep: bool = True
+                 ) -> list[RunResult]:
+    """Prepared runs that share a time base, in ``physics`` (`fsmc_mj.core.period.OneRun`
+    for one, `~fsmc_mj.core.period.ManyRuns` for many), inside
+    `fsmc_mj.core.period.stepping`: each run's recorders started, its samples written to
+    them as they come, then finished with its result (or aborted, `Recording`). The
+    results carry their metrics, computed as the samples come when they are not kept."""
+    with stepping(), Recording(setups, recorders) as recording:
+        lockstep = Lockstep([s.scenario for s in setups], [s.model for s in setups], physics,
+                            keep=keep)
+        lockstep.start()
+        online = None if keep else [metrics_mod.Accumulator(s.scenario) for s in setups]
+        takers = [[rec.write for rec in recs] + ([] if online is None else [online[i].add])
+                  for i, recs in enumerate(recorders)]
+        drive(lockstep, Controllers([s.controller for s in setups], lockstep.joints), takers)
+        results = []
+        for i, setup in enumerate(setups):
+            result = lockstep.result(i)
+            result.metrics = (metrics_mod.compute(result, setup.scenario) if online is None
+                              else online[i].metrics(result.status))
+            results.append(result)
+        recording.finish(results)
+    return results
