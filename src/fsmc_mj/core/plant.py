@@ -22,7 +22,13 @@ import numpy as np
 from fsmc_mj.core import model as paper_model
 from fsmc_mj.core.arm import arm_model, check_arm, compiled, joint_names
 from fsmc_mj.core.errors import UserError
-from fsmc_mj.core.scenario import Integrator, PlantConfig, Scenario, joint_context
+from fsmc_mj.core.scenario import (
+    Integrator,
+    PlantConfig,
+    Scenario,
+    joint_context,
+    load_scenario,
+)
 
 if TYPE_CHECKING:
     from dm_control import mjcf
@@ -298,8 +304,6 @@ def check_convention(gravity: str, states: int = 1000, seed: int = 0) -> ModelCh
     if gravity not in paper_model.GRAVITY_CONVENTIONS:
         raise UserError(f"--gravity: unknown convention {gravity!r} (expected one of "
                         f"{', '.join(paper_model.GRAVITY_CONVENTIONS)})")
-    from fsmc_mj.core.scenario import load_scenario
-
     scenario = load_scenario({"name": "model-check", "duration": 1.0,
                               "plant": {"gravity": gravity}})
     params = dataclasses.replace(paper_model.PAPER, gravity=gravity)

@@ -35,6 +35,7 @@ from pydantic import (
     model_validator,
 )
 
+from fsmc_mj.core.arm import BUILTINS, Builtin, default_model_path, file_joints, file_ranges
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.fractional import Derivative, Method
 from fsmc_mj.core.model import PAPER, GravityConvention
@@ -65,8 +66,6 @@ def plant_joints(info: ValidationInfo) -> tuple[str, ...]:
     joints = (info.context or {}).get("joints")
     if joints is not None:
         return joints
-    from fsmc_mj.core.arm import default_model_path, file_joints
-
     return file_joints(default_model_path())
 
 
@@ -672,8 +671,6 @@ DisturbanceConfig = Annotated[
 def builtin_default(builtin: Any, key: str) -> Any:
     """The default ``key`` (``torque_limit``, ``home``) of the plant named ``builtin``
     (`fsmc_mj.core.arm.Builtin`); None when it has none or ``builtin`` names no plant."""
-    from fsmc_mj.core.arm import BUILTINS
-
     plant = BUILTINS.get(builtin) if isinstance(builtin, str) else None
     value = None if plant is None else getattr(plant, key)
     return None if value is None else list(value)
@@ -681,8 +678,6 @@ def builtin_default(builtin: Any, key: str) -> Any:
 
 def unknown_builtin(name: Any) -> str:
     """The message for a ``plant.builtin`` that names no plant."""
-    from fsmc_mj.core.arm import BUILTINS
-
     return f"unknown builtin plant {name!r} (expected one of {', '.join(BUILTINS)})"
 
 
@@ -742,8 +737,6 @@ class PlantConfig(Strict):
     @field_validator("builtin")
     @classmethod
     def _known_builtin(cls, v: str | None) -> str | None:
-        from fsmc_mj.core.arm import BUILTINS
-
         if v is not None and v not in BUILTINS:
             raise ValueError(unknown_builtin(v))
         return v
@@ -755,13 +748,15 @@ class PlantConfig(Strict):
         return self
 
     @property
-    def site_of_payload(self) -> str:
-        """The site a payload is welded to: ``payload_site``, else the builtin's."""
-        if self.payload_site is not None:
-            return self.payload_site
-        from fsmc_mj.core.arm import BUILTINS
+    def named(self) -> Builtin:
+        """The plant by name (`fsmc_mj.core.arm.BUILTINS`): ``builtin``, else ``two_link``,
+        whose defaults also serve an MJCF file (``model``)."""
+        return BUILTINS[self.builtin or "two_link"]
 
-        return BUILTINS[self.builtin or "two_link"].payload_site
+    @property
+    def site_of_payload(self) -> str:
+        """The site a payload is welded to: ``payload_site``, else the named plant's."""
+        return self.payload_site if self.payload_site is not None else self.named.payload_site
 
 
 class MetricsConfig(Strict):
@@ -940,18 +935,14 @@ class Scenario(ScenarioSpec):
 
     @property
     def plant_path(self) -> Path:
-        from fsmc_mj.core.arm import BUILTINS
-
         if self.plant.model is None:
-            return BUILTINS[self.plant.builtin or "two_link"].mjcf()
+            return self.plant.named.mjcf()
         return beside(self.plant.model, self._source_path)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
         """The plant's joints, from its MJCF (`fsmc_mj.core.arm.file_joints`): their count
         is the length of every per-joint array of a run."""
-        from fsmc_mj.core.arm import file_joints
-
         return file_joints(self.plant_path)
 
     @property
@@ -1281,8 +1272,6 @@ def _plant_context(data: dict[str, Any], source: Path | None, file: str, index: 
         If the plant is named twice or by an unknown name, or its MJCF file is
         missing or does not compile.
     """
-    from fsmc_mj.core.arm import BUILTINS, file_joints, file_ranges
-
     plant = data.get("plant")
     plant = plant if isinstance(plant, dict) else {}
     given, builtin = plant.get("model"), plant.get("builtin")
