@@ -204,8 +204,14 @@ LINK = '<body name="b{i}"><joint name="j{i}" type="{kind}"/><geom size="0.1" mas
      "actuator 'm1' must drive joint 'j0'"),
     ("hinge slide", '<motor joint="j0"/><position name="p" joint="j1"/>',
      "actuator 'p' must be a <motor>"),
-    ("hinge hinge", '<motor joint="j0"/><motor name="g" joint="j1" gear="2"/>',
-     "actuator 'g' has gear 2: the motors of an arm must have gear 1"),
+    ("hinge hinge", '<motor joint="j0"/><motor name="c" joint="j1" ctrlrange="-1 1"/>',
+     "actuator 'c' has a ctrlrange: it would clamp the command before a fault's gain"),
+    ("hinge hinge", '<motor joint="j0"/><motor name="g" joint="j1" gear="0"/>',
+     "actuator 'g' has gear 0: it applies no torque"),
+    ("hinge hinge", '<motor joint="j0"/><general name="k" joint="j1" gainprm="0"/>',
+     "actuator 'k' has gain 0: it applies no torque"),
+    ("hinge hinge", '<motor joint="j0"/><general name="a" joint="j1" dyntype="filter"/>',
+     "actuator 'a' must be a <motor> .fixed gain, no bias, no activation dynamics."),
 ])
 def test_check_arm_names_the_joint_or_actuator_that_does_not_fit(kinds, actuators, message):
     links = kinds.split()

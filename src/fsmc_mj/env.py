@@ -53,8 +53,8 @@ class Physics(dm_mujoco.Physics):
         return self.data.qvel.copy()
 
     def applied_torque(self) -> np.ndarray:
-        """Torque the actuators applied in the last physics step (after faults), N·m."""
-        return self.data.actuator_force.copy()
+        """Joint torque the actuators applied in the last physics step (after faults), N·m."""
+        return self.data.qfrc_actuator.copy()
 
     @contextlib.contextmanager
     def check_invalid_state(self) -> Iterator[None]:
@@ -140,9 +140,10 @@ class TrackingTask(base.Task):
         if action.shape != (joints,):
             raise ValueError(f"action must be {joints} joint torques, shape ({joints},), "
                              f"got {action.shape}")
+        # `actuate` writes ctrl = u / (gear · gain); dm_control's own before_step, not
+        # called, would write u itself.
         self._lockstep.actuate(self._k, action[None], np.zeros((1, joints)))
         self._acting = True
-        super().before_step(action, physics)
 
     def after_step(self, physics: Physics) -> None:
         """End the period that `before_step` began (`fsmc_mj.core.period.Lockstep.settle`:

@@ -175,7 +175,8 @@ def file_ranges(path: Path) -> tuple[Range, ...]:
 
 def check_arm(model: mujoco.MjModel, where: str) -> None:
     """Require an arm: n ≥ 1 named hinge or slide joints and n plain motors, actuator i
-    driving joint i (the order of q, of the torques and of every per-joint value).
+    driving joint i (the order of q, of the torques and of every per-joint value), each
+    with a nonzero gear and gain and no ``ctrlrange``.
 
     Raises
     ------
@@ -210,11 +211,23 @@ def check_arm(model: mujoco.MjModel, where: str) -> None:
                 or model.actuator_biastype[i] != mujoco.mjtBias.mjBIAS_NONE
                 or model.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_NONE):
             raise UserError(f"actuator {label} must be a <motor> (fixed gain, no bias, "
-                            "no dynamics)", file=where)
-        # Commands, faults and the logged applied torque are joint torques: a gear would
-        # scale what the joint gets and leave `actuator_force` in the actuator's units.
-        if model.actuator_gear[i, 0] != 1.0:
-            raise UserError(f"actuator {label} has gear {model.actuator_gear[i, 0]:g}: the "
-                            "motors of an arm must have gear 1", file=where)
-
-
+                            "no activation dynamics)", file=where)
+        # ctrlrange clamps the command before the fault layer's gain: a gain fault would
+        # scale a clamped command, which no fault model says. forcerange clamps after.
+        if model.actuator_ctrllimited[i]:
+            raise UserError(f"actuator {label} has a ctrlrange: it would clamp the command "
+                            "before a fault's gain (limit the torque with forcerange, or "
+                            "plant.torque_limit)", file=where)
+        # Commands are joint torques, written as ctrl = u / (gear · gain).
+        for what, value in (("gear", model.actuator_gear[i, 0]),
+                            ("gain", model.actuator_gainprm[i, 0])):
+            if value == 0.0:
+                raise UserError(f"actuator {label} has {what} 0: it applies no torque",
+                                file=where)
+    for j in range(model.njnt):
+        # Gravity compensation through the actuators would add to the applied torque
+        # what no command asked for.
+        if model.jnt_actgravcomp[j]:
+            raise UserError(f"joint {names[j]!r} has actuatorgravcomp: its actuator's "
+                            "torque would include gravity compensation no command asked "
+                            "for", file=where)

@@ -1,15 +1,17 @@
 """The fault-injecting actuator layer, inside MuJoCo's actuator model.
 
-A MuJoCo ``motor`` computes ``force = gain·ctrl + bias``. A fault rewrites the
-actuator's parameters for the control periods in which it is active, so that
-``data.actuator_force`` *is* the faulty applied torque:
+A MuJoCo actuator on a joint computes ``force = gain·ctrl + bias`` and applies
+``gear·force`` to its joint. A fault rewrites the actuator's parameters for the control
+periods in which it is active, so that the joint torque MuJoCo applies
+(``data.qfrc_actuator``) *is* the faulty applied torque:
 
 .. math::
 
     T_a = \\rho\\,u + T_{off}
 
 with :math:`\\rho` written to ``actuator_gainprm[i, 0]`` (times the healthy gain)
-and :math:`T_{off}` to ``actuator_biasprm[i, 0]`` (bias type affine). This is the
+and :math:`T_{off}` to ``actuator_biasprm[i, 0]`` (bias type affine; divided by the gear,
+as the command is: ``ctrl`` = u / (gear · gain), `ActuatorFaults.scale`). This is the
 paper's fault model (section 3.2: "the torque has multiplied by a coefficient ρ
 and then added with the offset value T_off"). Several faults active on one
 joint combine: gains multiply, offsets add.
@@ -302,13 +304,14 @@ def label(index: int, cfg: sc.FaultConfig) -> str:
     return f"{index}: {cfg.kind} {cfg.joint} {window}{condition}"
 
 
-def _written(act: Actuator, healthy_gain: float) -> tuple[float, float]:
-    """(g, b) to write for ``act``: a held torque or a delayed command goes into the bias."""
+def _written(act: Actuator) -> tuple[float, float]:
+    """(g, b) to write for ``act``, b a joint torque: a held torque or a delayed command
+    goes into the bias."""
     if act.hold is not None:
         return 0.0, act.hold
-    shift = healthy_gain * act.gain * act.command_offset
+    shift = act.gain * act.command_offset
     if act.command is not None:
-        return 0.0, healthy_gain * act.gain * act.command + act.bias + shift
+        return 0.0, act.gain * act.command + act.bias + shift
     return act.gain, act.bias + shift
 
 
@@ -322,7 +325,9 @@ class ActuatorFaults:
     model : mujoco.MjModel
         The plant; its actuator i drives joint i (`fsmc_mj.core.arm.check_arm`), the
         joint a fault names is the one at its ``joint_index``. It is modified in
-        place (the healthy gains, biases and force ranges are remembered).
+        place (the healthy gains and force ranges are remembered; a motor has no bias).
+        Torques, offsets and limits are joint torques: the layer divides what it
+        writes by the gear.
     seed : int
         The scenario's seed; entry ``i``'s noise is drawn from
         ``default_rng(SeedSequence([seed, i]))``, so two noise faults are independent.
@@ -341,12 +346,16 @@ class ActuatorFaults:
         #: Whether `update` needs the measured state (a fault has a ``when`` condition).
         self.needs_state = any(_conditional(f) for f in self.faults)
         self._healthy_gain = model.actuator_gainprm[:, 0].copy()
-        self._healthy_bias = model.actuator_biasprm[:, 0].copy()
+        self._gear = model.actuator_gear[:, 0].copy()
+        #: Joint torque per unit ``ctrl`` of each healthy actuator: the command u is
+        #: written as ``ctrl = u / scale``.
+        self.scale = self._gear * self._healthy_gain
         self._healthy_limited = model.actuator_forcelimited.copy()
         self._healthy_range = model.actuator_forcerange.copy()
-        # A motor's bias type is NONE, which ignores biasprm: make it affine. Its
-        # length and velocity coefficients stay 0 (plant.check_arm requires motors).
+        # A motor's bias type is NONE, which ignores biasprm: make it affine, with no
+        # constant, length or velocity term but the fault's (check_arm requires motors).
         model.actuator_biastype[:] = mujoco.mjtBias.mjBIAS_AFFINE
+        model.actuator_biasprm[:, :3] = 0.0
         #: The start and end times of the faults: between two, `update` changes the
         #: actuators only if the layer is not `steady`.
         self.events = sorted({f.start for f in self.faults} |
@@ -377,8 +386,8 @@ class ActuatorFaults:
         command : array_like, shape (n,)
             The torque u commanded for this period (what a delay fault remembers).
         previous : array_like, shape (n,)
-            The torque each actuator applied in the previous control period
-            (``data.actuator_force``): what a stuck fault freezes at its onset.
+            The torque each joint's actuator applied in the previous control period
+            (``data.qfrc_actuator``): what a stuck fault freezes at its onset.
         state : mapping, optional
             The measured state of the period (`state_of`), which
             state-triggered faults test; required when any fault has ``when``.
@@ -386,7 +395,8 @@ class ActuatorFaults:
         Returns
         -------
         gain, offset : ndarray, shape (n,)
-            The gain and bias written per joint (ρ and T_off for the paper's kinds).
+            The gain and bias written per joint, the bias a joint torque (ρ and T_off
+            for the paper's kinds).
         """
         for joint, hook in zip(self._joint, self._hooks, strict=True):
             hook.record(t, float(command[joint]))
@@ -400,7 +410,7 @@ class ActuatorFaults:
                 self._on[i] = on
                 self._varying = self._varying or hook.varying(t)
             self._active = np.array(self._on, dtype=bool)
-            written = [_written(a, g) for a, g in zip(acts, self._healthy_gain, strict=True)]
+            written = [_written(a) for a in acts]
             self.gain = np.array([gain for gain, _ in written])
             self.offset = np.array([bias for _, bias in written])
             self.limit = np.array([a.limit for a in acts])
@@ -417,12 +427,13 @@ class ActuatorFaults:
     def _write(self) -> None:
         model = self.model
         model.actuator_gainprm[:, 0] = self._healthy_gain * self.gain
-        model.actuator_biasprm[:, 0] = self._healthy_bias + self.offset
+        model.actuator_biasprm[:, 0] = self.offset / self._gear
         # forcerange clamps gain·ctrl + bias, so a saturation fault lives there too:
-        # the narrower of the plant's own range and ±limit.
+        # the narrower of the plant's own range and ±limit (in the actuator's units).
         limited = self._healthy_limited | np.isfinite(self.limit)
         own = np.where(self._healthy_limited[:, None], self._healthy_range, [-np.inf, np.inf])
-        narrowed = np.clip(own, -self.limit[:, None], self.limit[:, None])
+        bound = (self.limit / np.abs(self._gear))[:, None]
+        narrowed = np.clip(own, -bound, bound)
         model.actuator_forcelimited[:] = limited
         model.actuator_forcerange[:] = np.where(limited[:, None], narrowed, self._healthy_range)
 

@@ -11,11 +11,12 @@ period k, at :math:`t_k = k T`:
 2. the controllers (`Controllers`), or an agent's action, give the commanded torques u;
 3. `Lockstep.actuate`: a run whose torque is not finite ends here (that sample is not
    kept); each run's fault layer (`fsmc_mj.core.faults.ActuatorFaults`) writes the active ρ,
-   T_off into its actuators, u goes into ``ctrl``, the shared disturbance ω into
+   T_off into its actuators, u goes into ``ctrl`` (divided by the actuator's gear and
+   gain, `ActuatorFaults.scale`: u is a joint torque), the shared disturbance ω into
    ``qfrc_applied``;
 4. the physics takes ``substeps`` MuJoCo steps of the runs still going (`OneRun`: an
    ``MjData``; `ManyRuns`: a ``mujoco.batch.Batch``; the environment: dm_control);
-5. `Lockstep.settle`: sample k is recorded (``actuator_force`` is the applied torque),
+5. `Lockstep.settle`: sample k is recorded (``qfrc_actuator`` is the applied torque),
    and `divergence` ends each run that diverged.
 
 `drive` repeats these until every run has its samples; the sinks (recorders) get them
@@ -141,7 +142,8 @@ class Physics(Protocol):
     qvel: np.ndarray
     ctrl: np.ndarray
     qfrc_applied: np.ndarray
-    actuator_force: np.ndarray
+    #: The joint torques the actuators applied (MuJoCo's ``qfrc_actuator``).
+    qfrc_actuator: np.ndarray
     #: Per run and warning: ``number`` and ``lastinfo`` of the warning counters.
     warning_counts: np.ndarray
     warning_infos: np.ndarray
@@ -165,7 +167,7 @@ class OneRun:
         self.data = mujoco.MjData(model) if data is None else data
         d = self.data
         self.qpos, self.qvel, self.ctrl = d.qpos[None], d.qvel[None], d.ctrl[None]
-        self.qfrc_applied, self.actuator_force = d.qfrc_applied[None], d.actuator_force[None]
+        self.qfrc_applied, self.qfrc_actuator = d.qfrc_applied[None], d.qfrc_actuator[None]
         self.warning_counts = d.warning.number[None]
         self.warning_infos = d.warning.lastinfo[None]
 
@@ -190,9 +192,9 @@ class ManyRuns:
         self.models = list(models)
         self.batch = mujoco.batch.Batch(self.models[0], len(self.models), nthread=nthread)
         self.batch.set_models(self.models)
-        self.qpos, self.qvel, self.ctrl, self.qfrc_applied, self.actuator_force = (
+        self.qpos, self.qvel, self.ctrl, self.qfrc_applied, self.qfrc_actuator = (
             self.batch.bind(name)
-            for name in ("qpos", "qvel", "ctrl", "qfrc_applied", "actuator_force"))
+            for name in ("qpos", "qvel", "ctrl", "qfrc_applied", "qfrc_actuator"))
         # Per run and warning: (lastinfo, number), live.
         self.warning_infos = self.batch.warning[:, :, 0]
         self.warning_counts = self.batch.warning[:, :, 1]
@@ -339,6 +341,7 @@ class Lockstep:
         self.faults = [ActuatorFaults(s.faults, m, s.seed)
                        for s, m in zip(scenarios, models, strict=True)]
         self._due = _update_periods(self.faults, self.n, self.period)
+        self._scale = np.array([f.scale for f in self.faults])  # ctrl = τ / scale
         self._vmax = np.array([s.divergence.max_velocity for s in scenarios])
         # One run's warning counts as a memoryview: `any` is cheapest on it.
         self._counts = memoryview(physics.warning_counts[0]) if self.size == 1 else None
@@ -401,7 +404,7 @@ class Lockstep:
             for i in np.flatnonzero(self.live & ~np.isfinite(tau).all(axis=1)):
                 self._end(i, "diverged", f"controller torque {tau[i]}", t, k)
         changed = False
-        force = self.physics.actuator_force
+        force = self.physics.qfrc_actuator
         for i in self._due(k):
             if not self.live[i]:
                 continue
@@ -418,7 +421,7 @@ class Lockstep:
             self.physics.models_changed()
         self._omega = self.disturbance(t)
         self._tau, self._s = tau, s
-        self.physics.ctrl[:] = tau
+        self.physics.ctrl[:] = tau / self._scale
         self.physics.qfrc_applied[:] = self._omega
         return self._running
 
@@ -433,7 +436,7 @@ class Lockstep:
         shared["disturbance"][row] = self._omega
         own["q"][:, row], own["qdot"][:, row] = q, qdot
         own["tau_cmd"][:, row], own["s"][:, row] = self._tau, self._s
-        own["tau_applied"][:, row] = self.physics.actuator_force
+        own["tau_applied"][:, row] = self.physics.qfrc_actuator
         own["fault_gain"][:, row], own["fault_offset"][:, row] = self._gain, self._offset
         own["fault_active"][:, row] = self._active
 

@@ -132,8 +132,8 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
     zero inertia: a point mass welded to the tip's link. ``joint_damping`` and
     ``joint_friction`` are added to the joints' own ``damping`` and
     ``frictionloss``; ``torque_limit`` L sets each motor's
-    ``forcerange = [-L, L]``, which MuJoCo applies to gain·ctrl + bias, i.e. to
-    the applied torque after the fault layer. ``gravity: template`` reverses
+    ``forcerange = [-L, L] / |gear|``, which MuJoCo applies to gain·ctrl + bias, i.e. to
+    the applied joint torque after the fault layer. ``gravity: template`` reverses
     ``option/gravity``, so that MuJoCo's gravity torque is :math:`-G(q)` of
     eq. (8) (the textbook template's sign, `fsmc_mj.core.model.ModelParams.gravity`).
 
@@ -193,9 +193,11 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
         root.option.gravity = -np.asarray(base.opt.gravity)
     if plant.torque_limit is not None:
         # check_arm has made actuator i the motor of joint i, in document order.
-        for actuator, limit in zip(root.find_all("actuator"), plant.torque_limit, strict=True):
+        # forcerange bounds the actuator's force, which its gear multiplies.
+        for actuator, limit, gear in zip(root.find_all("actuator"), plant.torque_limit,
+                                         base.actuator_gear[:, 0], strict=True):
             actuator.forcelimited = "true"
-            actuator.forcerange = [-limit, limit]
+            actuator.forcerange = [-limit / abs(gear), limit / abs(gear)]
     return root
 
 

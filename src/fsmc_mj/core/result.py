@@ -53,7 +53,7 @@ class RunResult:
     tau_cmd : ndarray, shape (N, n)
         Torque commanded by the controller, N·m.
     tau_applied : ndarray, shape (N, n)
-        Torque the actuator applied (MuJoCo's ``actuator_force``), N·m.
+        Joint torque the actuator applied (MuJoCo's ``qfrc_actuator``), N·m.
     s : ndarray, shape (N, n)
         The controller's sliding variable (zeros for controllers without one).
     disturbance : ndarray, shape (N, n)
