@@ -258,3 +258,46 @@ def test_a_payload_is_welded_at_the_plants_payload_site() -> None:
     with pytest.raises(UserError, match=r"needs a site named 'elbow'.*the MJCF has tip"):
         build_model(load_scenario({"name": "a", "duration": 0.1, "plant": {
             "payload_mass": 1.0, "payload_site": "elbow"}}))
+
+
+@pytest.mark.parametrize("plant", [
+    {"payload_mass": 0.5}, {"mass_scale": [1.0, 1.2, 1.0, 1.0, 1.0, 1.0]},
+    {"joint_damping": 0.1}, {"joint_friction": 0.1}, {"torque_limit": 5.0},
+    {"gravity": "template"}])
+def test_plant_variants_build_on_the_jaco(plant: dict) -> None:
+    base = build_model(load_scenario(JACO))
+    model = build_model(load_scenario({**JACO, "plant": {"builtin": "jaco", **plant}}))
+    key, value = next(iter(plant.items()))
+    match key:
+        case "payload_mass":
+            assert model.body_mass.sum() == pytest.approx(base.body_mass.sum() + value)
+        case "mass_scale":
+            body = model.jnt_bodyid[1]  # joint_2's link
+            np.testing.assert_allclose(model.body_mass[body], 1.2 * base.body_mass[body])
+        case "joint_damping":
+            np.testing.assert_allclose(model.dof_damping, base.dof_damping + value)
+        case "joint_friction":
+            np.testing.assert_allclose(model.dof_frictionloss, base.dof_frictionloss + value)
+        case "torque_limit":
+            np.testing.assert_array_equal(model.actuator_forcerange[:, 1], value)
+        case "gravity":
+            np.testing.assert_array_equal(model.opt.gravity, -base.opt.gravity)
+
+
+def test_a_length_scale_on_a_link_drawn_by_meshes_is_one_line() -> None:
+    with pytest.raises(UserError, match=r"jaco_arm.xml: plant.length_scale: the link of "
+                                        r"'joint_1' is drawn by meshes"):
+        build_model(load_scenario({**JACO, "plant": {"builtin": "jaco", "length_scale": 1.1}}))
+
+
+def test_a_missing_mesh_file_is_one_line_naming_it(tmp_path: Path) -> None:
+    (tmp_path / "arm.xml").write_text(
+        '<mujoco><asset><mesh name="m" file="nope.stl"/></asset><worldbody><body>'
+        '<joint name="j" type="hinge"/><geom type="mesh" mesh="m"/></body></worldbody>'
+        '</mujoco>')
+    path = scenario_file(tmp_path, "plant: {model: arm.xml}\ncontroller: {kind: pd, model: "
+                                   "{kind: mujoco}}\nreference: {kind: constant, value: 0}\n")
+    code, _, err = cli("run", str(path), "--out", str(tmp_path / "logs"))
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert "arm.xml: MJCF does not compile" in err and "nope.stl" in err
+    assert not (tmp_path / "logs").exists()

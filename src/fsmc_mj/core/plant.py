@@ -178,8 +178,16 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
         joint = root.find("joint", name)
         link = joint.parent
         mass_scale, length_scale = plant.mass_scale[i], plant.length_scale[i]
+        body = int(base.jnt_bodyid[i])
+        if length_scale != 1.0 and (base.geom_type[base.geom_bodyid == body]
+                                    == mujoco.mjtGeom.mjGEOM_MESH).any():
+            # A mesh is an asset other links may share; scaling it here would not
+            # follow the link, and leaving it would misplace it.
+            raise UserError(f"the link of {name!r} is drawn by meshes, "
+                            "which a length scale cannot resize (use 1 for it)", file=where,
+                            key="plant.length_scale")
         if (mass_scale, length_scale) != (1.0, 1.0):
-            _scale_link(link, base, int(base.jnt_bodyid[i]), mass_scale, length_scale)
+            _scale_link(link, base, body, mass_scale, length_scale)
         dof = base.jnt_dofadr[i]
         if plant.joint_damping[i] > 0:
             joint.damping = base.dof_damping[dof] + plant.joint_damping[i]
