@@ -9,7 +9,8 @@
 - ``closed_loop``: a bare ``mj_step`` loop of the paper's plant and integrator (RK4,
   1 ms), and one closed-loop run of SMC, FSMC and PD with the fault layer (cgf_60):
   the ratio of their per-step costs; also the CPU cost per run-step of each law in the
-  batched engine (64 runs in lockstep) against the bare loop's CPU cost.
+  batched engine (64 runs in lockstep) against the bare loop's CPU cost. The same for
+  the Kinova Jaco (jaco/gain50_joint2, each law on its MuJoCo nominal model).
 - ``sweep``: throughput of a sweep on the batched engine (a 10 × 10 × 10 grid of
   10 s FSMC runs at 1 kHz; ``--quick``: 40 runs of 1 s), in runs/s, sim-steps/s and
   as a fraction of cores × the bare ``mj_step`` rate; and the single-run engine on
@@ -31,9 +32,12 @@ from typing import Any
 import mujoco
 
 from fsmc_mj import paper
+from fsmc_mj.core import shipped
 from fsmc_mj.core.io import write_atomic
+from fsmc_mj.core.period import initial_state
 from fsmc_mj.core.plant import build_model
-from fsmc_mj.core.scenario import load_scenario
+from fsmc_mj.core.references import make_reference
+from fsmc_mj.core.scenario import Scenario, load_scenario
 from fsmc_mj.core.sim import simulate
 from fsmc_mj.tools import bench_fractional
 
@@ -131,16 +135,22 @@ def fractional(quick: bool = False) -> dict[str, Any]:
     return {"rows": bench_fractional.run(sizes, channels)}
 
 
-def _bare_step(duration: float) -> tuple[float, float, str]:
-    """Wall and CPU seconds per ``mj_step`` of cgf_60's plant and integrator (no
-    control; each the best of 3), and the integrator's description."""
-    scenario = _cgf_60(duration)
+def _bare_step(scenario: Scenario) -> tuple[float, float, str]:
+    """Wall and CPU seconds per ``mj_step`` of the scenario's plant and integrator (no
+    control; each the best of 3), and the integrator's description.
+
+    Each loop starts at the scenario's initial state: MuJoCo's cost depends on the
+    active constraints, and q = 0 puts the Jaco outside two joint ranges (about 4× the
+    cost of a step at its home pose).
+    """
     model = build_model(scenario)
     data = mujoco.MjData(model)
     steps = scenario.n_samples * scenario.substeps
+    start_state = initial_state(scenario, make_reference(scenario.reference))
     wall = cpu = float("inf")
     for _ in range(3):
         mujoco.mj_resetData(model, data)
+        data.qpos[:], data.qvel[:] = start_state
         start, start_cpu = time.perf_counter(), time.process_time()
         for _ in range(steps):
             mujoco.mj_step(model, data)
@@ -149,8 +159,53 @@ def _bare_step(duration: float) -> tuple[float, float, str]:
     return wall / steps, cpu / steps, f"{scenario.integrator}, {scenario.timestep:g} s"
 
 
+def _jaco(duration: float, *overrides: str) -> Scenario:
+    """The shipped jaco/gain50_joint2 scenario shortened to ``duration`` seconds."""
+    return load_scenario(shipped.path("scenarios", "jaco", "gain50_joint2.yaml"),
+                         [f"duration={duration}", f"metrics.steady_state_from={duration / 2}",
+                          *overrides])
+
+
+#: The plants `closed_loop` measures: (scenario of a duration and overrides, what it is,
+#: the key of a fault value the batched runs vary).
+PLANTS: dict[str, tuple[Callable[..., Scenario], str, str]] = {
+    "two_link": (_cgf_60, "cgf_60 (gain faults on both joints)", "faults.0.value"),
+    "jaco": (_jaco, "jaco/gain50_joint2 (gain fault on joint_2, MuJoCo nominal model)",
+             "faults.0.value"),
+}
+
+
+def _closed_loop_of(plant: str, duration: float) -> dict[str, Any]:
+    from fsmc_mj.core.batch import simulate_batch
+
+    make, what, varied = PLANTS[plant]
+    bare, bare_cpu, integrator = _bare_step(make(duration))
+    per_step, batched = {}, {}
+    for law in paper.CONTROLLERS:
+        scenario = make(duration, f"controller.kind={law}")
+        steps = scenario.n_samples * scenario.substeps
+        per_step[law] = _best_of(lambda s=scenario: simulate(s)) / steps
+        # The same law in the batched engine: one group of runs, their faults differing.
+        runs = [make(duration, f"controller.kind={law}", f"{varied}={0.2 + 0.01 * i}")
+                for i in range(BATCH_RUNS)]
+        start = time.process_time()
+        simulate_batch(runs)
+        batched[law] = (time.process_time() - start) / (len(runs) * steps)
+    return {
+        "scenario": f"{what}, {duration:g} s, {integrator}",
+        "bare_us_per_step": 1e6 * bare,
+        "us_per_step": {law: 1e6 * v for law, v in per_step.items()},
+        "ratio": {law: v / bare for law, v in per_step.items()},
+        "bare_cpu_us_per_step": 1e6 * bare_cpu,
+        "batched_runs": BATCH_RUNS,
+        "batched_cpu_us_per_run_step": {law: 1e6 * v for law, v in batched.items()},
+        "batched_ratio": {law: v / bare_cpu for law, v in batched.items()},
+    }
+
+
 def closed_loop(quick: bool = False) -> dict[str, Any]:
-    r"""Per-step cost of each law with the fault layer, against the bare ``mj_step`` loop.
+    r"""Per-step cost of each law with the fault layer, against the bare ``mj_step`` loop
+    of the same plant: the paper's arm (the top-level numbers) and the Jaco (``jaco``).
 
     .. math::
 
@@ -159,32 +214,9 @@ def closed_loop(quick: bool = False) -> dict[str, Any]:
     for a run of N control periods of n_sub physics steps, t_step the seconds of one
     bare ``mj_step``.
     """
-    from fsmc_mj.core.batch import simulate_batch
-
     duration = 2.0 if quick else 10.0
-    bare, bare_cpu, integrator = _bare_step(duration)
-    per_step, batched = {}, {}
-    for law in paper.CONTROLLERS:
-        scenario = _cgf_60(duration, f"controller.kind={law}")
-        steps = scenario.n_samples * scenario.substeps
-        per_step[law] = _best_of(lambda s=scenario: simulate(s)) / steps
-        # The same law in the batched engine: one group of runs, joint-1 faults differing.
-        runs = [_cgf_60(duration, f"controller.kind={law}", f"faults.0.value={0.2 + 0.01 * i}")
-                for i in range(BATCH_RUNS)]
-        start = time.process_time()
-        simulate_batch(runs)
-        batched[law] = (time.process_time() - start) / (len(runs) * steps)
-    return {
-        "scenario": f"cgf_60 (gain faults on both joints), {duration:g} s, {integrator}",
-        "bare_us_per_step": 1e6 * bare,
-        "us_per_step": {law: 1e6 * v for law, v in per_step.items()},
-        "ratio": {law: v / bare for law, v in per_step.items()},
-        "bare_cpu_us_per_step": 1e6 * bare_cpu,
-        "batched_runs": BATCH_RUNS,
-        "batched_cpu_us_per_run_step": {law: 1e6 * v for law, v in batched.items()},
-        "batched_ratio": {law: v / bare_cpu for law, v in batched.items()},
-        "target_ratio": 3.0,
-    }
+    return {**_closed_loop_of("two_link", duration), "target_ratio": 3.0,
+            "jaco": _closed_loop_of("jaco", duration)}
 
 
 #: Runs of the batched closed-loop measurement (one batch of the sweep engine).
@@ -218,7 +250,7 @@ def sweep_throughput(quick: bool = False) -> dict[str, Any]:
 
     duration, sizes, subset = (1.0, (4, 5, 2), (4, 5, 2)) if quick else (
         10.0, (10, 10, 10), (10, 10, 1))
-    bare, bare_cpu, integrator = _bare_step(min(duration, 2.0))
+    bare, bare_cpu, integrator = _bare_step(_cgf_60(min(duration, 2.0)))
     cores = os.cpu_count() or 1
     out: dict[str, Any] = {"cores": cores, "bare_us_per_step": 1e6 * bare,
                            "bare_cpu_us_per_step": 1e6 * bare_cpu,
@@ -311,15 +343,16 @@ def format_results(results: dict[str, Any]) -> str:
                          f"(target {p['target_s']:g} s)")
     if "closed_loop" in results:
         c = results["closed_loop"]
-        laws = ", ".join(f"{k} {v:.1f} µs (x{c['ratio'][k]:.2f})"
-                         for k, v in c["us_per_step"].items())
-        batched = ", ".join(f"{k} {v:.1f} µs (x{c['batched_ratio'][k]:.2f})"
-                            for k, v in c["batched_cpu_us_per_run_step"].items())
-        lines += [f"closed loop — {c['scenario']}:",
-                  f"  one run: bare mj_step {c['bare_us_per_step']:.2f} µs; {laws} "
-                  f"(target x{c['target_ratio']:g})",
-                  f"  batched, {c['batched_runs']} runs, CPU per run-step: bare "
-                  f"{c['bare_cpu_us_per_step']:.2f} µs; {batched}"]
+        for plant, target in ((c, f" (target x{c['target_ratio']:g})"), (c["jaco"], "")):
+            laws = ", ".join(f"{k} {v:.1f} µs (x{plant['ratio'][k]:.2f})"
+                             for k, v in plant["us_per_step"].items())
+            batched = ", ".join(f"{k} {v:.1f} µs (x{plant['batched_ratio'][k]:.2f})"
+                                for k, v in plant["batched_cpu_us_per_run_step"].items())
+            lines += [f"closed loop — {plant['scenario']}:",
+                      f"  one run: bare mj_step {plant['bare_us_per_step']:.2f} µs; "
+                      f"{laws}{target}",
+                      f"  batched, {plant['batched_runs']} runs, CPU per run-step: bare "
+                      f"{plant['bare_cpu_us_per_step']:.2f} µs; {batched}"]
     if "sweep" in results:
         w = results["sweep"]
         for engine in ("batch", "single"):
