@@ -8,7 +8,8 @@ period of `fsmc_mj.core.period.Lockstep`, the one `fsmc_mj.simulate` runs: the a
 takes the controller's place, the scenario's fault layer and disturbance act on it,
 MuJoCo takes ``scenario.substeps`` physics steps, and a step that diverges ends the
 episode where `simulate` ends the run (`fsmc_mj.core.period.divergence`). `policy_from` makes any
-`fsmc_mj.core.controllers.Controller` a policy. See docs/env.md.
+`fsmc_mj.core.controllers.Controller` a policy. `make_gym_env` shows the same environment
+through Gymnasium's API (`GymEnv`). See docs/env.md.
 """
 
 from __future__ import annotations
@@ -17,10 +18,13 @@ import collections
 import contextlib
 import warnings
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import dm_env
+import gymnasium
 import numpy as np
 from dm_env import specs
+from gymnasium import spaces
 
 from fsmc_mj.core.controllers import Controller
 from fsmc_mj.core.period import Lockstep, OneRun, stepping
@@ -246,3 +250,153 @@ def policy_from(controller: Controller, scenario: Scenario | None = None
         return controller.compute(float(obs["t"][0]), obs["q"], obs["qdot"], ref).tau
 
     return policy
+
+
+class GymEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
+    """The `make_env` environment of a scenario through Gymnasium's API.
+
+    One simulation: every `step` is one ``step`` of the wrapped dm_env environment
+    (`dm_environment`), so both give the same episodes. ``terminated`` is the task's
+    divergence (discount 0), ``truncated`` the end of the scenario's ``n_samples``
+    control periods (discount 1).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From `fsmc_mj.load_scenario`; its seed is the episodes' until `reset` is given
+        another.
+
+    Attributes
+    ----------
+    dm_environment : dm_control.rl.control.Environment
+        The wrapped environment (`make_env`); its ``physics`` and ``task`` are the run's.
+    action_space : gymnasium.spaces.Box
+        Commanded joint torques (n,), N·m, float64: ∓``plant.torque_limit`` when set,
+        else unbounded.
+    observation_space : gymnasium.spaces.Dict
+        Float64 Boxes under `OBSERVATION_KEYS`, in their order, unbounded but ``t`` (from
+        0 to the last control instant). No render modes.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.dm_environment = make_env(scenario)
+        action = self.dm_environment.action_spec()
+        if isinstance(action, specs.BoundedArray):
+            low = np.broadcast_to(action.minimum, action.shape)
+            high = np.broadcast_to(action.maximum, action.shape)
+        else:
+            low, high = -np.inf, np.inf
+        self.action_space = spaces.Box(low, high, action.shape, np.float64)
+        last = scenario.n_samples * scenario.period  # t_k of the last sample, as the task's
+        # Pairs, not a dict: spaces.Dict would sort a dict's keys.
+        self.observation_space = spaces.Dict([
+            (key, spaces.Box(0.0 if key == "t" else -np.inf, last if key == "t" else np.inf,
+                             spec.shape, np.float64))
+            for key, spec in self.dm_environment.observation_spec().items()
+        ])
+        self._over = True  # no episode is going until the first reset
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario the episodes run, with the seed of the last seeded `reset`."""
+        return self.dm_environment.task.scenario
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Start an episode at the scenario's initial state.
+
+        Parameters
+        ----------
+        seed : int, optional
+            The scenario's ``seed`` from this episode on (noise faults and disturbances
+            draw from it); None keeps the current one.
+        options : dict, optional
+            None taken: must be None or empty.
+
+        Returns
+        -------
+        observation : dict of str to ndarray
+            State and reference at t = 0.
+        info : dict
+            ``status`` ("ok"), ``status_reason`` (""), ``status_time`` (None).
+
+        Raises
+        ------
+        gymnasium.error.Error
+            If ``seed`` is not a non-negative int (Gymnasium's check).
+        ValueError
+            If ``options`` has keys.
+        """
+        if options:
+            raise ValueError(f"reset: options: this environment takes none, got {sorted(options)}")
+        super().reset(seed=seed)
+        if seed is not None:
+            task = self.dm_environment.task
+            task.scenario = task.scenario.model_copy(update={"seed": seed})
+        step = self.dm_environment.reset()
+        self._over = False
+        return dict(step.observation), self._status()
+
+    def step(self, action: np.ndarray
+             ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """One control period under the commanded torques ``action`` (see `make_env`).
+
+        Returns
+        -------
+        observation : dict of str to ndarray
+            State and reference at the next control instant.
+        reward : float
+            −‖q_d − q‖² there.
+        terminated : bool
+            The period diverged (``info["status"]`` is "diverged").
+        truncated : bool
+            It was the scenario's last and did not diverge.
+        info : dict
+            ``status``, ``status_reason``, ``status_time`` (as a `RunResult`'s) and
+            ``tau_applied``, the torques the actuators applied (after the faults), N·m.
+
+        Raises
+        ------
+        gymnasium.error.ResetNeeded
+            Before the first `reset` and after an episode ended.
+        ValueError
+            If ``action`` is not one torque per joint (the episode goes on).
+        """
+        if self._over:
+            raise gymnasium.error.ResetNeeded(
+                "step: the episode ended or never began: call reset() first")
+        step = self.dm_environment.step(action)
+        info = self._status()
+        info["tau_applied"] = self.dm_environment.physics.applied_torque()
+        terminated = info["status"] != "ok"
+        self._over = step.last()
+        return (dict(step.observation), float(step.reward), terminated,
+                self._over and not terminated, info)
+
+    def close(self) -> None:
+        """Close the wrapped environment."""
+        self.dm_environment.close()
+
+    def _status(self) -> dict[str, Any]:
+        task = self.dm_environment.task
+        return {"status": task.status, "status_reason": task.status_reason,
+                "status_time": task.status_time}
+
+
+def make_gym_env(scenario: Scenario) -> GymEnv:
+    """The scenario as a ``gymnasium.Env``: `make_env`'s environment behind Gymnasium's
+    API (`GymEnv`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From `fsmc_mj.load_scenario`.
+
+    Returns
+    -------
+    GymEnv
+        Observations: a dict with `OBSERVATION_KEYS`; action: the commanded torques (n,);
+        one step per control period; episodes truncated after ``duration`` seconds,
+        terminated when they diverge.
+    """
+    return GymEnv(scenario)
