@@ -9,7 +9,8 @@ from fsmc_mj.tools import bench
 
 def test_contract_keys_are_taken_from_their_sections():
     results = {
-        "closed_loop": {"ratio": {"smc": 2.0, "fsmc": 3.0, "pd": 1.5}},
+        "closed_loop": {"ratio": {"smc": 2.0, "fsmc": 3.0, "pd": 1.5},
+                        "jaco": {"ratio": {"smc": 4.0, "fsmc": 5.0, "pd": 3.5}}},
         "recording": {"ratio_mcap": 1.1, "ratio_mcap_rrd": 1.2},
         "sweep": {"efficiency": 0.6},
         "paper": {"suite_wall_s": 12.5},
@@ -22,6 +23,7 @@ def test_contract_keys_are_taken_from_their_sections():
     }
     assert bench.contract(results) == {
         "closed_loop_ratio": {"smc": 2.0, "fsmc": 3.0, "pd": 1.5},
+        "closed_loop_ratio_jaco": {"smc": 4.0, "fsmc": 5.0, "pd": 3.5},
         "recorder_overhead": 1.2,
         "sweep_efficiency": 0.6,
         "paper_suite_s": 12.5,

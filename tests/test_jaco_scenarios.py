@@ -3,13 +3,18 @@ speed and torque limits, tracking under every law, each fault where it should be
 
 from __future__ import annotations
 
+import csv
+
 import numpy as np
 import pytest
+import yaml
 
 from fsmc_mj import load_scenario, simulate
 from fsmc_mj.core import shipped
+from fsmc_mj.core.batch import simulate_batch
 from fsmc_mj.core.plant import build_model
 from fsmc_mj.core.references import make_reference
+from fsmc_mj.sweep import run_sweep
 from tests.conftest import cli
 from tests.test_jaco import contacts
 
@@ -123,3 +128,25 @@ def test_the_elbow_offset_is_30_percent_of_its_torque_limit(faulty) -> None:
     # The FSMC cancels the offset: its command moves by about −T_off.
     assert result.tau_cmd[on, 2].mean() < result.tau_cmd[~on, 2].mean() - 0.5 * offset
     assert result.metrics["joint_3"]["max_steady_error"] < 0.03
+
+
+def test_the_batched_engine_and_a_sweep_run_the_jaco_as_simulate_does(tmp_path) -> None:
+    short = ["duration=2.5", "metrics.steady_state_from=1.0"]
+    scenarios = [load_scenario(name, [*short, f"controller.kind={law}"])
+                 for name in FAULTY for law in ("fsmc", "pd")]
+    for batched, sc in zip(simulate_batch(scenarios), scenarios, strict=True):
+        alone = simulate(sc)
+        assert batched.equal_arrays(alone) and batched.metrics == alone.metrics
+    spec = tmp_path / "jaco.yaml"
+    spec.write_text(yaml.safe_dump({
+        "base": str(shipped.path("scenarios", "jaco", "gain50_joint2.yaml")),
+        "overrides": {"duration": 2.5},
+        "axes": [{"key": "faults.0.value", "values": [0.3, 0.7]},
+                 {"key": "controller.kind", "values": ["fsmc", "smc"]}]}))
+    rows = list(csv.DictReader(run_sweep(spec, out_dir=tmp_path / "out", workers=1).open()))
+    assert len(rows) == 4 and {r["status"] for r in rows} == {"ok"}
+    assert all(f"joint_{i}.max_abs_error" in rows[0] for i in range(1, 7))
+    run = simulate(load_scenario("jaco/gain50_joint2", ["duration=2.5", "faults.0.value=0.7",
+                                                        "controller.kind=smc"]))
+    row = next(r for r in rows if r["faults.0.value"] == "0.7" and r["controller.kind"] == "smc")
+    assert float(row["joint_2.rmse"]) == run.metrics["joint_2"]["rmse"]

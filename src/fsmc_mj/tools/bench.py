@@ -290,6 +290,7 @@ def contract(results: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if "closed_loop" in results:
         out["closed_loop_ratio"] = results["closed_loop"]["ratio"]
+        out["closed_loop_ratio_jaco"] = results["closed_loop"]["jaco"]["ratio"]
     if "recording" in results:
         out["recorder_overhead"] = results["recording"]["ratio_mcap_rrd"]
     if "sweep" in results:
