@@ -162,7 +162,8 @@ def test_the_jaco_starts_at_its_home_pose_inside_its_ranges_and_free_of_contacts
 
 
 def test_initial_q_outside_a_joint_range_is_one_located_line(tmp_path: Path) -> None:
-    path = scenario_file(tmp_path, "plant: {builtin: jaco}\nreference: {kind: constant}\n"
+    path = scenario_file(tmp_path, "plant: {builtin: jaco}\n"
+                         "reference: {kind: constant, value: [0, 2.5, 1.6, 0, 0, 0]}\n"
                          "controller: {kind: pd, model: {kind: mujoco}}\n"
                          "initial:\n  q: [0, 2.5, 6.0, 0, 0, 0]\n")
     with pytest.raises(UserError) as err:

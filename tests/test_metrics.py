@@ -71,6 +71,31 @@ def test_band_exit_and_entry_across_block_boundaries():
     assert _fed(sc, _result(t, e), 1) == m
 
 
+def test_time_at_limit_counts_the_samples_at_or_beyond_a_range_limit():
+    # The Jaco: joint_2 in [0.820305, 5.462881], joint_3 in [0.331613, 5.951573], the
+    # others unlimited. Any cut into blocks gives the same numbers, bit for bit.
+    sc = load_scenario({"name": "j", "duration": 10.0, "plant": {"builtin": "jaco"},
+                        "initial": {"from_reference": True},
+                        "reference": {"kind": "constant", "value": [0, 2.4, 1.6, 0, 0, 0]},
+                        "controller": {"kind": "pd", "model": {"kind": "mujoco"}}})
+    n = 3 * BLOCK + 17
+    t = np.arange(n) * 0.001
+    q = np.tile([0.0, 2.4, 1.6, 0.0, 0.0, 0.0], (n, 1))
+    q[100:400, 1] = 0.820305    # at the lower limit: 300 samples
+    q[5000:5010, 1] = 0.7       # beyond it: 10
+    q[6000:6500, 1] = 0.8204    # near it, inside: not at the limit
+    q[BLOCK - 3: BLOCK + 4, 2] = 6.0  # beyond the upper limit, across a block boundary: 7
+    q[:, 0] = 1e3               # unlimited joints are never at a limit
+    q[:50, 3] = -np.inf
+    result = RunResult(t=t, **{name: q if name == "q" else np.zeros((n, 6))
+                               for name in JOINT_ARRAYS})
+    m = compute(result, sc)
+    got = [m[j]["time_at_limit"] for j in sc.joint_names]
+    assert got == [0.0, 310 * 0.001, 7 * 0.001, 0.0, 0.0, 0.0]
+    for size in (1, 999, BLOCK, n):
+        assert repr(_fed(sc, result, size)) == repr(m), size
+
+
 def test_error_metrics_on_known_signal():
     sc = load_scenario(base_scenario(duration=2.0, metrics={"steady_state_from": 1.0}))
     t = np.arange(2000) * 0.001

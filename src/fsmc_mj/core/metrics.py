@@ -19,6 +19,9 @@ Per joint, keyed by the plant's joint names (`Scenario.joint_names`, e.g.
   steady-state window) above ``chatter_cutoff`` Hz. Both are chattering measures.
 - ``control_energy``: ∫ τ_cmd² dt, N²·m²·s.
 - ``peak_torque``: max |τ_cmd|, N·m.
+- ``time_at_limit``: seconds the measured q spends at or beyond the joint's range
+  limits (q ≤ lower or q ≥ upper: where MuJoCo's joint-limit constraint, margin 0,
+  pushes back), T per such sample; 0 for an unlimited joint.
 
 For the run (``metrics["run"]``):
 
@@ -128,6 +131,7 @@ class _Totals:
         self.max_abs_error = np.full(n, -np.inf)
         self.max_steady_error = np.full(n, -np.inf)
         self.peak_torque = np.full(n, -np.inf)
+        self.at_limit = np.zeros(n, dtype=np.int64)
         self.squared_error, self.abs_error, self.itae = _Sum(n), _Sum(n), _Sum(n)
         self.variation, self.energy = _Sum(n), _Sum(n)
         self.last_torque: np.ndarray | None = None
@@ -156,8 +160,8 @@ class Accumulator:
     Parameters
     ----------
     scenario : Scenario
-        The run's scenario: its joints, control period, steady-state start, fault
-        onset, reference and ``metrics:`` settings.
+        The run's scenario: its joints and their ranges, control period, steady-state
+        start, fault onset, reference and ``metrics:`` settings.
 
     Feed it with `add`, block after block, and ask `metrics` for the numbers.
     """
@@ -165,6 +169,11 @@ class Accumulator:
     def __init__(self, scenario: sc.Scenario) -> None:
         self.names = scenario.joint_names
         n = len(self.names)
+        # An unlimited joint is never at a limit, even at q = ±inf (a diverged run).
+        ranges = scenario.joint_ranges
+        self.lower = np.array([-np.inf if r is None else r[0] for r in ranges])[:, None]
+        self.upper = np.array([np.inf if r is None else r[1] for r in ranges])[:, None]
+        self.limited = np.array([r is not None for r in ranges])
         cfg = scenario.metrics
         self.dt = scenario.period
         self.steady_from = scenario.steady_state_from
@@ -181,7 +190,7 @@ class Accumulator:
         self.layer = cfg.boundary_layer
         self._t = np.empty(BLOCK)
         # Per joint rows, so that each joint's sum is NumPy's pairwise sum over a row.
-        self._e, self._tau, self._s = (np.empty((n, BLOCK)) for _ in range(3))
+        self._e, self._tau, self._s, self._q = (np.empty((n, BLOCK)) for _ in range(4))
         self._fill = 0
         self._totals = _Totals(n)
         self._steady: list[np.ndarray] = []
@@ -198,6 +207,7 @@ class Accumulator:
             self._e[:, cols] = block.e[rows].T
             self._tau[:, cols] = block.tau_cmd[rows].T
             self._s[:, cols] = block.s[rows].T
+            self._q[:, cols] = block.q[rows].T
             self._fill += k
             start += k
             if self._fill == BLOCK:
@@ -219,6 +229,7 @@ class Accumulator:
         iae, itae = totals.abs_error.value() * dt, totals.itae.value() * dt
         tv = totals.variation.value() / max(n * dt, dt)
         energy = totals.energy.value() * dt
+        at_limit = totals.at_limit * dt
         out: dict[str, Any] = {}
         for j, name in enumerate(self.names):
             entry, settle = self._band_times(totals, j)
@@ -236,6 +247,7 @@ class Accumulator:
                 "peak_torque": float(totals.peak_torque[j]) if n else math.nan,
                 "band_entry_time": entry,
                 "settling_time": settle,
+                "time_at_limit": float(at_limit[j]),
             }
         if n < 2:
             lyapunov = math.nan
@@ -283,6 +295,9 @@ class Accumulator:
                 [totals.last_torque[:, None], tau], axis=1)
             totals.variation.add(np.abs(np.diff(since, axis=1)).sum(axis=1))
             totals.last_torque = tau[:, -1].copy()
+            q = self._q[:, :m]
+            at_limit = ((q <= self.lower) | (q >= self.upper)) & self.limited[:, None]
+            totals.at_limit += at_limit.sum(axis=1)
             in_steady = t >= self.steady_from
             if in_steady.any():
                 totals.steady_samples += int(in_steady.sum())

@@ -1,27 +1,51 @@
 """Joint references q_d(t) with their first two derivatives.
 
-Each reference is a small callable object: ``ref(t) -> ReferenceSample``.
-`make_reference` builds one from a scenario's ``reference:`` section.
+Each reference is a small callable object: ``ref(t) -> ReferenceSample`` at one time,
+``ref.at(times)`` at many (rows of the sample arrays). `make_reference` builds one
+from a scenario's ``reference:`` section; `read_csv` reads the table of a
+``kind: csv`` reference; `first_outside` finds where a reference leaves the joint
+ranges.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import csv
+import io
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
-from fsmc_mj.core import scenario as sc
+if TYPE_CHECKING:
+    from fsmc_mj.core import scenario as sc
 
 
 class ReferenceSample(NamedTuple):
-    """q_d, q̇_d, q̈_d at one instant, each of shape (n,) (one value per joint)."""
+    """q_d, q̇_d, q̈_d at one instant, each of shape (n,) (one value per joint), or at
+    m instants (`Reference.at`), each of shape (m, n)."""
 
     q: np.ndarray
     qdot: np.ndarray
     qddot: np.ndarray
 
 
-class Sinusoid:
+class Reference(ABC):
+    """A joint reference: `at` gives it at many times, a call at one."""
+
+    @abstractmethod
+    def at(self, times: np.ndarray) -> ReferenceSample:
+        """q_d, q̇_d, q̈_d at each of ``times`` (shape (m,)), each of shape (m, n)."""
+
+    def __call__(self, t: float) -> ReferenceSample:
+        q, qdot, qddot = self.at(np.array([float(t)]))
+        return ReferenceSample(q[0], qdot[0], qddot[0])
+
+
+class Sinusoid(Reference):
     """q_d = offset + A sin(ω t + φ), ω = 2π f, per joint."""
 
     def __init__(self, amplitude, omega, phase, offset) -> None:
@@ -30,7 +54,7 @@ class Sinusoid:
         self.phase = np.asarray(phase, dtype=float)
         self.offset = np.asarray(offset, dtype=float)
 
-    def __call__(self, t: float) -> ReferenceSample:
+    def __call__(self, t: float | np.ndarray) -> ReferenceSample:
         arg = self.omega * t + self.phase
         sin, cos = np.sin(arg), np.cos(arg)
         a = self.amplitude
@@ -38,36 +62,203 @@ class Sinusoid:
             self.offset + a * sin, a * self.omega * cos, -a * self.omega**2 * sin
         )
 
+    def at(self, times: np.ndarray) -> ReferenceSample:
+        # A column of times broadcasts against the per-joint rows.
+        return self(np.asarray(times, dtype=float)[:, None])
+
 
 def paper_sinusoid() -> Sinusoid:
     """The paper's references (section 4.2): q_1d = cos(π t), q_2d = sin(π t)."""
     return Sinusoid(amplitude=(1.0, 1.0), omega=(np.pi, np.pi), phase=(np.pi / 2, 0.0), offset=0)
 
 
-class Step:
+class Step(Reference):
     """q_d = initial for t < at, final from then on; q̇_d = q̈_d = 0."""
 
     def __init__(self, initial, final, at: float) -> None:
         self.initial = np.asarray(initial, dtype=float)
         self.final = np.asarray(final, dtype=float)
-        self.at = float(at)
+        self.step_time = float(at)
         self._zero = np.zeros_like(self.final)
 
     def __call__(self, t: float) -> ReferenceSample:
-        q = self.final if t >= self.at else self.initial
+        q = self.final if t >= self.step_time else self.initial
         return ReferenceSample(q.copy(), self._zero.copy(), self._zero.copy())
 
+    def at(self, times: np.ndarray) -> ReferenceSample:
+        after = np.asarray(times, dtype=float)[:, None] >= self.step_time
+        q = np.where(after, self.final, self.initial)
+        return ReferenceSample(q, np.zeros_like(q), np.zeros_like(q))
 
-def make_reference(cfg: sc.ReferenceConfig) -> Sinusoid | Step:
+
+class MinJerk(Reference):
+    """Minimum-jerk segments through ``waypoints`` (m × n) at ``times`` (m, increasing).
+
+    Between waypoints i and i + 1, with τ = (t − t_i)/T, T = t_{i+1} − t_i and
+    Δ = q_{i+1} − q_i (Flash and Hogan's quintic, zero velocity and acceleration at
+    both ends):
+
+        q_d = q_i + Δ (10 τ³ − 15 τ⁴ + 6 τ⁵)
+        q̇_d = Δ · 30 τ² (1 − τ)² / T
+        q̈_d = Δ · 60 τ (1 − τ)(1 − 2τ) / T²
+
+    The first waypoint is held before ``times[0]``, the last after ``times[-1]``.
+    """
+
+    def __init__(self, waypoints: Sequence[Sequence[float]], times: Sequence[float]) -> None:
+        self.points = np.asarray(waypoints, dtype=float)
+        self.times = np.asarray(times, dtype=float)
+
+    def at(self, times: np.ndarray) -> ReferenceSample:
+        t = np.asarray(times, dtype=float)
+        i = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2)
+        start, length = self.times[i], (self.times[i + 1] - self.times[i])[:, None]
+        # τ clipped to [0, 1]: the held first and last waypoints, at rest.
+        tau = np.clip((t - start)[:, None] / length, 0.0, 1.0)
+        delta = self.points[i + 1] - self.points[i]
+        # At τ = 1 the next waypoint itself (q_i + Δ may differ from it in the last bit).
+        q = np.where(tau >= 1.0, self.points[i + 1],
+                     self.points[i] + delta * tau**3 * (10 - 15 * tau + 6 * tau**2))
+        qdot = delta * 30 * tau**2 * (1 - tau) ** 2 / length
+        qddot = delta * 60 * tau * (1 - tau) * (1 - 2 * tau) / length**2
+        return ReferenceSample(q, qdot, qddot)
+
+
+class Tabulated(Reference):
+    """A cubic spline through the rows of a table: ``values[k]`` (n joints) at
+    ``times[k]`` (increasing), SciPy's `CubicSpline` with not-a-knot end conditions
+    (twice continuously differentiable; any cubic is reproduced exactly; two rows give
+    the straight line). q̇_d and q̈_d are the spline's own derivatives. Before the first
+    row and after the last the reference holds that row, at rest (q̇_d = q̈_d = 0).
+    """
+
+    def __init__(self, times: np.ndarray, values: np.ndarray) -> None:
+        self.span = (float(times[0]), float(times[-1]))
+        self.ends = (values[0], values[-1])
+        self.spline = CubicSpline(times, values, axis=0, bc_type="not-a-knot")
+
+    def at(self, times: np.ndarray) -> ReferenceSample:
+        t = np.asarray(times, dtype=float)[:, None]
+        inside = (t >= self.span[0]) & (t <= self.span[1])
+        held = np.clip(t[:, 0], *self.span)
+        # From the first and last times on, the rows themselves (the spline there may
+        # differ from them in the last bit).
+        q = np.where(t <= self.span[0], self.ends[0],
+                     np.where(t >= self.span[1], self.ends[1], self.spline(held)))
+        return ReferenceSample(q, np.where(inside, self.spline(held, 1), 0.0),
+                               np.where(inside, self.spline(held, 2), 0.0))
+
+
+def make_reference(cfg: sc.ReferenceConfig) -> Reference:
     """The reference object for a scenario's ``reference:`` section."""
-    match cfg:
-        case sc.PaperSinusoid():
+    match cfg.kind:
+        case "paper_sinusoid":
             return paper_sinusoid()
-        case sc.StepReference():
+        case "step":
             return Step(cfg.initial, cfg.final, cfg.at)
-        case sc.SinusoidReference():
+        case "sinusoid":
             return Sinusoid(cfg.amplitude, 2 * np.pi * np.asarray(cfg.frequency), cfg.phase,
                             cfg.offset)
-        case sc.ConstantReference():
+        case "constant":
             return Step(cfg.value, cfg.value, 0.0)
+        case "min_jerk":
+            return MinJerk(cfg.waypoints, cfg.times)
+        case "csv":
+            return Tabulated(*cfg.table)
     raise TypeError(f"unknown reference config {cfg!r}")
+
+
+def read_csv(content: bytes, path: Path, joints: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The table of a ``kind: csv`` reference: times (m,) and values (m, n) in the
+    order of ``joints``.
+
+    The file ``path`` (its bytes: ``content``) has a header row ``t`` then one column
+    per joint named as the joint, in any order, then at least two rows of finite
+    numbers with t strictly increasing.
+
+    Raises
+    ------
+    ValueError
+        One line naming the file, the row (its line) and what is wrong.
+    """
+    try:
+        text = content.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    reader = csv.reader(io.StringIO(text))
+    header = [cell.strip() for cell in next(reader, [])]
+    if not header or header[0] != "t":
+        raise ValueError(f"{path}:1: the header must be t, then one column per joint "
+                         f"({', '.join(joints)}), got {', '.join(header) or 'nothing'}")
+    for k, name in enumerate(header[1:], start=2):
+        if name not in joints:
+            raise ValueError(f"{path}:1: column {k} {name!r} is not a joint of the plant "
+                             f"({', '.join(joints)})")
+        if name in header[1:k - 1]:
+            raise ValueError(f"{path}:1: column {k} names joint {name!r} a second time")
+    missing = [name for name in joints if name not in header]
+    if missing:
+        raise ValueError(f"{path}:1: no column for joint {missing[0]!r} (the header is "
+                         f"{', '.join(header)})")
+    rows: list[list[float]] = []
+    for cells in reader:
+        line = reader.line_num
+        if not any(cell.strip() for cell in cells):
+            continue  # a blank line
+        if len(cells) != len(header):
+            raise ValueError(f"{path}:{line}: {len(cells)} values, the header has "
+                             f"{len(header)} columns")
+        row = []
+        for name, cell in zip(header, cells, strict=True):
+            try:
+                value = float(cell)
+            except ValueError:
+                raise ValueError(f"{path}:{line}: column {name!r}: not a number, got "
+                                 f"{cell.strip()!r}") from None
+            if not math.isfinite(value):
+                raise ValueError(f"{path}:{line}: column {name!r}: must be finite, got "
+                                 f"{cell.strip()!r}")
+            row.append(value)
+        if rows and row[0] <= rows[-1][0]:
+            raise ValueError(f"{path}:{line}: t = {_num(row[0])} is not after the "
+                             f"previous row's {_num(rows[-1][0])}: t must increase")
+        rows.append(row)
+    if len(rows) < 2:
+        raise ValueError(f"{path}: {len(rows)} data rows, at least 2 are needed")
+    table = np.array(rows)
+    order = [header.index(name) for name in joints]
+    return table[:, 0], table[:, order]
+
+
+def _num(value: float) -> str:
+    """A number as a message shows it."""
+    return f"{value:.6g}"
+
+
+#: Times per evaluation of `first_outside` (bounds its memory on long runs).
+CHUNK = 65536
+
+
+def first_outside(reference: Reference, period: float, samples: int, joints: Sequence[str],
+                  ranges: Sequence[tuple[float, float] | None]) -> str | None:
+    """Where ``reference`` first leaves a limited joint's range on the control-period grid
+    t_k = k · ``period``, k < ``samples`` (the times a run samples it): a message
+    naming the joint, its value, the time and the limit; None if it never does.
+    Unlimited joints (range None) are not checked."""
+    lower = np.array([-np.inf if r is None else r[0] for r in ranges])
+    upper = np.array([np.inf if r is None else r[1] for r in ranges])
+    if not (np.isfinite(lower) | np.isfinite(upper)).any():
+        return None
+    for start in range(0, samples, CHUNK):
+        times = np.arange(start, min(start + CHUNK, samples)) * period
+        q = reference.at(times).q
+        # NaN compares false: a reference is finite by construction.
+        bad = (q < lower) | (q > upper)
+        if bad.any():
+            k, j = np.argwhere(bad)[0]  # the earliest time, then the first joint
+            value = float(q[k, j])
+            side = (f"below its lower limit {_num(lower[j])}" if value < lower[j]
+                    else f"above its upper limit {_num(upper[j])}")
+            return (f"{joints[j]} reaches {_num(value)} rad at t = "
+                    f"{_num(float(times[k]))} s, {side} rad")
+    return None

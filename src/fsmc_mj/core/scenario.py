@@ -12,6 +12,7 @@ YAML 1.2 rule: ``1e-3`` is a float (`YamlLoader`).
 from __future__ import annotations
 
 import difflib
+import hashlib
 import math
 import re
 import sys
@@ -39,6 +40,7 @@ from fsmc_mj.core.arm import BUILTINS, Builtin, default_model_path, file_joints,
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.fractional import Derivative, Method
 from fsmc_mj.core.model import PAPER, GravityConvention
+from fsmc_mj.core.references import first_outside, make_reference, read_csv
 from fsmc_mj.core.yamlfiles import apply_override, dotted, has_part, parse_yaml, read_text
 
 # --------------------------------------------------------------------------- types
@@ -73,7 +75,8 @@ def joint_context(joints: Iterable[str],
                   ranges: Iterable[tuple[float, float] | None] | None = None) -> dict[str, Any]:
     """The pydantic validation context of a plant with the joints ``joints``: per-joint
     values get their length, fault joints their names, conditions their names;
-    ``ranges`` (per joint, None for an unlimited one) bound ``initial.q``."""
+    ``ranges`` (per joint, None for an unlimited one) bound ``initial.q`` and the
+    reference."""
     return {"joints": tuple(joints), "ranges": None if ranges is None else tuple(ranges)}
 
 
@@ -191,8 +194,74 @@ class ConstantReference(Strict):
     value: PerJoint = 0.0
 
 
+class MinJerkReference(Strict):
+    """Minimum-jerk segments through joint-space ``waypoints`` (each per joint) reached
+    at ``times`` (s, strictly increasing, the first ≥ 0): `fsmc_mj.core.references.MinJerk`."""
+
+    kind: Literal["min_jerk"]
+    waypoints: list[JointValues] = Field(min_length=2)
+    times: list[Real] = Field(min_length=2)
+
+    @model_validator(mode="after")
+    def _one_time_each(self) -> MinJerkReference:
+        if len(self.times) != len(self.waypoints):
+            raise AtKey(("times",), f"{len(self.times)} times for {len(self.waypoints)} "
+                        "waypoints: give one time per waypoint")
+        if self.times[0] < 0:
+            raise AtKey(("times", 0), f"must be >= 0, got {self.times[0]}")
+        for i in range(1, len(self.times)):
+            if self.times[i] <= self.times[i - 1]:
+                raise AtKey(("times", i), f"must be after times.{i - 1} "
+                            f"({self.times[i - 1]}), got {self.times[i]}: times must increase")
+        return self
+
+
+class CsvReference(Strict):
+    """A table of q_d against t, interpolated by a cubic spline
+    (`fsmc_mj.core.references.Tabulated`, `fsmc_mj.core.references.read_csv`).
+
+    ``file``: the CSV file, relative to the scenario file. ``sha256``: its content's
+    SHA-256 in hex; filled in when not given (the resolved scenario records which
+    table it ran), refused when given and the file's content differs.
+    """
+
+    kind: Literal["csv"]
+    file: str
+    sha256: str | None = None
+    _table: tuple[Any, Any] = PrivateAttr()
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _read(cls, data: Any, handler: Any, info: ValidationInfo) -> CsvReference:
+        cfg = handler(data)
+        try:
+            path = beside(cfg.file, (info.context or {}).get("source"))
+            content = path.read_bytes()
+        except FileNotFoundError:
+            raise AtKey(("file",), f"no such CSV file {str(path)!r}") from None
+        except (OSError, ValueError) as exc:  # a folder, a NUL byte, no permission
+            raise AtKey(("file",), f"cannot read the CSV file: {exc}") from None
+        digest = hashlib.sha256(content).hexdigest()
+        if cfg.sha256 is not None and cfg.sha256 != digest:
+            raise AtKey(("sha256",), f"{path} has SHA-256 {digest}: it is not the file "
+                        "this scenario names")
+        try:
+            table = read_csv(content, path, plant_joints(info))
+        except ValueError as exc:
+            raise AtKey(("file",), str(exc)) from None
+        cfg = cfg.model_copy(update={"sha256": digest})
+        cfg._table = table
+        return cfg
+
+    @property
+    def table(self) -> tuple[Any, Any]:
+        """The file's times (m,) and values (m, n), joints in the plant's order."""
+        return self._table
+
+
 ReferenceConfig = Annotated[
-    PaperSinusoid | StepReference | SinusoidReference | ConstantReference,
+    PaperSinusoid | StepReference | SinusoidReference | ConstantReference | MinJerkReference
+    | CsvReference,
     Field(discriminator="kind"),
 ]
 
@@ -867,7 +936,8 @@ class ScenarioSpec(Strict):
             return self
         if isinstance(self.reference, PaperSinusoid):
             raise AtKey(("reference", "kind"), f"paper_sinusoid is the paper's two-joint "
-                        f"reference, {has_joints(joints)}: use sinusoid, step or constant")
+                        f"reference, {has_joints(joints)}: use sinusoid, step, constant, "
+                        f"min_jerk or csv")
         if isinstance(self.controller, TemplateSmcConfig):
             raise AtKey(("controller", "kind"), f"{self.controller.kind} needs eq. (8) of the "
                         f"paper's two-joint arm, {has_joints(joints)}: use smc, fsmc or pd")
@@ -878,12 +948,33 @@ class ScenarioSpec(Strict):
 
     @model_validator(mode="after")
     def _samples(self) -> ScenarioSpec:
-        period = self.control_period if self.control_period is not None else self.timestep
+        period = self.period
         if self.duration < period:
             raise ValueError(f"duration ({self.duration}) is shorter than one control period")
         if self.duration / period > 1e8:
             raise ValueError(f"duration / control_period is {self.duration / period:.3g} samples")
         return self
+
+    @model_validator(mode="after")
+    def _reference_inside_ranges(self, info: ValidationInfo) -> ScenarioSpec:
+        # Sampled where the run samples it, with the plant's joint ranges in the context.
+        ranges = (info.context or {}).get("ranges")
+        if ranges is not None:
+            outside = first_outside(make_reference(self.reference), self.period,
+                                    self.n_samples, plant_joints(info), ranges)
+            if outside is not None:
+                raise AtKey(("reference",), outside)
+        return self
+
+    @property
+    def period(self) -> float:
+        """Control period, s (the physics step when not given)."""
+        return self.control_period if self.control_period is not None else self.timestep
+
+    @property
+    def n_samples(self) -> int:
+        """Number of control periods in the run."""
+        return max(1, round(self.duration / self.period))
 
 
 def beside(given: str, source: Path | None) -> Path:
@@ -913,11 +1004,6 @@ class Scenario(ScenarioSpec):
         return self._source_text
 
     @property
-    def period(self) -> float:
-        """Control period, s (the physics step when not given)."""
-        return self.control_period if self.control_period is not None else self.timestep
-
-    @property
     def steady_state_from(self) -> float:
         """Start of the steady-state window, s (default: half the duration)."""
         given = self.metrics.steady_state_from
@@ -927,11 +1013,6 @@ class Scenario(ScenarioSpec):
     def substeps(self) -> int:
         """Physics steps per control period."""
         return round(self.period / self.timestep)
-
-    @property
-    def n_samples(self) -> int:
-        """Number of control periods in the run."""
-        return max(1, round(self.duration / self.period))
 
     @property
     def plant_path(self) -> Path:
@@ -944,6 +1025,12 @@ class Scenario(ScenarioSpec):
         """The plant's joints, from its MJCF (`fsmc_mj.core.arm.file_joints`): their count
         is the length of every per-joint array of a run."""
         return file_joints(self.plant_path)
+
+    @property
+    def joint_ranges(self) -> tuple[tuple[float, float] | None, ...]:
+        """The range of each of `joint_names`, None for an unlimited joint
+        (`fsmc_mj.core.arm.file_ranges`)."""
+        return file_ranges(self.plant_path)
 
     @property
     def nominal_mjcf(self) -> Path | None:
@@ -1263,7 +1350,8 @@ def _plant_context(data: dict[str, Any], source: Path | None, file: str, index: 
                    ) -> dict[str, Any]:
     """The validation context (`joint_context`) of the plant ``data`` names, read before
     validating: its joints size the per-joint values, its joint ranges bound
-    ``initial.q``. A ``plant.model`` or ``plant.builtin`` that is not a string is left
+    ``initial.q`` and the reference, ``source`` (the scenario file) places a
+    reference table. A ``plant.model`` or ``plant.builtin`` that is not a string is left
     to the validation (the default plant's joints meanwhile).
 
     Raises
@@ -1285,7 +1373,8 @@ def _plant_context(data: dict[str, Any], source: Path | None, file: str, index: 
         model = _model_file(given, source, file, index)
     else:
         model = BUILTINS[builtin if isinstance(builtin, str) else "two_link"].mjcf()
-    return joint_context(file_joints(model), file_ranges(model))
+    # The scenario file: a reference table's path is relative to it.
+    return {**joint_context(file_joints(model), file_ranges(model)), "source": source}
 
 
 def _model_file(given: str, source: Path | None, file: str, index: dict) -> Path:
@@ -1313,9 +1402,10 @@ def _valid(data: Any, source: Path | None) -> bool:
 
 def _model_path_from_cwd(data: dict[str, Any], arguments: Mapping[tuple[Any, ...], str]
                          ) -> None:
-    """An MJCF path given by an override is relative to the working directory, where the
-    user typed it, not to the scenario file (where a path written in the file is)."""
-    for path in (("plant", "model"), ("controller", "model", "mjcf")):
+    """A file path (an MJCF, a reference table) given by an override is relative to the
+    working directory, where the user typed it, not to the scenario file (where a path
+    written in the file is)."""
+    for path in (("plant", "model"), ("controller", "model", "mjcf"), ("reference", "file")):
         section: Any = data
         for part in path[:-1]:
             section = section.get(part) if isinstance(section, dict) else None
