@@ -3,6 +3,7 @@ one-line input errors, the range check at load and the time-at-limit metric."""
 
 from __future__ import annotations
 
+import csv
 import hashlib
 from pathlib import Path
 
@@ -12,7 +13,9 @@ import yaml
 
 from fsmc_mj import load_scenario, simulate
 from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.metrics import format_value
 from fsmc_mj.core.references import MinJerk, Tabulated, make_reference
+from fsmc_mj.sweep import run_sweep
 from tests.conftest import THREE_LINK_PATH, cli
 
 JACO = ("joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6")
@@ -370,3 +373,17 @@ def test_time_at_limit_is_the_time_a_joint_is_held_against_its_stop(tmp_path: Pa
     assert 0.5 < hit < 1.0 and at > 1.0
     assert result.metrics["hinge2"]["time_at_limit"] == 0.0  # unlimited
     assert simulate(load_scenario(free)).metrics["hinge1"]["time_at_limit"] == 0.0
+
+    # In the log (`fsmc-mj info`) and a sweep's table, as every per-joint metric.
+    scenario = write(tmp_path, pushed, "pushed.yaml")
+    assert cli("run", scenario, "--out", tmp_path / "logs")[0] == 0
+    (log,) = (tmp_path / "logs").glob("*.mcap")
+    code, stdout, _ = cli("info", log)
+    row = next(line.split("│") for line in stdout.splitlines()
+               if line.startswith("│ time_at_limit "))
+    assert code == 0 and [cell.strip() for cell in row[2:4]] == [format_value(at), "0"]
+    spec = tmp_path / "sweep.yaml"
+    spec.write_text(yaml.safe_dump({"base": str(scenario), "axes": [
+        {"key": "disturbance.value", "values": [[0.0, 0.0], [20.0, 0.0]]}]}))
+    rows = list(csv.DictReader(run_sweep(spec, out_dir=tmp_path / "sweep", workers=1).open()))
+    assert sorted(float(r["hinge1.time_at_limit"]) for r in rows) == [0.0, at]
