@@ -28,6 +28,7 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    ModelWrapValidatorHandler,
     PrivateAttr,
     Tag,
     ValidationError,
@@ -232,7 +233,8 @@ class CsvReference(Strict):
 
     @model_validator(mode="wrap")
     @classmethod
-    def _read(cls, data: Any, handler: Any, info: ValidationInfo) -> CsvReference:
+    def _read(cls, data: Any, handler: ModelWrapValidatorHandler[CsvReference],
+              info: ValidationInfo) -> CsvReference:
         cfg = handler(data)
         try:
             path = beside(cfg.file, (info.context or {}).get("source"))
@@ -937,7 +939,7 @@ class ScenarioSpec(Strict):
         if isinstance(self.reference, PaperSinusoid):
             raise AtKey(("reference", "kind"), f"paper_sinusoid is the paper's two-joint "
                         f"reference, {has_joints(joints)}: use sinusoid, step, constant, "
-                        f"min_jerk or csv")
+                        "min_jerk or csv")
         if isinstance(self.controller, TemplateSmcConfig):
             raise AtKey(("controller", "kind"), f"{self.controller.kind} needs eq. (8) of the "
                         f"paper's two-joint arm, {has_joints(joints)}: use smc, fsmc or pd")
