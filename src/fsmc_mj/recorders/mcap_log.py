@@ -50,10 +50,12 @@ from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
 from foxglove_schemas_protobuf.CylinderPrimitive_pb2 import CylinderPrimitive
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
+from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.exceptions import McapError
@@ -89,8 +91,10 @@ from fsmc_mj.recorders.mcap_reader import channel_payloads
 from fsmc_mj.recorders.mcap_writer import BlockWriter
 from fsmc_mj.recorders.urdf import (
     FramePoses,
+    Mesh,
     Primitive,
     body_joint,
+    body_meshes,
     body_primitives,
     link_name,
     model_name,
@@ -339,23 +343,40 @@ _SCENE_PRIMITIVES: dict[str, tuple[type, str]] = {
 }
 
 
+def _color(rgba: np.ndarray) -> Color:
+    r, g, b, a = (float(v) for v in rgba)
+    return Color(r=r, g=g, b=b, a=a)
+
+
+def _triangles(mesh: Mesh) -> TriangleListPrimitive:
+    """A mesh as an indexed triangle list in the geom's pose: its vertices (as doubles
+    of their float32 values), their indices, one colour."""
+    return TriangleListPrimitive(
+        pose=Pose(position=_vector(mesh.pos), orientation=_xyzw(mesh.quat)),
+        points=[Point3(x=x, y=y, z=z) for x, y, z in mesh.vertices.astype(float).tolist()],
+        color=_color(mesh.rgba),
+        indices=mesh.faces.ravel().tolist(),
+    )
+
+
 def _scene(model: mujoco.MjModel) -> SceneUpdate:
     """One entity per link with geometry (the world's static geoms included), locked to
-    the link frame that ``/tf`` moves."""
+    the link frame that ``/tf`` moves: its primitives, and a triangle list per mesh."""
     scene = SceneUpdate()
     for b in range(model.nbody):
         shapes: list[Primitive] = body_primitives(model, b)
-        if not shapes:
+        meshes = body_meshes(model, b)
+        if not shapes and not meshes:
             continue
         name = link_name(model, b)
         entity = scene.entities.add(id=name, frame_id=name, frame_locked=True)
+        entity.triangles.extend(_triangles(mesh) for mesh in meshes)
         for shape in shapes:
-            r, g, bl, a = (float(v) for v in shape.rgba)
             primitive_type, field = _SCENE_PRIMITIVES[shape.kind]
             primitive = primitive_type(
                 pose=Pose(position=_vector(shape.pos), orientation=_xyzw(shape.quat)),
                 size=_vector(shape.size),
-                color=Color(r=r, g=g, b=bl, a=a),
+                color=_color(shape.rgba),
             )
             if shape.kind == "cylinder":
                 primitive.bottom_scale = primitive.top_scale = 1.0

@@ -86,7 +86,14 @@ from fsmc_mj.core.recording import RunInfo
 from fsmc_mj.core.result import RunResult
 from fsmc_mj.recorders import Pending, log_time_ns
 from fsmc_mj.recorders.mcap_log import run_info
-from fsmc_mj.recorders.urdf import FramePoses, link_name, site_name
+from fsmc_mj.recorders.urdf import (
+    FramePoses,
+    body_meshes,
+    geom_name,
+    geom_rgba,
+    link_name,
+    site_name,
+)
 
 __all__ = [
     "DEFAULT_GRPC_PORT",
@@ -436,8 +443,8 @@ def _box(size: np.ndarray, pos: np.ndarray, quat: np.ndarray, **style: Any) -> A
     return rr.Boxes3D(half_sizes=[size], centers=[pos], quaternions=[_xyzw(quat)], **style)
 
 
-#: MuJoCo geom type -> Rerun archetype builder. Planes, meshes and height fields are
-#: not drawn (the arm has none).
+#: MuJoCo geom type -> Rerun archetype builder of a primitive geom. Meshes are
+#: `body_meshes`; planes and height fields are not drawn (an arm has none).
 _GEOM_BUILDERS: dict[int, Callable[..., Any]] = {
     int(mujoco.mjtGeom.mjGEOM_CAPSULE): _capsule,
     int(mujoco.mjtGeom.mjGEOM_CYLINDER): _cylinder,
@@ -467,29 +474,34 @@ def _site_path(model: mujoco.MjModel, site_id: int) -> str:
     return f"{body}/{_part(site_name(model, site_id))}"
 
 
-def _geometry(model: mujoco.MjModel) -> dict[str, Any]:
-    """Static archetypes of the model: one per drawable geom, in its body's frame, and a
-    point marker per site."""
-    out: dict[str, Any] = {}
+def _geometry(model: mujoco.MjModel) -> dict[str, list[Any]]:
+    """Static archetypes of the model, by entity: one per drawable geom in its body's
+    frame (a mesh geom's `Mesh3D` placed by its `InstancePoses3D`), and a point marker
+    per site."""
+    out: dict[str, list[Any]] = {}
     for g in range(model.ngeom):
         build = _GEOM_BUILDERS.get(int(model.geom_type[g]))
         if build is None:
             continue
-        matid = model.geom_matid[g]
-        rgba = model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[g]
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
-        path = f"{_frame_path(model, int(model.geom_bodyid[g]))}/{_part(name)}"
-        out[path] = build(
+        path = f"{_frame_path(model, int(model.geom_bodyid[g]))}/{_part(geom_name(model, g))}"
+        out[path] = [build(
             model.geom_size[g],
             model.geom_pos[g],
             model.geom_quat[g],
-            colors=[rgba],
+            colors=[geom_rgba(model, g)],
             fill_mode=rr.components.FillMode.Solid,
-        )
+        )]
+    for b in range(model.nbody):
+        for mesh in body_meshes(model, b):
+            out[f"{_frame_path(model, b)}/{_part(mesh.name)}"] = [
+                rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.faces,
+                          vertex_normals=mesh.normals, albedo_factor=mesh.rgba),
+                rr.InstancePoses3D(translations=[mesh.pos], quaternions=[_xyzw(mesh.quat)]),
+            ]
     for s in range(model.nsite):
-        out[_site_path(model, s)] = rr.Points3D(
+        out[_site_path(model, s)] = [rr.Points3D(
             [[0.0, 0.0, 0.0]], radii=[model.site_size[s][0]], colors=[model.site_rgba[s]]
-        )
+        )]
     return out
 
 
@@ -670,8 +682,8 @@ class RerunRecorder:
             rec.set_sinks(*self._sinks(), default_blueprint=default_blueprint(info.model))
             rec.send_recording_name(f"{info.scenario_name} (seed {info.seed})")
             rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-            for path, archetype in geometry.items():
-                rec.log(path, archetype, static=True)
+            for path, archetypes in geometry.items():
+                rec.log(path, *archetypes, static=True)
             for line in self._series:
                 rec.log(line.path, rr.SeriesLines(names=line.label, colors=line.color),
                         static=True)

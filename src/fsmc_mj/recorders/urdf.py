@@ -1,9 +1,10 @@
-"""URDF and visual primitives generated from a compiled MuJoCo model.
+"""URDF, visual primitives and meshes generated from a compiled MuJoCo model.
 
 Viewers that know nothing of MJCF (Rerun's MCAP ``urdf`` decoder, Foxglove's URDF
 layer) draw the arm from the URDF that `urdf_from_model` builds; the MCAP ``/scene``
-channel draws the same `Primitive` shapes. Link frames are MuJoCo body frames, and
-``/tf`` moves them the way ROS does: each link in its URDF parent's frame.
+channel draws the same `Primitive` shapes and, embedded, the `Mesh` of each mesh geom
+(the URDF has no way to carry mesh data itself). Link frames are MuJoCo body frames,
+and ``/tf`` moves them the way ROS does: each link in its URDF parent's frame.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 WORLD_FRAME = "world"
 
 # Plain ints: MuJoCo's enums do not compare equal to numpy ints inside `in` or dict keys.
-_CAPSULE, _CYLINDER, _SPHERE, _BOX, _ELLIPSOID = (
+_CAPSULE, _CYLINDER, _SPHERE, _BOX, _ELLIPSOID, _MESH = (
     int(g)
     for g in (
         mujoco.mjtGeom.mjGEOM_CAPSULE,
@@ -27,6 +28,7 @@ _CAPSULE, _CYLINDER, _SPHERE, _BOX, _ELLIPSOID = (
         mujoco.mjtGeom.mjGEOM_SPHERE,
         mujoco.mjtGeom.mjGEOM_BOX,
         mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+        mujoco.mjtGeom.mjGEOM_MESH,
     )
 )
 _HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
@@ -61,6 +63,38 @@ class Primitive:
     rgba: np.ndarray
 
 
+@dataclass(frozen=True)
+class Mesh:
+    """The triangle mesh of one mesh geom, in the geom's frame: MuJoCo's compiled mesh
+    (scaled and re-centred by the compiler, as the simulation uses it).
+
+    Attributes
+    ----------
+    name : str
+        The geom's name, ``geom{id}`` when it has none.
+    pos : ndarray, shape (3,)
+        Origin of the geom frame in its body's frame, m.
+    quat : ndarray, shape (4,)
+        Orientation of the geom frame in its body's frame, ``w, x, y, z``.
+    vertices : ndarray, shape (V, 3), float32
+        Vertex positions in the geom frame, m.
+    faces : ndarray, shape (F, 3), uint32
+        Vertex indices of each triangle, counter-clockwise seen from outside.
+    normals : ndarray, shape (V, 3), float32
+        A unit normal per vertex.
+    rgba : ndarray, shape (4,)
+        Colour, components in [0, 1].
+    """
+
+    name: str
+    pos: np.ndarray
+    quat: np.ndarray
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    rgba: np.ndarray
+
+
 def link_name(model: mujoco.MjModel, body_id: int) -> str:
     """URDF link (and logged frame) of a body: `WORLD_FRAME` for the world body, else
     the body name, ``body{id}`` when it has none (URDF links need names)."""
@@ -79,19 +113,29 @@ def site_name(model: mujoco.MjModel, site_id: int) -> str:
     return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, site_id) or f"site{site_id}"
 
 
+def geom_name(model: mujoco.MjModel, geom_id: int) -> str:
+    """Name of a geom, ``geom{id}`` when it has none."""
+    return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, geom_id) or f"geom{geom_id}"
+
+
+def geom_rgba(model: mujoco.MjModel, geom_id: int) -> np.ndarray:
+    """Colour of a geom as MuJoCo draws it: its material's, else its own ``rgba``."""
+    matid = model.geom_matid[geom_id]
+    return (model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[geom_id]).copy()
+
+
 def body_primitives(model: mujoco.MjModel, body_id: int) -> list[Primitive]:
     """Visual primitives of the geoms of one body.
 
     A capsule becomes a cylinder plus a sphere at each end (neither URDF nor Foxglove
-    has capsules). Planes, meshes and height fields are skipped: the arm has none and
-    they do not move with a link.
+    has capsules). Meshes are `body_meshes`; planes and height fields are skipped:
+    an arm has none moving with a link.
     """
     shapes: list[Primitive] = []
     for g in np.flatnonzero(model.geom_bodyid == body_id):
         gtype, size = int(model.geom_type[g]), model.geom_size[g]
         pos, quat = model.geom_pos[g].copy(), model.geom_quat[g].copy()
-        matid = model.geom_matid[g]
-        rgba = (model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[g]).copy()
+        rgba = geom_rgba(model, g)
         if gtype in (_CAPSULE, _CYLINDER):
             radius, half = size[0], size[1]
             shapes.append(
@@ -108,6 +152,38 @@ def body_primitives(model: mujoco.MjModel, body_id: int) -> list[Primitive]:
             # An ellipsoid is drawn as its bounding box: good enough for a viewer.
             shapes.append(Primitive("box", pos, quat, 2 * size, rgba))
     return shapes
+
+
+def body_meshes(model: mujoco.MjModel, body_id: int) -> list[Mesh]:
+    """The `Mesh` of each mesh geom of one body, in geom id order.
+
+    MuJoCo keeps normals apart from vertices (``mesh_facenormal`` indexes them per
+    triangle corner); each vertex takes the normal of its corners, which is the one
+    normal it has when the compiler computed them (``mesh_facenormal`` equal to
+    ``mesh_face``, as for meshes loaded from STL files).
+    """
+    meshes: list[Mesh] = []
+    for g in np.flatnonzero(model.geom_bodyid == body_id):
+        m = int(model.geom_dataid[g])
+        if int(model.geom_type[g]) != _MESH or m < 0:
+            continue
+        v0, nv = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
+        f0, nf = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
+        n0, nn = int(model.mesh_normaladr[m]), int(model.mesh_normalnum[m])
+        faces = model.mesh_face[f0:f0 + nf].astype(np.uint32)
+        normals = np.zeros((nv, 3), dtype=np.float32)
+        normals[faces.ravel()] = model.mesh_normal[n0:n0 + nn][
+            model.mesh_facenormal[f0:f0 + nf].ravel()]
+        meshes.append(Mesh(
+            name=geom_name(model, g),
+            pos=model.geom_pos[g].copy(),
+            quat=model.geom_quat[g].copy(),
+            vertices=model.mesh_vert[v0:v0 + nv].astype(np.float32),
+            faces=faces,
+            normals=normals,
+            rgba=geom_rgba(model, g),
+        ))
+    return meshes
 
 
 def urdf_from_model(model: mujoco.MjModel) -> str:
