@@ -354,6 +354,14 @@ def test_blueprint_has_the_arm_and_every_plot(recorded: tuple[Path, list]) -> No
     assert ("TextLog", "run/events") in views
 
 
+def test_joints_sharing_a_view_each_have_their_own_colour() -> None:
+    # The sliding surface of every joint is one view: ten joints, ten colours.
+    joints = tuple(f"joint_{i}" for i in range(1, 11))
+    colors = [line.color for line in series(joints)
+              if line.path.startswith("plots/sliding_surface/")]
+    assert len(colors) == len(set(colors)) == 10
+
+
 def test_blueprint_eye_is_fixed_from_the_model(recorded: tuple[Path, list], info: RunInfo
                                               ) -> None:
     eye = Rrd(recorded[0]).eye()

@@ -140,8 +140,10 @@ _BLUE, _ORANGE, _GREEN, _RED, _PURPLE = (
     (214, 39, 40),
     (148, 103, 189),
 )
-#: Colour of each joint where the joints share a view, joint i taking colour i (cycling).
-_JOINT_COLORS = (_BLUE, _GREEN, _PURPLE, _ORANGE, _RED)
+#: Colour of each joint where the joints share a view, joint i taking colour i (cycling):
+#: the ten of matplotlib's ``tab10``, so that an arm of up to ten joints has a colour each.
+_JOINT_COLORS = (_BLUE, _GREEN, _PURPLE, _ORANGE, _RED, (140, 86, 75), (227, 119, 194),
+                 (127, 127, 127), (188, 189, 34), (23, 190, 207))
 #: Colours of the fault windows, entry i taking colour i (cycling).
 _FAULT_COLORS = (_RED, _ORANGE, _PURPLE, _GREEN, _BLUE)
 
