@@ -18,7 +18,9 @@ path                                when       content
 ``{frame}``                         sim_time   ``Transform3D``: pose of the body frame in its
                                                parent's (the URDF joint moved by the joint)
 ``{frame}/{geom}``                  static     ``Capsules3D``/``Cylinders3D``/``Boxes3D``/
-                                               ``Ellipsoids3D`` in the body frame
+                                               ``Ellipsoids3D`` in the body frame; a mesh
+                                               geom's ``Mesh3D`` with ``InstancePoses3D``,
+                                               its pose in the body frame
 ``{frame}/{site}``                  sim_time   ``Transform3D``: pose of the site in its body
                                                frame (``world/arm/link1/link2/tip``)
                                     static     ``Points3D`` marker at the site origin
