@@ -9,6 +9,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import pyarrow as pa
 import pytest
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
@@ -17,7 +18,7 @@ from mcap.reader import make_reader
 from fsmc_mj import load_scenario, simulate
 from fsmc_mj.core.plant import build_model
 from fsmc_mj.recorders.mcap_log import McapRecorder
-from fsmc_mj.recorders.rerun_rec import RerunRecorder
+from fsmc_mj.recorders.rerun_rec import RerunRecorder, replay
 from fsmc_mj.recorders.urdf import link_name
 from tests.conftest import quat_matrix
 from tests.test_jaco import JACO
@@ -102,6 +103,14 @@ def world_poses(tf: FrameTransforms) -> dict[str, tuple[np.ndarray, np.ndarray]]
     return {frame: pose(frame) for frame in local}
 
 
+def rrd_meshes(rrd: Rrd) -> dict[str, pa.RecordBatch]:
+    """The static components of each entity of a recording that holds a ``Mesh3D``."""
+    batches = {chunk.entity_path: chunk.to_record_batch()
+               for chunk in rrd.chunks if chunk.is_static}
+    return {path: batch for path, batch in batches.items()
+            if "Mesh3D:vertex_positions" in batch.schema.names}
+
+
 @pytest.fixture(scope="module", params=["jaco", "mesh_chain"])
 def logged(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
            ) -> tuple[mujoco.MjModel, np.ndarray, Path, Path]:
@@ -168,9 +177,7 @@ def test_rrd_logs_each_mesh_geom_once_under_its_body_entity(
         logged: tuple[mujoco.MjModel, np.ndarray, Path, Path]) -> None:
     model, _, _, rrd_path = logged
     rrd = Rrd(rrd_path)
-    meshes = {chunk.entity_path: chunk.to_record_batch() for chunk in rrd.chunks
-              if chunk.is_static and "Mesh3D:vertex_positions" in chunk.to_record_batch()
-              .schema.names}
+    meshes = rrd_meshes(rrd)
     geoms = mesh_geoms(model)
     assert len(meshes) == len(geoms)
     for g in geoms:
@@ -219,3 +226,17 @@ def test_the_chain_s_shells_are_where_its_mjcf_puts_them(tmp_path: Path) -> None
         expected = data.xpos[body] + given @ data.xmat[body].reshape(3, 3).T
         np.testing.assert_allclose(np.sort(placed, axis=0), np.sort(expected, axis=0),
                                    atol=1e-6)
+
+
+def test_a_replay_of_the_log_draws_the_meshes_of_the_live_run(
+        logged: tuple[mujoco.MjModel, np.ndarray, Path, Path], tmp_path: Path) -> None:
+    # The MJCF attachment compiles to the same meshes (the Jaco's from dm_control's files).
+    _, _, mcap, rrd_path = logged
+    replay(mcap, rrd_path=tmp_path / "replay.rrd")
+
+    def components(path: Path) -> dict[str, list]:
+        return {entity: batch.select([n for n in batch.schema.names if ":" in n]).to_pylist()
+                for entity, batch in rrd_meshes(Rrd(path)).items()}
+
+    live = components(rrd_path)
+    assert live and components(tmp_path / "replay.rrd") == live
