@@ -536,6 +536,7 @@ METRIC_UNITS: dict[str, str] = {
     "peak_torque": "N·m",
     "band_entry_time": "s",
     "settling_time": "s",
+    "time_at_limit": "s",
 }
 
 
