@@ -70,6 +70,7 @@ PLOT_ORIGINS = {
                                          "fault/offset", "disturbance")
       for j in ("joint1", "joint2")),
     "plots/sliding_surface",
+    "plots/error",
     "plots/lyapunov",
     "plots/fault/active",
 }
@@ -355,11 +356,12 @@ def test_blueprint_has_the_arm_and_every_plot(recorded: tuple[Path, list]) -> No
 
 
 def test_joints_sharing_a_view_each_have_their_own_colour() -> None:
-    # The sliding surface of every joint is one view: ten joints, ten colours.
+    # The tracking errors and the sliding surfaces of every joint are a view each: ten
+    # joints, ten colours.
     joints = tuple(f"joint_{i}" for i in range(1, 11))
-    colors = [line.color for line in series(joints)
-              if line.path.startswith("plots/sliding_surface/")]
-    assert len(colors) == len(set(colors)) == 10
+    for view in ("plots/sliding_surface/", "plots/error/"):
+        colors = [line.color for line in series(joints) if line.path.startswith(view)]
+        assert len(colors) == len(set(colors)) == 10, view
 
 
 def test_blueprint_eye_is_fixed_from_the_model(recorded: tuple[Path, list], info: RunInfo

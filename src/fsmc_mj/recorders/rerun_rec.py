@@ -184,7 +184,7 @@ def series(joints: tuple[str, ...]) -> tuple[Series, ...]:
         rows += [
             Series(f"plots/angle/{joint}/q", "q", j, f"{joint} q", _BLUE),
             Series(f"plots/angle/{joint}/q_ref", "q_ref", j, f"{joint} q_ref", _ORANGE),
-            Series(f"plots/error/{joint}", "e", j, f"{joint} e", _RED),
+            Series(f"plots/error/{joint}", "e", j, f"{joint} e", color),
             Series(f"plots/torque/{joint}/commanded", "tau_cmd", j, f"{joint} τ cmd", _BLUE),
             Series(
                 f"plots/torque/{joint}/applied", "tau_applied", j, f"{joint} τ applied", _ORANGE
@@ -348,7 +348,8 @@ def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
 
     Left: the arm in 3D, seen from `arm_eye`, above tabs with the run's documents.
     Right: tabs of time series, at most three rows each: tracking (angles, errors,
-    torques; a view per joint in each row), the sliding surface and V, the faults
+    torques; a view per joint in each row), all joints (the tracking errors and the
+    sliding surfaces, a view each with a series per joint, and V), the faults
     (windows and events), and a row per joint of the actuator gain and offset written
     and the disturbance. Tracking and actuators take `JOINTS_PER_TAB` joints a tab
     (one tab each for the paper's arm). Rerun's blueprint,
@@ -362,10 +363,12 @@ def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
         _plots(*((f"plots/torque/{j}", f"{j}: torque cmd vs applied (N·m)") for j in group)),
         name=title,
     ))
-    surface = rrb.Vertical(
-        _plots(("plots/sliding_surface", "sliding surface s")),
+    # One view per quantity, a series per joint: the whole arm at a glance.
+    every_joint = rrb.Vertical(
+        _plots(("plots/error", "tracking error e, every joint (rad)")),
+        _plots(("plots/sliding_surface", "sliding surface s, every joint")),
         _plots(("plots/lyapunov", "Lyapunov V = ½ sᵀs")),
-        name="sliding surface",
+        name="all joints",
     )
     faults = rrb.Vertical(
         _plots((FAULT_ACTIVE, "fault windows (lane i: entry i)")),
@@ -389,7 +392,7 @@ def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
     arm = rrb.Spatial3DView(origin="world", name="arm", eye_controls=arm_eye(model).controls())
     left = rrb.Vertical(arm, documents, row_shares=[3, 2])
     return rrb.Blueprint(
-        rrb.Horizontal(left, rrb.Tabs(*tracking, surface, faults, *actuators),
+        rrb.Horizontal(left, rrb.Tabs(*tracking, every_joint, faults, *actuators),
                        column_shares=[2, 3]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
