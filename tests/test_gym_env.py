@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from fsmc_mj import RunResult, load_scenario, simulate
+from fsmc_mj import RunResult, UserError, load_scenario, simulate
 from fsmc_mj.core.scenario import Scenario
 from fsmc_mj.env import OBSERVATION_KEYS, make_gym_env
 from tests.conftest import ROOT, SCENARIOS
@@ -158,9 +158,36 @@ def test_a_diverging_episode_terminates_where_simulate_s_run_ends() -> None:
     assert (info["status"], info["status_time"], info["status_reason"]) == (
         alone.status, alone.status_time, alone.status_reason) == (
         "diverged", alone.status_time, "joint speed above 3 rad/s")
+    # The last observation and reward are the arm's state as the step left it.
+    physics = env.dm_environment.physics
+    last = env.dm_environment.task.get_observation(physics)
+    np.testing.assert_array_equal(last["q"], physics.data.qpos)
+    assert np.abs(last["qdot"]).max() > 3.0  # the speed that ended it
     with pytest.raises(gymnasium.error.ResetNeeded, match="call reset"):
         env.step(alone.tau_cmd[-1])
     assert env.reset()[1]["status"] == "ok"  # a new episode heals
+
+
+def test_the_step_that_diverges_shows_the_state_it_reached() -> None:
+    sc = load_scenario(CGF, [*SHORT, "divergence.max_velocity=3.0"])
+    env = make_gym_env(sc)
+    env.reset()
+    obs, reward, terminated, _, _ = env.step(np.array([0.0, 1e5]))
+    assert terminated
+    state = env.dm_environment.physics.data
+    np.testing.assert_array_equal(obs["q"], state.qpos)
+    np.testing.assert_array_equal(obs["qdot"], state.qvel)
+    assert abs(obs["qdot"][1]) > 3.0
+    assert reward == -float(np.sum((obs["q_d"] - obs["q"]) ** 2))
+
+
+def test_a_scenario_by_name_path_or_mapping_makes_the_same_environment() -> None:
+    by_name = make_gym_env("paper/cgf_60")
+    by_path = make_gym_env(CGF)
+    assert by_name.scenario == by_path.scenario == load_scenario(CGF)
+    assert make_gym_env({"name": "m", "duration": 0.01}).scenario.duration == 0.01
+    with pytest.raises(UserError, match="no-such-scenario"):
+        make_gym_env("no-such-scenario")
 
 
 @pytest.mark.parametrize(("duration", "period", "steps"),
@@ -202,4 +229,6 @@ def test_bad_calls_are_one_clear_error() -> None:
         env.reset(options={"x": 1})
     with pytest.raises(gymnasium.error.Error, match="Seed must be greater or equal to zero"):
         env.reset(seed=-1)
+    with pytest.raises(gymnasium.error.Error, match="seed must be a non-negative int, got True"):
+        env.reset(seed=True)
     assert env.scenario.seed == 7

@@ -17,7 +17,8 @@ from __future__ import annotations
 import collections
 import contextlib
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
 from typing import Any
 
 import dm_env
@@ -30,7 +31,7 @@ from fsmc_mj.core.controllers import Controller
 from fsmc_mj.core.period import Lockstep, OneRun, stepping
 from fsmc_mj.core.plant import build_model
 from fsmc_mj.core.references import ReferenceSample
-from fsmc_mj.core.scenario import Scenario
+from fsmc_mj.core.scenario import Scenario, load_scenario
 from fsmc_mj.core.sim import check_controller
 
 with warnings.catch_warnings():
@@ -163,18 +164,28 @@ class TrackingTask(base.Task):
         lockstep.measure(self._k)
         super().after_step(physics)
 
+    def _measured(self, physics: Physics) -> tuple[float, np.ndarray, np.ndarray,
+                                                   ReferenceSample]:
+        """(t_k, q, q̇, reference) of the current sample: the arm's state as the step
+        left it, also after a divergence (where `Lockstep.measure` gives a run that
+        ended zeros, for the controllers)."""
+        t, q, qdot, ref = self._lockstep.measured
+        if self.status != "ok":
+            return t, physics.joint_angles(), physics.joint_velocities(), ref
+        return t, q[0], qdot[0], ref
+
     def get_observation(self, physics: Physics) -> collections.OrderedDict[str, np.ndarray]:
         """q, q̇ and the reference q_d, q̇_d, q̈_d at t_k, and t_k itself."""
-        t, q, qdot, ref = self._lockstep.measured
+        t, q, qdot, ref = self._measured(physics)
         return collections.OrderedDict(
-            q=q[0], qdot=qdot[0], q_d=ref.q.copy(), qdot_d=ref.qdot.copy(),
+            q=q, qdot=qdot, q_d=ref.q.copy(), qdot_d=ref.qdot.copy(),
             qddot_d=ref.qddot.copy(), t=np.array([t]),
         )
 
     def get_reward(self, physics: Physics) -> float:
         """−‖q_d − q‖² at t_k."""
-        _, q, _, ref = self._lockstep.measured
-        e = ref.q - q[0]
+        _, q, _, ref = self._measured(physics)
+        e = ref.q - q
         return -float(e @ e)
 
     def get_termination(self, physics: Physics) -> float | None:
@@ -202,14 +213,15 @@ class TrackingTask(base.Task):
         )
 
 
-def make_env(scenario: Scenario) -> control.Environment:
+def make_env(scenario: Scenario | str | Path | Mapping[str, Any]) -> control.Environment:
     """The scenario as a dm_env environment.
 
     Parameters
     ----------
-    scenario : Scenario
-        From `fsmc_mj.load_scenario`; its plant (`fsmc_mj.build_model`), faults,
-        disturbance, reference, initial state, control period and duration are used.
+    scenario : Scenario, path, name or mapping
+        From `fsmc_mj.load_scenario`, or what it reads; its plant
+        (`fsmc_mj.build_model`), faults, disturbance, reference, initial state, control
+        period and duration are used.
 
     Returns
     -------
@@ -217,6 +229,8 @@ def make_env(scenario: Scenario) -> control.Environment:
         Observations: an OrderedDict with `OBSERVATION_KEYS`; action: the commanded
         torques (n,); one step per control period; episodes of ``duration`` seconds.
     """
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
     physics = Physics.from_model(dm_mujoco.wrapper.MjModel(build_model(scenario)))
     # TrackingTask ends the episode after exactly n_samples steps: a time_limit would
     # round duration / period up (its float division can land just above), and would
@@ -263,9 +277,9 @@ class GymEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
 
     Parameters
     ----------
-    scenario : Scenario
-        From `fsmc_mj.load_scenario`; its seed is the episodes' until `reset` is given
-        another.
+    scenario : Scenario, path, name or mapping
+        From `fsmc_mj.load_scenario`, or what it reads; its seed is the episodes' until
+        `reset` is given another.
 
     Attributes
     ----------
@@ -279,8 +293,9 @@ class GymEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         0 to the last control instant). No render modes.
     """
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario | str | Path | Mapping[str, Any]) -> None:
         self.dm_environment = make_env(scenario)
+        scenario = self.scenario
         action = self.dm_environment.action_spec()
         if isinstance(action, specs.BoundedArray):
             low = np.broadcast_to(action.minimum, action.shape)
@@ -330,6 +345,8 @@ class GymEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
         """
         if options:
             raise ValueError(f"reset: options: this environment takes none, got {sorted(options)}")
+        if isinstance(seed, bool):  # an int to Python, and to Gymnasium's own check
+            raise gymnasium.error.Error(f"reset: seed must be a non-negative int, got {seed}")
         super().reset(seed=seed)
         if seed is not None:
             task = self.dm_environment.task
@@ -384,14 +401,14 @@ class GymEnv(gymnasium.Env[dict[str, np.ndarray], np.ndarray]):
                 "status_time": task.status_time}
 
 
-def make_gym_env(scenario: Scenario) -> GymEnv:
+def make_gym_env(scenario: Scenario | str | Path | Mapping[str, Any]) -> GymEnv:
     """The scenario as a ``gymnasium.Env``: `make_env`'s environment behind Gymnasium's
     API (`GymEnv`).
 
     Parameters
     ----------
-    scenario : Scenario
-        From `fsmc_mj.load_scenario`.
+    scenario : Scenario, path, name or mapping
+        From `fsmc_mj.load_scenario`, or what it reads.
 
     Returns
     -------
