@@ -223,7 +223,9 @@ def test_many_joints_spread_over_tabs_that_leave_each_plot_room(
             "actuators joint1–joint3", "actuators joint7"} <= names
     plots = {name: (w, h) for name, (kind, w, h) in recording.layout(1400, 850).items()
              if kind == "TimeSeries"}
-    assert len(plots) == 6 * 7 + 3
+    # Six per joint (angle, error, torque; gain, offset, disturbance), and four shared:
+    # every joint's error, every joint's sliding surface, V, the fault windows.
+    assert len(plots) == 6 * 7 + 4
     assert not {name for name, (w, h) in plots.items() if h < 200 or w < 270}
 
 
