@@ -256,9 +256,10 @@ def test_a_payload_is_welded_at_the_plants_payload_site() -> None:
     assert model.body("payload").parentid[0] == wrist
     assert abs(loaded[1] - bare[1]) > 0.3  # a kilogram at the wrist loads the shoulder
     assert "payload_site" not in load_scenario(JACO).resolved()["plant"]
-    with pytest.raises(UserError, match=r"needs a site named 'elbow'.*the MJCF has tip"):
-        build_model(load_scenario({"name": "a", "duration": 0.1, "plant": {
-            "payload_mass": 1.0, "payload_site": "elbow"}}))
+    with pytest.raises(UserError, match=r"<scenario>: plant.payload_site: the MJCF has no "
+                                        r"site named 'elbow' \(its sites on links: tip\)"):
+        load_scenario({"name": "a", "duration": 0.1, "plant": {
+            "payload_mass": 1.0, "payload_site": "elbow"}})
 
 
 @pytest.mark.parametrize("plant", [
@@ -285,10 +286,19 @@ def test_plant_variants_build_on_the_jaco(plant: dict) -> None:
             np.testing.assert_array_equal(model.opt.gravity, -base.opt.gravity)
 
 
-def test_a_length_scale_on_a_link_drawn_by_meshes_is_one_line() -> None:
-    with pytest.raises(UserError, match=r"jaco_arm.xml: plant.length_scale: the link of "
+def test_a_length_scale_on_a_link_drawn_by_meshes_is_refused_at_its_key(
+        tmp_path: Path) -> None:
+    # The scenario's validation refuses it, naming the key's line, not the Jaco's MJCF.
+    path = tmp_path / "s.yaml"
+    path.write_text("duration: 0.5\nplant:\n  builtin: jaco\n"
+                    "  length_scale: [1, 1.1, 1, 1, 1, 1]\n")
+    with pytest.raises(UserError) as info:
+        load_scenario(path)
+    assert str(info.value) == (f"{path}:4: plant.length_scale: the link of 'joint_2' is drawn "
+                               "by meshes, which a length scale cannot resize (use 1 for it)")
+    with pytest.raises(UserError, match=r"^--set plant.length_scale=1.1: the link of "
                                         r"'joint_1' is drawn by meshes"):
-        build_model(load_scenario({**JACO, "plant": {"builtin": "jaco", "length_scale": 1.1}}))
+        load_scenario(path, ["plant.length_scale=1.1"])
 
 
 def test_a_missing_mesh_file_is_one_line_naming_it(tmp_path: Path) -> None:
@@ -302,3 +312,13 @@ def test_a_missing_mesh_file_is_one_line_naming_it(tmp_path: Path) -> None:
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert "arm.xml: MJCF does not compile" in err and "nope.stl" in err
     assert not (tmp_path / "logs").exists()
+
+
+def test_a_length_scale_of_a_nominal_jaco_drawn_by_meshes_is_one_line() -> None:
+    from fsmc_mj.core.dynamics import nominal_model
+
+    scenario = load_scenario({**JACO, "controller": {"kind": "pd", "model": {
+        "kind": "mujoco", "length_scale": [1, 1, 1.1, 1, 1, 1]}}})
+    with pytest.raises(UserError, match=r"jaco_arm.xml: controller.model.length_scale: the "
+                                        r"link of 'joint_3' is drawn by meshes"):
+        nominal_model(scenario.controller.model, scenario.nominal_mjcf)

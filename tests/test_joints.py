@@ -11,7 +11,7 @@ import pytest
 from pydantic import BaseModel
 
 from fsmc_mj import simulate
-from fsmc_mj.core.arm import check_arm
+from fsmc_mj.core.arm import arm_model, check_arm
 from fsmc_mj.core.conditions import names, parse
 from fsmc_mj.core.disturbances import make_disturbance
 from fsmc_mj.core.errors import UserError
@@ -212,6 +212,8 @@ LINK = '<body name="b{i}"><joint name="j{i}" type="{kind}"/><geom size="0.1" mas
      "actuator 'k' has gain 0: it applies no torque"),
     ("hinge hinge", '<motor joint="j0"/><general name="a" joint="j1" dyntype="filter"/>',
      "actuator 'a' must be a <motor> .fixed gain, no bias, no activation dynamics."),
+    ("hinge hinge", '<motor joint="j0"/><motor name="p" jointinparent="j1"/>',
+     "actuator 'p' must be a joint transmission .joint=, driving joint 'j1'."),
 ])
 def test_check_arm_names_the_joint_or_actuator_that_does_not_fit(kinds, actuators, message):
     links = kinds.split()
@@ -220,6 +222,66 @@ def test_check_arm_names_the_joint_or_actuator_that_does_not_fit(kinds, actuator
     with pytest.raises(UserError, match=message) as err:
         check_arm(_arm(body, actuators), "arm.xml")
     assert str(err.value).startswith("arm.xml: ")
+
+
+PAPER_ARM = TESTS.parent / "models" / "two_link.xml"
+
+
+def _paper_arm(tmp_path: Path, *edits: tuple[str, str]) -> Path:
+    """The paper's arm with each (old, new) text edit, as arm.xml in ``tmp_path``."""
+    text = PAPER_ARM.read_text()
+    for old, new in edits:
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "arm.xml"
+    path.write_text(text)
+    return path
+
+
+#: The edit that takes the paper's arm's motors away: `arm_model` adds them.
+NO_MOTORS = ('<motor name="joint1_motor" joint="joint1"/>\n'
+             '    <motor name="joint2_motor" joint="joint2"/>', "")
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (('integrator="RK4"/>', 'integrator="RK4"><flag actuation="disable"/></option>'),
+     "MJCF disables actuation .option flag actuation='disable'.: its motors would apply no "
+     "torque"),
+    (('integrator="RK4"', 'integrator="RK4" actuatorgroupdisable="0"'),
+     "actuator 'joint1_motor' is in group 0, which option actuatorgroupdisable disables"),
+    (('<joint name="joint2"/>', '<joint name="joint2" actuatorfrcrange="-40 40"/>'),
+     "joint 'joint2' has an actuatorfrcrange: it would cap the applied torque .limit it with "
+     "the actuator's forcerange, or plant.torque_limit."),
+])
+def test_an_arm_whose_motors_would_be_disabled_or_capped_is_refused(tmp_path, edit, message):
+    path = _paper_arm(tmp_path, edit)
+    with pytest.raises(UserError, match=f"^{path}: {message}"):
+        arm_model(path)
+    # A group other than the disabled ones drives the arm.
+    arm_model(_paper_arm(tmp_path, ('integrator="RK4"', 'integrator="RK4" '
+                                    'actuatorgroupdisable="3"')))
+
+
+def test_an_unnamed_joint_of_a_file_without_motors_is_one_line(tmp_path):
+    path = _paper_arm(tmp_path, NO_MOTORS, ('<joint name="joint2"/>', "<joint/>"))
+    with pytest.raises(UserError, match=f"^{path}: MJCF joint 1 has no name"):
+        arm_model(path)
+
+
+def test_added_motors_take_no_default_actuator_values_of_the_file(tmp_path):
+    path = _paper_arm(tmp_path, NO_MOTORS, (
+        '<motor gear="1" ctrllimited="false" forcelimited="false"/>',
+        '<general gear="3" forcerange="-5 5" forcelimited="true" ctrlrange="-1 1" '
+        'ctrllimited="true" actlimited="true" actrange="0 1" gainprm="2" group="4"/>'))
+    model = arm_model(path).model
+    np.testing.assert_array_equal(model.actuator_gear, [[1, 0, 0, 0, 0, 0]] * 2)
+    np.testing.assert_array_equal(model.actuator_gainprm[:, 0], [1, 1])
+    np.testing.assert_array_equal(model.actuator_group, [0, 0])
+    for limited in ("ctrllimited", "forcelimited", "actlimited"):
+        assert not getattr(model, f"actuator_{limited}").any(), limited
+    limited = arm_model(path, (7.0, 8.0)).model
+    np.testing.assert_array_equal(limited.actuator_forcerange, [[-7, 7], [-8, 8]])
+    assert limited.actuator_forcelimited.all()
 
 
 def test_check_arm_takes_n_hinge_or_slide_joints():

@@ -221,10 +221,65 @@ def test_payload_needs_a_tip_site(tmp_path):
     arm = tmp_path / "no_tip.xml"
     text = MODEL_PATH.read_text()
     arm.write_text("\n".join(line for line in text.splitlines() if 'name="tip"' not in line))
-    scenario = load_scenario(base_scenario(plant={"model": str(arm), "payload_mass": 1.0}))
     with pytest.raises(UserError, match=r"plant\.payload_mass: payload_mass needs a site"):
-        build_model(scenario)
+        load_scenario(base_scenario(plant={"model": str(arm), "payload_mass": 1.0}))
     build_model(load_scenario(base_scenario(plant={"model": str(arm), "mass_scale": 2})))
+
+
+def _edited_arm(tmp_path: Path, old: str, new: str) -> Path:
+    """The paper's arm (MODEL_PATH) with ``old`` replaced by ``new``, as arm.xml."""
+    text = MODEL_PATH.read_text()
+    assert old in text
+    path = tmp_path / "arm.xml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+#: Variants the MJCF cannot carry: the edit of the paper's arm, the plant: keys and the
+#: key blamed with its message. Each is refused by the scenario's validation.
+UNCARRIED = [
+    (("<worldbody>", '<worldbody><site name="fixed" pos="0 0 1"/>'),
+     "payload_mass: 1\n  payload_site: fixed", "payload_site",
+     "site 'fixed' is fixed to the world, on no link: a payload there would load no joint "
+     "(the MJCF's sites on links are tip)"),
+    (("<worldbody>", '<worldbody><body name="stand"><site name="top"/></body>'),
+     "payload_mass: 1\n  payload_site: top", "payload_site", "site 'top' is fixed to the world"),
+    (("", ""), "payload_mass: 1\n  payload_site: nosuch", "payload_site",
+     "the MJCF has no site named 'nosuch' (its sites on links: tip)"),
+    (('inertiafromgeom="false"', 'inertiafromgeom="true"'), "mass_scale: [1, 2]",
+     "mass_scale", "payload and scales need explicit inertia: the plant's MJCF sets "
+     "compiler inertiafromgeom='true'"),
+    (('<body name="link2"', '<body name="payload"/><body name="link2"'), "payload_mass: 1",
+     "payload_mass", "payload_mass adds a body 'payload', but the MJCF has one"),
+]
+
+
+@pytest.mark.parametrize(("edit", "keys", "key", "message"), UNCARRIED,
+                         ids=[u[2] + "-" + u[1].split()[-1] for u in UNCARRIED])
+def test_a_variant_the_mjcf_cannot_carry_is_refused_at_its_yaml_line(tmp_path, edit, keys,
+                                                                      key, message):
+    _edited_arm(tmp_path, *edit)
+    path = tmp_path / "s.yaml"
+    text = yaml.safe_dump(base_scenario(), sort_keys=False) + "plant:\n  model: arm.xml\n"
+    path.write_text(f"{text}  {keys}\n")
+    line = text.count("\n") + 1 + keys.split("\n").index(
+        next(k for k in keys.split("\n") if k.strip().startswith(key)))
+    with pytest.raises(UserError) as info:
+        load_scenario(path)
+    assert str(info.value).startswith(f"{path}:{line}: plant.{key}: {message}")
+
+
+def test_a_payload_site_set_on_the_command_line_is_blamed_on_it(tmp_path):
+    _edited_arm(tmp_path, "<worldbody>", '<worldbody><site name="fixed"/>')
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(base_scenario(plant={"model": "arm.xml", "payload_mass": 1}),
+                                   sort_keys=False))
+    with pytest.raises(UserError) as info:
+        load_scenario(path, ["plant.payload_site=fixed"])
+    assert str(info.value).startswith("--set plant.payload_site=fixed: site 'fixed' is fixed "
+                                      "to the world")
+    payload = build_model(load_scenario(path, ["plant.payload_site=tip"])).body("payload")
+    assert payload.mass[0] == 1.0
 
 
 @pytest.mark.parametrize("name", ["payload_mismatch", "damping_friction"])

@@ -129,6 +129,11 @@ samples: 4
         ("axes: [{key: seed, values: [2001-01-01]}]\n",
          r":3: axes\.0\.values: values must be finite numbers"),
         ("axes: [{key: seed, values: [.nan]}]\n", r":3: axes\.0\.values: values must be finite"),
+        # A plant variant its MJCF cannot carry is refused before any run.
+        ("axes:\n  - {key: plant.payload_mass, values: [1.0]}\n"
+         "  - {key: plant.payload_site, values: [tip, nosuch]}\n",
+         r": run \w+ \(.*plant\.payload_site=\"nosuch\"\): --set plant\.payload_site=\"nosuch\": "
+         r"the MJCF has no site named 'nosuch'"),
     ],
 )
 def test_mistakes_are_one_line_errors_with_file_and_line(tmp_path, body, expected):

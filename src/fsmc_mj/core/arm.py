@@ -86,19 +86,30 @@ def with_motors(path: Path, torque_limit: tuple[float, ...] | None = None) -> st
     """The MJCF of ``path`` with one torque motor per joint added (MuJoCo's `MjSpec`):
     for a model that has no actuators, such as dm_control's Jaco.
 
-    Motor i drives joint i, named as it, with gear 1 and ctrl unlimited, so that
-    `check_arm` holds and the fault layer drives it like any arm's;
-    ``torque_limit`` L gives motor i ``forcerange = [-L_i, L_i]``. The asset folders
-    are made absolute: the text compiles on its own where the file's assets are
-    (logs attach it, and replays compile it from the text).
+    Motor i drives joint i, named as it: a plain motor (fixed gain 1, no bias, no
+    activation dynamics) with gear 1, in group 0, with ctrl and activation unlimited,
+    so that `check_arm` holds and the fault layer drives it like any arm's;
+    ``torque_limit`` L gives motor i ``forcerange = [-L_i, L_i]``, else its force is
+    unlimited. Each of these is set, so no ``<default>`` actuator value of the file
+    applies. The asset folders are made absolute: the text compiles on its own where
+    the file's assets are (logs attach it, and replays compile it from the text).
     """
     spec = mujoco.MjSpec.from_file(str(path))
+    unlimited, limited = mujoco.mjtLimited.mjLIMITED_FALSE, mujoco.mjtLimited.mjLIMITED_TRUE
     for i, joint in enumerate(spec.joints):
         motor = spec.add_actuator(name=joint.name, target=joint.name,
                                   trntype=mujoco.mjtTrn.mjTRN_JOINT)
         motor.set_to_motor()
-        if torque_limit is not None:
-            motor.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        motor.gainprm = [1.0] + [0.0] * (len(motor.gainprm) - 1)
+        motor.gear = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        motor.group = 0
+        motor.ctrllimited = motor.actlimited = unlimited
+        motor.damping = [0.0] * len(motor.damping)
+        motor.armature = motor.delay = 0.0
+        if torque_limit is None:
+            motor.forcelimited, motor.forcerange = unlimited, [0.0, 0.0]
+        else:
+            motor.forcelimited = limited
             motor.forcerange = [-torque_limit[i], torque_limit[i]]
     folder = path.resolve().parent
     spec.meshdir = str(folder / spec.meshdir)
@@ -128,7 +139,8 @@ def arm_model(path: Path, torque_limit: tuple[float, ...] | None = None) -> Arm:
     """
     where = str(path)
     model = compiled(lambda: mujoco.MjModel.from_xml_path(where), where)
-    added = model.nu == 0 and model.njnt > 0
+    check_joints(model, where)  # the motors added below are named as the joints
+    added = model.nu == 0
     if added:
         xml = with_motors(path, torque_limit)
         model = compiled(lambda: mujoco.MjModel.from_xml_string(xml), where)
@@ -145,18 +157,50 @@ def arm_model(path: Path, torque_limit: tuple[float, ...] | None = None) -> Arm:
 Range = tuple[float, float] | None
 
 
-@functools.lru_cache(maxsize=64)
-def _file_joints(path: Path, stamp: tuple[int, int]
-                 ) -> tuple[tuple[str, ...], tuple[Range, ...]]:
-    model = arm_model(path).model
+class ArmFacts(NamedTuple):
+    """What a scenario's validation asks of its plant's MJCF (`file_facts`): the joints,
+    and what the plant variants need (`fsmc_mj.core.scenario.PlantConfig`)."""
+
+    #: `joint_names`.
+    joints: tuple[str, ...]
+    #: The range of each joint (None: unlimited).
+    ranges: tuple[Range, ...]
+    #: The named sites, each with whether a joint moves it (False: fixed to the world).
+    sites: tuple[tuple[str, bool], ...]
+    #: The named bodies.
+    bodies: frozenset[str]
+    #: Per joint, whether its link (the body of the joint) is drawn by meshes.
+    meshed: tuple[bool, ...]
+    #: Whether the compiler computes every inertia from the geoms
+    #: (``inertiafromgeom='true'``), ignoring the ``<inertial>`` elements.
+    inertia_from_geom: bool
+
+
+def model_facts(model: mujoco.MjModel, path: Path) -> ArmFacts:
+    """The `ArmFacts` of ``model``, compiled from the MJCF file ``path`` (the compiler
+    options come from the file: a compiled model keeps none)."""
+    spec = mujoco.MjSpec.from_file(str(path))
     ranges = tuple((float(lo), float(hi)) if limited else None
                    for limited, (lo, hi) in zip(model.jnt_limited, model.jnt_range, strict=True))
-    return joint_names(model), ranges
+    # A body welded to the world (weld id 0) moves with no joint.
+    sites = tuple((model.site(s).name, bool(model.body_weldid[model.site_bodyid[s]]))
+                  for s in range(model.nsite) if model.site(s).name)
+    bodies = frozenset(model.body(b).name for b in range(model.nbody))
+    mesh = mujoco.mjtGeom.mjGEOM_MESH
+    meshed = tuple(bool((model.geom_type[model.geom_bodyid == body] == mesh).any())
+                   for body in model.jnt_bodyid)
+    from_geom = spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE
+    return ArmFacts(joint_names(model), ranges, sites, bodies, meshed, from_geom)
 
 
-def file_joints(path: Path) -> tuple[str, ...]:
-    """`joint_names` of the MJCF file ``path`` (compiled and checked once per file
-    version).
+@functools.lru_cache(maxsize=64)
+def _file_facts(path: Path, stamp: tuple[int, int]) -> ArmFacts:
+    return model_facts(arm_model(path).model, path)
+
+
+def file_facts(path: Path) -> ArmFacts:
+    """The `ArmFacts` of the arm of the MJCF file ``path`` (compiled and checked once per
+    file version).
 
     Raises
     ------
@@ -164,24 +208,26 @@ def file_joints(path: Path) -> tuple[str, ...]:
         If the file does not compile or is not an arm (`arm_model`).
     """
     stat = path.stat()
-    return _file_joints(path, (stat.st_mtime_ns, stat.st_size))[0]
+    return _file_facts(path, (stat.st_mtime_ns, stat.st_size))
+
+
+def file_joints(path: Path) -> tuple[str, ...]:
+    """`joint_names` of the MJCF file ``path`` (`file_facts`)."""
+    return file_facts(path).joints
 
 
 def file_ranges(path: Path) -> tuple[Range, ...]:
     """The ranges of the joints of `file_joints` (None: unlimited)."""
-    stat = path.stat()
-    return _file_joints(path, (stat.st_mtime_ns, stat.st_size))[1]
+    return file_facts(path).ranges
 
 
-def check_arm(model: mujoco.MjModel, where: str) -> None:
-    """Require an arm: n ≥ 1 named hinge or slide joints and n plain motors, actuator i
-    driving joint i (the order of q, of the torques and of every per-joint value), each
-    with a nonzero gear and gain and no ``ctrlrange``.
+def check_joints(model: mujoco.MjModel, where: str) -> None:
+    """Require n ≥ 1 named hinge or slide joints (`check_arm`'s joints).
 
     Raises
     ------
     UserError
-        Naming the first joint or actuator that does not fit.
+        Naming the first joint that does not fit.
     """
     if model.njnt == 0:
         raise UserError("MJCF has no joints: an arm needs hinge or slide joints", file=where)
@@ -195,17 +241,43 @@ def check_arm(model: mujoco.MjModel, where: str) -> None:
             kind = mujoco.mjtJoint(model.jnt_type[j]).name.removeprefix("mjJNT_").lower()
             raise UserError(f"joint {joint.name!r} is a {kind} joint: every joint of an arm "
                             "must be a hinge or a slide", file=where)
+
+
+def check_arm(model: mujoco.MjModel, where: str) -> None:
+    """Require an arm: n ≥ 1 named hinge or slide joints (`check_joints`) and n plain
+    motors, actuator i driving joint i through a joint transmission (the order of q, of
+    the torques and of every per-joint value), each with a nonzero gear and gain, no
+    ``ctrlrange`` and in an enabled actuator group; actuation enabled; no joint
+    ``actuatorfrcrange`` or ``actuatorgravcomp``.
+
+    Raises
+    ------
+    UserError
+        Naming the first option, joint or actuator that does not fit.
+    """
+    check_joints(model, where)
     names = joint_names(model)
     if model.nu != model.njnt:
         raise UserError(f"MJCF has {model.njnt} joints and {model.nu} actuators: an arm needs "
                         "one motor per joint", file=where)
+    if model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ACTUATION:
+        raise UserError("MJCF disables actuation (option flag actuation='disable'): its "
+                        "motors would apply no torque", file=where)
     for i in range(model.nu):
         actuator = model.actuator(i)
         label = repr(actuator.name) if actuator.name else str(i)
-        if (model.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_JOINT
-                or model.actuator_trnid[i, 0] != i):
+        if model.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_JOINT:
+            raise UserError(f"actuator {label} must be a joint transmission (joint=, driving "
+                            f"joint {names[i]!r})", file=where)
+        if model.actuator_trnid[i, 0] != i:
             raise UserError(f"actuator {label} must drive joint {names[i]!r} (actuator i "
                             "drives joint i, in document order)", file=where)
+        # MuJoCo can disable actuator groups 0-30 (option actuatorgroupdisable).
+        group = int(model.actuator_group[i])
+        if 0 <= group <= 30 and model.opt.disableactuator & (1 << group):
+            raise UserError(f"actuator {label} is in group {group}, which option "
+                            "actuatorgroupdisable disables: it would apply no torque",
+                            file=where)
         # The fault layer rewrites gain and bias: the actuators must be plain motors.
         if (model.actuator_gaintype[i] != mujoco.mjtGain.mjGAIN_FIXED
                 or model.actuator_biastype[i] != mujoco.mjtBias.mjBIAS_NONE
@@ -231,3 +303,8 @@ def check_arm(model: mujoco.MjModel, where: str) -> None:
             raise UserError(f"joint {names[j]!r} has actuatorgravcomp: its actuator's "
                             "torque would include gravity compensation no command asked "
                             "for", file=where)
+        # A joint's actuator force range caps the torque unseen by plant.torque_limit.
+        if model.jnt_actfrclimited[j]:
+            raise UserError(f"joint {names[j]!r} has an actuatorfrcrange: it would cap the "
+                            "applied torque (limit it with the actuator's forcerange, or "
+                            "plant.torque_limit)", file=where)

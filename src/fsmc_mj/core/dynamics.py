@@ -21,7 +21,7 @@ import numpy as np
 
 from fsmc_mj.core import model as eq8
 from fsmc_mj.core import scenario as sc
-from fsmc_mj.core.arm import joint_names
+from fsmc_mj.core.arm import joint_names, model_facts
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.plant import variant_mjcf
 
@@ -292,6 +292,9 @@ def nominal_model(cfg: sc.NominalModel | sc.MujocoNominalModel,
                                        "length_scale": cfg.length_scale,
                                        "gravity": cfg.gravity}, context=context)
     if variant != sc.PlantConfig.model_validate({}, context=context):
+        refusal = variant.refusal(model_facts(model, mjcf))
+        if refusal is not None:
+            raise UserError(refusal[1], file=where, key=f"controller.model.{refusal[0]}")
         try:
             root = variant_mjcf(mjcf, variant, model)
         except UserError as exc:  # it names the plant's keys

@@ -23,6 +23,7 @@ from fsmc_mj.core import model as paper_model
 from fsmc_mj.core.arm import arm_model, check_arm, compiled, joint_names
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.scenario import (
+    PAYLOAD_BODY,
     Integrator,
     PlantConfig,
     Scenario,
@@ -36,8 +37,6 @@ if TYPE_CHECKING:
 #: Each `fsmc_mj.core.scenario.Integrator` as MuJoCo's ``mjtIntegrator``.
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}")
                for name in get_args(Integrator)}
-#: Name of the body `build_model` adds for ``plant.payload_mass``.
-PAYLOAD_BODY = "payload"
 
 
 def build_model(scenario: Scenario) -> mujoco.MjModel:
@@ -65,7 +64,8 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
     ------
     UserError
         If the MJCF does not compile, lacks the joints and motors of the arm, or
-        cannot carry the requested variant.
+        PyMJCF cannot read it for a variant (whether it can carry the variant is
+        checked by `fsmc_mj.core.scenario.load_scenario`).
     """
     path = scenario.plant_path
     where = str(path)
@@ -156,7 +156,9 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
     Raises
     ------
     UserError
-        If PyMJCF cannot read the file, or the file cannot carry the variant.
+        If PyMJCF cannot read the file. That the file can carry the variant is the
+        caller's check (`fsmc_mj.core.scenario.PlantConfig.refusal`: a scenario's
+        validation makes it).
     """
     where = str(path)
     with warnings.catch_warnings():
@@ -169,23 +171,11 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
     except (KeyError, AttributeError, ValueError) as exc:
         raise UserError(f"plant variants need an MJCF that dm_control.mjcf reads: {exc}",
                         file=where, key="plant") from None
-    needs_inertial = (plant.payload_mass > 0 or set(plant.mass_scale) != {1.0}
-                      or set(plant.length_scale) != {1.0})
-    if needs_inertial and root.compiler.inertiafromgeom == "true":
-        raise UserError("payload and scales need explicit inertia: the MJCF sets "
-                        "compiler inertiafromgeom='true'", file=where, key="plant")
     for i, name in enumerate(joint_names(base)):
         joint = root.find("joint", name)
         link = joint.parent
         mass_scale, length_scale = plant.mass_scale[i], plant.length_scale[i]
         body = int(base.jnt_bodyid[i])
-        if length_scale != 1.0 and (base.geom_type[base.geom_bodyid == body]
-                                    == mujoco.mjtGeom.mjGEOM_MESH).any():
-            # A mesh is an asset other links may share; scaling it here would not
-            # follow the link, and leaving it would misplace it.
-            raise UserError(f"the link of {name!r} is drawn by meshes, "
-                            "which a length scale cannot resize (use 1 for it)", file=where,
-                            key="plant.length_scale")
         if (mass_scale, length_scale) != (1.0, 1.0):
             _scale_link(link, base, body, mass_scale, length_scale)
         dof = base.jnt_dofadr[i]
@@ -194,7 +184,7 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
         if plant.joint_friction[i] > 0:
             joint.frictionloss = base.dof_frictionloss[dof] + plant.joint_friction[i]
     if plant.payload_mass > 0:
-        _add_payload(root, plant.payload_mass, plant.site_of_payload, where)
+        _add_payload(root, plant.payload_mass, plant.site_of_payload)
     if plant.gravity == "template":
         # Reversing gravity turns MuJoCo's gravity torque G(q) into −G(q): the
         # template's M q̈ + B q̇ − w = τ with w the printed G (docs/model.md).
@@ -233,17 +223,10 @@ def _scale_link(link: mjcf.Element, base: mujoco.MjModel, body: int, mass_scale:
         link.inertial.set_attributes(**inertial)
 
 
-def _add_payload(root: mjcf.RootElement, mass: float, site: str, where: str) -> None:
-    """Weld a point mass to the body of the site ``site``, at the site."""
+def _add_payload(root: mjcf.RootElement, mass: float, site: str) -> None:
+    """Weld a point mass to the body of the site ``site``, at the site (the scenario's
+    validation has checked that the site is on a link, `PlantConfig.refusal`)."""
     tip = root.find("site", site)
-    if tip is None:
-        sites = ", ".join(s.name for s in root.find_all("site") if s.name) or "none"
-        raise UserError(f"payload_mass needs a site named {site!r} (where it is welded; "
-                        f"plant.payload_site picks another: the MJCF has {sites})",
-                        file=where, key="plant.payload_mass")
-    if root.find("body", PAYLOAD_BODY) is not None:
-        raise UserError(f"payload_mass adds a body {PAYLOAD_BODY!r}, but the MJCF has one",
-                        file=where, key="plant.payload_mass")
     pos = np.zeros(3) if tip.pos is None else tip.pos.copy()
     body = tip.parent.add("body", name=PAYLOAD_BODY, pos=pos)
     body.add("inertial", pos=[0, 0, 0], mass=mass, diaginertia=[0, 0, 0])

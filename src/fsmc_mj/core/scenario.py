@@ -37,7 +37,15 @@ from pydantic import (
     model_validator,
 )
 
-from fsmc_mj.core.arm import BUILTINS, Builtin, default_model_path, file_joints, file_ranges
+from fsmc_mj.core.arm import (
+    BUILTINS,
+    ArmFacts,
+    Builtin,
+    default_model_path,
+    file_facts,
+    file_joints,
+    file_ranges,
+)
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.fractional import Derivative, Method
 from fsmc_mj.core.model import PAPER, GravityConvention
@@ -752,6 +760,8 @@ def unknown_builtin(name: Any) -> str:
     return f"unknown builtin plant {name!r} (expected one of {', '.join(BUILTINS)})"
 
 
+#: Name of the body a ``plant.payload_mass`` adds (`fsmc_mj.core.plant.build_model`).
+PAYLOAD_BODY = "payload"
 #: The message for a ``plant:`` section that gives both ``builtin`` and ``model``.
 BUILTIN_AND_MODEL = "builtin and model exclude each other: give one (the plant by name or its MJCF)"
 
@@ -817,6 +827,52 @@ class PlantConfig(Strict):
         if self.builtin is not None and self.model is not None:
             raise AtKey(("builtin",), BUILTIN_AND_MODEL)
         return self
+
+    @model_validator(mode="after")
+    def _carried(self, info: ValidationInfo) -> PlantConfig:
+        # With the plant's MJCF in the context (`load_scenario`).
+        arm = (info.context or {}).get("arm")
+        refusal = None if arm is None else self.refusal(arm)
+        if refusal is not None:
+            raise AtKey((refusal[0],), refusal[1])
+        return self
+
+    def refusal(self, arm: ArmFacts) -> tuple[str, str] | None:
+        """Why the plant ``arm`` (`fsmc_mj.core.arm.file_facts`) cannot carry this
+        variant: the key to blame and the message, or None if it can."""
+        scaled = [key for key, given in (("payload_mass", self.payload_mass > 0),
+                                         ("mass_scale", set(self.mass_scale) != {1.0}),
+                                         ("length_scale", set(self.length_scale) != {1.0}))
+                  if given]
+        if scaled and arm.inertia_from_geom:  # the compiler would drop the scaled inertia
+            return scaled[0], ("payload and scales need explicit inertia: the plant's MJCF "
+                               "sets compiler inertiafromgeom='true'")
+        for name, meshed, scale in zip(arm.joints, arm.meshed, self.length_scale, strict=True):
+            if meshed and scale != 1.0:
+                # A mesh is an asset other links may share; scaling it here would not
+                # follow the link, and leaving it would misplace it.
+                return "length_scale", (f"the link of {name!r} is drawn by meshes, which a "
+                                        "length scale cannot resize (use 1 for it)")
+        if self.payload_mass == 0:
+            return None
+        site = self.site_of_payload
+        key = "payload_site" if self.payload_site is not None else "payload_mass"
+        on_links = ", ".join(name for name, moved in arm.sites if moved) or "none"
+        moved = dict(arm.sites).get(site)
+        if moved is None and self.payload_site is not None:
+            return key, (f"the MJCF has no site named {site!r} (its sites on links: "
+                         f"{on_links})")
+        if moved is None:
+            return key, (f"payload_mass needs a site named {site!r} (where it is welded; "
+                         f"plant.payload_site picks another: the MJCF's sites on links are "
+                         f"{on_links})")
+        if not moved:
+            return key, (f"site {site!r} is fixed to the world, on no link: a payload there "
+                         f"would load no joint (the MJCF's sites on links are {on_links})")
+        if PAYLOAD_BODY in arm.bodies:
+            return "payload_mass", (f"payload_mass adds a body {PAYLOAD_BODY!r}, but the "
+                                    "MJCF has one")
+        return None
 
     @property
     def named(self) -> Builtin:
@@ -1375,8 +1431,10 @@ def _plant_context(data: dict[str, Any], source: Path | None, file: str, index: 
         model = _model_file(given, source, file, index)
     else:
         model = BUILTINS[builtin if isinstance(builtin, str) else "two_link"].mjcf()
-    # The scenario file: a reference table's path is relative to it.
-    return {**joint_context(file_joints(model), file_ranges(model)), "source": source}
+    arm = file_facts(model)
+    # The arm: what the plant variants need of it; the scenario file: a reference
+    # table's path is relative to it.
+    return {**joint_context(arm.joints, arm.ranges), "arm": arm, "source": source}
 
 
 def _model_file(given: str, source: Path | None, file: str, index: dict) -> Path:
