@@ -246,6 +246,7 @@ UNCARRIED = [
      "payload_mass: 1\n  payload_site: top", "payload_site", "site 'top' is fixed to the world"),
     (("", ""), "payload_mass: 1\n  payload_site: nosuch", "payload_site",
      "the MJCF has no site named 'nosuch' (its sites on links: tip)"),
+    (("", ""), "payload_site: nosuch", "payload_site", "the MJCF has no site named 'nosuch'"),
     (('inertiafromgeom="false"', 'inertiafromgeom="true"'), "mass_scale: [1, 2]",
      "mass_scale", "payload and scales need explicit inertia: the plant's MJCF sets "
      "compiler inertiafromgeom='true'"),

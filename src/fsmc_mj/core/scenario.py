@@ -853,7 +853,7 @@ class PlantConfig(Strict):
                 # follow the link, and leaving it would misplace it.
                 return "length_scale", (f"the link of {name!r} is drawn by meshes, which a "
                                         "length scale cannot resize (use 1 for it)")
-        if self.payload_mass == 0:
+        if self.payload_mass == 0 and self.payload_site is None:
             return None
         site = self.site_of_payload
         key = "payload_site" if self.payload_site is not None else "payload_mass"
@@ -869,7 +869,7 @@ class PlantConfig(Strict):
         if not moved:
             return key, (f"site {site!r} is fixed to the world, on no link: a payload there "
                          f"would load no joint (the MJCF's sites on links are {on_links})")
-        if PAYLOAD_BODY in arm.bodies:
+        if self.payload_mass > 0 and PAYLOAD_BODY in arm.bodies:
             return "payload_mass", (f"payload_mass adds a body {PAYLOAD_BODY!r}, but the "
                                     "MJCF has one")
         return None
