@@ -132,8 +132,8 @@ samples: 4
         # A plant variant its MJCF cannot carry is refused before any run.
         ("axes:\n  - {key: plant.payload_mass, values: [1.0]}\n"
          "  - {key: plant.payload_site, values: [tip, nosuch]}\n",
-         r": run \w+ \(.*plant\.payload_site=\"nosuch\"\): --set plant\.payload_site=\"nosuch\": "
-         r"the MJCF has no site named 'nosuch'"),
+         r":5: axes\.1\.values\.1: plant\.payload_site=\"nosuch\": plant\.payload_site: the "
+         r"MJCF has no site named 'nosuch' \(its sites on links: tip\)"),
     ],
 )
 def test_mistakes_are_one_line_errors_with_file_and_line(tmp_path, body, expected):
