@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -224,6 +225,8 @@ def line_of(scenario: Path, key: str = "file") -> int:
 
 
 GOOD = "t,joint1,joint2,joint3\n0,0,0,0\n1,1,1,1\n"
+#: A cell longer than the csv module reads (its field size limit is 131072 characters).
+BIG_FIELD = GOOD + f"2,{'1' * 131073},1,1\n"
 
 
 @pytest.mark.parametrize("text, message", [
@@ -243,6 +246,12 @@ GOOD = "t,joint1,joint2,joint3\n0,0,0,0\n1,1,1,1\n"
     ("t,joint1,joint2,joint3\n0,0,0,0\n", ": 1 data rows, at least 2 are needed"),
     ("", ":1: the header must be t, then one column per joint (joint1, joint2, joint3), "
      "got nothing"),
+    # As min_jerk's times: a run starts at t = 0.
+    ("t,joint1,joint2,joint3\n-1,0,0,0\n1,1,1,1\n",
+     ":2: t must be >= 0 (a run starts at t = 0), got '-1'"),
+    # A cell the csv module refuses to read.
+    (BIG_FIELD,
+     ":4: not a CSV table: field larger than field limit (131072)"),
 ])
 def test_a_bad_csv_is_one_line_naming_the_file_and_row(tmp_path: Path, text: str,
                                                       message: str) -> None:
@@ -387,3 +396,156 @@ def test_time_at_limit_is_the_time_a_joint_is_held_against_its_stop(tmp_path: Pa
         {"key": "disturbance.value", "values": [[0.0, 0.0], [20.0, 0.0]]}]}))
     rows = list(csv.DictReader(run_sweep(spec, out_dir=tmp_path / "sweep", workers=1).open()))
     assert sorted(float(r["hinge1.time_at_limit"]) for r in rows) == [0.0, at]
+
+
+# ------------------------------------------------------- csv module, digests, finiteness
+
+def test_a_csv_the_csv_module_refuses_is_one_line_wherever_it_is_named(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "big.csv").write_text(BIG_FIELD)
+    (tmp_path / "path.csv").write_text(GOOD)
+    scenario = csv_scenario(tmp_path)
+    message = f"{tmp_path / 'big.csv'}:4: not a CSV table: field larger than field limit (131072)"
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(UserError) as err:
+        load_scenario(scenario, ["reference.file=big.csv"])
+    assert str(err.value) == f"--set reference.file=big.csv: {message}"
+    code, _, stderr = cli("validate", scenario, "--set", "reference.file=big.csv")
+    assert (code, stderr) == (2, f"fsmc-mj: error: --set reference.file=big.csv: {message}\n")
+    spec = tmp_path / "sweep.yaml"
+    spec.write_text(yaml.safe_dump({"base": str(scenario), "axes": [
+        {"key": "reference.file", "values": ["path.csv", "big.csv"]}]}))
+    with pytest.raises(UserError) as err:
+        run_sweep(spec, out_dir=tmp_path / "out")
+    assert str(err.value) == (f'{spec}:5: axes.0.values.1: reference.file="big.csv": '
+                              f'reference.file: {message}')
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_csv_with_cr_line_ends_reads_as_with_lf(tmp_path: Path) -> None:
+    rows = "t,joint1,joint2,joint3\n0,0,0.5,0\n1,1,1,1\n2,0,0,0.25\n"
+    tables = []
+    for end in ("\n", "\r\n", "\r"):
+        (tmp_path / "path.csv").write_bytes(rows.replace("\n", end).encode())
+        tables.append(load_scenario(csv_scenario(tmp_path)).reference.table)
+    for times, values in tables:
+        np.testing.assert_array_equal(times, [0.0, 1.0, 2.0])
+        np.testing.assert_array_equal(values, [[0, 0.5, 0], [1, 1, 1], [0, 0, 0.25]])
+
+
+def test_a_sha256_is_hex_of_either_case_else_refused_as_malformed(tmp_path: Path) -> None:
+    path = table(tmp_path / "path.csv", np.array([0.0, 1.0]),
+                 {"joint1": np.zeros(2), "joint2": np.ones(2), "joint3": np.ones(2)})
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    upper = load_scenario(csv_scenario(tmp_path, sha256=digest.upper()))
+    assert upper.reference.sha256 == digest
+    for bad in ("abc", "g" * 64, digest + "0"):
+        with pytest.raises(UserError) as err:
+            load_scenario(csv_scenario(tmp_path, sha256=bad))
+        assert err.value.key == "reference.sha256"
+        assert err.value.message == f"not a SHA-256 hex digest (64 hex digits), got {bad!r}"
+
+
+#: References that are not finite on the run's grid: q_d, q̇_d or q̈_d, on the chain's
+#: unlimited joints (the check covers every joint); where and what the message says.
+NOT_FINITE = [
+    ({"kind": "sinusoid", "frequency": 1e308}, "reference",
+     "joint1: the reference's position q_d is nan at t = 0 s: it must be finite"),
+    ({"kind": "min_jerk", "waypoints": [[0, 0, 0], [1, 1, 1]], "times": [0, 5e-324]},
+     "reference", "joint1: the reference's acceleration q̈_d is nan at t = 0 s: it must be "
+     "finite"),
+    ({"kind": "min_jerk", "waypoints": [[0, 0, 0], [0, 1e308, -1e308]], "times": [0, 0.5]},
+     "reference", "joint2: the reference's velocity q̇_d is nan at t = 0 s: it must be finite"),
+    ({"kind": "csv", "file": "tiny.csv"}, "reference.file",
+     "joint1: the reference's velocity q̇_d is nan at t = 0 s: it must be finite"),
+]
+
+
+@pytest.mark.parametrize("reference, where, message", NOT_FINITE)
+def test_a_reference_that_is_not_finite_is_refused_without_a_numpy_warning(
+        tmp_path: Path, reference: dict, where: str, message: str) -> None:
+    # Rows 1e-300 s apart: the spline's slopes overflow.
+    (tmp_path / "tiny.csv").write_text("t,joint1,joint2,joint3\n0,0,0,0\n1e-300,1,1,1\n"
+                                       "1,1,1,1\n")
+    path = write(tmp_path, {**CHAIN_BASE, "reference": reference})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a numpy overflow warning fails the test
+        with pytest.raises(UserError) as err:
+            load_scenario(path)
+    assert (err.value.key, err.value.message) == (where, message)
+    line = line_of(path, where.rpartition(".")[2])
+    assert str(err.value) == f"{path}:{line}: {where}: {message}"
+
+
+def test_a_reference_made_not_finite_by_an_override_is_blamed_on_it(tmp_path: Path) -> None:
+    sine = write(tmp_path, {**CHAIN_BASE, "reference": {"kind": "sinusoid"}})
+    with pytest.raises(UserError) as err:
+        load_scenario(sine, ["reference.frequency=1e308"])
+    assert str(err.value) == (f"--set reference.frequency=1e308: reference: joint1: the "
+                              "reference's position q_d is nan at t = 0 s: it must be finite "
+                              f"({sine}:{line_of(sine, 'reference')})")
+    # Finite until t = 69.9 s, in the second chunk of samples: every sample is checked.
+    late = {**CHAIN_BASE, "duration": 70.0, "reference": {
+        "kind": "min_jerk", "waypoints": [[0, 0, 0], [0, 0, 0], [0, 0, 1e307]],
+        "times": [0, 69.9, 69.95]}}
+    with pytest.raises(UserError) as err:
+        load_scenario(late)
+    assert err.value.message == ("joint3: the reference's velocity q̇_d is nan at t = 69.9 s: "
+                                 "it must be finite")
+
+
+def test_a_min_jerk_segment_too_long_to_square_is_at_rest_without_a_warning() -> None:
+    ref = MinJerk([[0.0], [1.0]], [0.0, 1e308])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        at = ref.at(np.array([0.0, 1.0, 1e300]))
+    np.testing.assert_array_equal(at.qddot, 0.0)
+    assert np.isfinite(at.q).all() and np.isfinite(at.qdot).all()
+
+
+def test_the_range_message_shows_value_and_limit_apart() -> None:
+    # joint_2's upper limit is 5.46288: 5.462881 reads 5.46288 to 6 digits as well.
+    with pytest.raises(UserError) as err:
+        load_scenario({**JACO_BASE, "initial": {}, "reference": {
+            "kind": "constant", "value": [0, 5.462881, 1.5708, 0, 0, 0]}})
+    assert err.value.message == ("joint_2 reaches 5.462881 rad at t = 0 s, above its upper "
+                                 "limit 5.46288 rad")
+
+
+def jaco_table(path: Path, low: float) -> Path:
+    """A Jaco table at ``path`` whose joint_2 goes from its home down to ``low``."""
+    t = np.array([0.0, 0.5, 1.0])
+    columns = {name: np.full(3, q) for name, q in zip(JACO, HOME, strict=True)}
+    columns["joint_2"] = np.array([HOME[1], low, HOME[1]])
+    return table(path, t, columns)
+
+
+def test_a_table_leaving_a_range_is_blamed_on_the_override_that_named_it(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    jaco_table(tmp_path / "over.csv", 0.7)
+    jaco_table(tmp_path / "over2.csv", 0.6)
+    scenario = write(tmp_path, {**JACO_BASE, "initial": {}, "reference": {
+        "kind": "csv", "file": "over.csv"}})
+    # The scenario as written leaves the range too: the table named is to blame.
+    with pytest.raises(UserError) as err:
+        load_scenario(scenario)
+    assert err.value.key == "reference.file"
+    assert err.value.message.startswith("joint_2 reaches ")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(UserError) as err:
+        load_scenario(scenario, ["reference.file=over2.csv"])
+    assert str(err.value).startswith("--set reference.file=over2.csv: joint_2 reaches ")
+
+
+def test_a_sweep_point_leaving_a_range_names_the_key_once(tmp_path: Path) -> None:
+    scenario = write(tmp_path, {**JACO_BASE, "reference": {"kind": "sinusoid", "offset": HOME,
+                                                           "amplitude": 0.0}})
+    spec = tmp_path / "sweep.yaml"
+    spec.write_text(yaml.safe_dump({"base": str(scenario), "axes": [
+        {"key": "reference.offset.1", "values": [2.0, 0.5]}]}))
+    with pytest.raises(UserError) as err:
+        run_sweep(spec, out_dir=tmp_path / "out")
+    assert str(err.value) == (
+        f"{spec}:5: axes.0.values.1: reference.offset.1=0.5: reference: joint_2 reaches 0.5 "
+        f"rad at t = 0 s, below its lower limit 0.820305 rad ({scenario}:"
+        f"{line_of(scenario, 'reference')})")

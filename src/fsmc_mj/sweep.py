@@ -46,7 +46,15 @@ from fsmc_mj.core import shipped
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.io import output_dir, write_atomic, writing
 from fsmc_mj.core.result import STATUSES, RunResult
-from fsmc_mj.core.scenario import Real, Scenario, Strict, error_at, load_scenario, validated
+from fsmc_mj.core.scenario import (
+    OverrideError,
+    Real,
+    Scenario,
+    Strict,
+    error_at,
+    load_scenario,
+    validated,
+)
 from fsmc_mj.core.yamlfiles import parse_yaml, read_text
 
 #: Columns before the axis values, and between them and the metrics.
@@ -305,7 +313,8 @@ def _check(base: Path, overrides: list[str], file: str, index: dict,
     try:
         load_scenario(base, overrides)
     except UserError as exc:
-        key = f"{exc.key}: " if exc.key else ""
+        named = isinstance(exc, OverrideError) and exc.names_key
+        key = f"{exc.key}: " if exc.key and not named else ""
         culprit = overrides[-1] if overrides else ""
         if loc == ("overrides",):
             culprit = next((o for o in overrides if _same_key(o, exc.key)), "")

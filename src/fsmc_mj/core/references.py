@@ -3,8 +3,8 @@
 Each reference is a small callable object: ``ref(t) -> ReferenceSample`` at one time,
 ``ref.at(times)`` at many (rows of the sample arrays). `make_reference` builds one
 from a scenario's ``reference:`` section; `read_csv` reads the table of a
-``kind: csv`` reference; `first_outside` finds where a reference leaves the joint
-ranges.
+``kind: csv`` reference; `first_outside` finds where a reference is not finite or
+leaves the joint ranges.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import csv
 import io
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -21,6 +21,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 if TYPE_CHECKING:
+    import _csv
+
     from fsmc_mj.core import scenario as sc
 
 
@@ -108,11 +110,16 @@ class MinJerk(Reference):
     def __init__(self, waypoints: Sequence[Sequence[float]], times: Sequence[float]) -> None:
         self.points = np.asarray(waypoints, dtype=float)
         self.times = np.asarray(times, dtype=float)
+        self.lengths = np.diff(self.times)
+        # Squared once here: T² of a segment longer than 1e154 s overflows to inf (then
+        # q̈_d = 0, its limit), which would otherwise warn at every sample.
+        with np.errstate(over="ignore"):
+            self.squares = self.lengths**2
 
     def at(self, times: np.ndarray) -> ReferenceSample:
         t = np.asarray(times, dtype=float)
         i = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2)
-        start, length = self.times[i], (self.times[i + 1] - self.times[i])[:, None]
+        start, length = self.times[i], self.lengths[i][:, None]
         # τ clipped to [0, 1]: the held first and last waypoints, at rest.
         tau = np.clip((t - start)[:, None] / length, 0.0, 1.0)
         delta = self.points[i + 1] - self.points[i]
@@ -120,7 +127,7 @@ class MinJerk(Reference):
         q = np.where(tau >= 1.0, self.points[i + 1],
                      self.points[i] + delta * tau**3 * (10 - 15 * tau + 6 * tau**2))
         qdot = delta * 30 * tau**2 * (1 - tau) ** 2 / length
-        qddot = delta * 60 * tau * (1 - tau) * (1 - 2 * tau) / length**2
+        qddot = delta * 60 * tau * (1 - tau) * (1 - 2 * tau) / self.squares[i][:, None]
         return ReferenceSample(q, qdot, qddot)
 
 
@@ -151,20 +158,23 @@ class Tabulated(Reference):
 
 def make_reference(cfg: sc.ReferenceConfig) -> Reference:
     """The reference object for a scenario's ``reference:`` section."""
-    match cfg.kind:
-        case "paper_sinusoid":
-            return paper_sinusoid()
-        case "step":
-            return Step(cfg.initial, cfg.final, cfg.at)
-        case "sinusoid":
-            return Sinusoid(cfg.amplitude, 2 * np.pi * np.asarray(cfg.frequency), cfg.phase,
-                            cfg.offset)
-        case "constant":
-            return Step(cfg.value, cfg.value, 0.0)
-        case "min_jerk":
-            return MinJerk(cfg.waypoints, cfg.times)
-        case "csv":
-            return Tabulated(*cfg.table)
+    # An overflow here (2π · 1e308 Hz, rows 1e-300 s apart) gives a reference that is not
+    # finite: `first_outside` refuses it when the scenario loads, naming where.
+    with np.errstate(all="ignore"):
+        match cfg.kind:
+            case "paper_sinusoid":
+                return paper_sinusoid()
+            case "step":
+                return Step(cfg.initial, cfg.final, cfg.at)
+            case "sinusoid":
+                return Sinusoid(cfg.amplitude, 2 * np.pi * np.asarray(cfg.frequency),
+                                cfg.phase, cfg.offset)
+            case "constant":
+                return Step(cfg.value, cfg.value, 0.0)
+            case "min_jerk":
+                return MinJerk(cfg.waypoints, cfg.times)
+            case "csv":
+                return Tabulated(*cfg.table)
     raise TypeError(f"unknown reference config {cfg!r}")
 
 
@@ -174,7 +184,7 @@ def read_csv(content: bytes, path: Path, joints: Sequence[str]) -> tuple[np.ndar
 
     The file ``path`` (its bytes: ``content``) has a header row ``t`` then one column
     per joint named as the joint, in any order, then at least two rows of finite
-    numbers with t strictly increasing.
+    numbers with t strictly increasing from t >= 0.
 
     Raises
     ------
@@ -185,8 +195,10 @@ def read_csv(content: bytes, path: Path, joints: Sequence[str]) -> tuple[np.ndar
         text = content.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    reader = csv.reader(io.StringIO(text))
-    header = [cell.strip() for cell in next(reader, [])]
+    # newline="": the csv module splits the lines itself (LF, CRLF or CR).
+    reader = csv.reader(io.StringIO(text, newline=""))
+    records = _records(reader, path)
+    header = [cell.strip() for cell in next(records, [])]
     if not header or header[0] != "t":
         raise ValueError(f"{path}:1: the header must be t, then one column per joint "
                          f"({', '.join(joints)}), got {', '.join(header) or 'nothing'}")
@@ -201,7 +213,7 @@ def read_csv(content: bytes, path: Path, joints: Sequence[str]) -> tuple[np.ndar
         raise ValueError(f"{path}:1: no column for joint {missing[0]!r} (the header is "
                          f"{', '.join(header)})")
     rows: list[list[float]] = []
-    for cells in reader:
+    for cells in records:
         line = reader.line_num
         if not any(cell.strip() for cell in cells):
             continue  # a blank line
@@ -222,6 +234,9 @@ def read_csv(content: bytes, path: Path, joints: Sequence[str]) -> tuple[np.ndar
         if rows and row[0] <= rows[-1][0]:
             raise ValueError(f"{path}:{line}: t = {_num(row[0])} is not after the "
                              f"previous row's {_num(rows[-1][0])}: t must increase")
+        if not rows and row[0] < 0:
+            raise ValueError(f"{path}:{line}: t must be >= 0 (a run starts at t = 0), got "
+                             f"{cells[0].strip()!r}")
         rows.append(row)
     if len(rows) < 2:
         raise ValueError(f"{path}: {len(rows)} data rows, at least 2 are needed")
@@ -230,35 +245,65 @@ def read_csv(content: bytes, path: Path, joints: Sequence[str]) -> tuple[np.ndar
     return table[:, 0], table[:, order]
 
 
+def _records(reader: _csv.Reader, path: Path) -> Iterator[list[str]]:
+    """The rows of ``reader``; a text the csv module refuses (a field beyond its size
+    limit) as a ValueError naming the file and line."""
+    try:
+        yield from reader
+    except csv.Error as exc:
+        raise ValueError(f"{path}:{reader.line_num}: not a CSV table: {exc}") from None
+
+
 def _num(value: float) -> str:
     """A number as a message shows it."""
     return f"{value:.6g}"
 
 
+def _apart(value: float, limit: float) -> tuple[str, str]:
+    """``value`` and ``limit`` as a message shows them, with as many significant digits
+    as it takes (at least 6) for two different numbers to read differently."""
+    digits = 6
+    while digits < 17 and f"{value:.{digits}g}" == f"{limit:.{digits}g}":
+        digits += 1
+    return f"{value:.{digits}g}", f"{limit:.{digits}g}"
+
+
 #: Times per evaluation of `first_outside` (bounds its memory on long runs).
 CHUNK = 65536
+#: What `first_outside` calls q_d, q̇_d and q̈_d.
+QUANTITIES = ("position q_d", "velocity q̇_d", "acceleration q̈_d")
 
 
 def first_outside(reference: Reference, period: float, samples: int, joints: Sequence[str],
                   ranges: Sequence[tuple[float, float] | None]) -> str | None:
-    """Where ``reference`` first leaves a limited joint's range on the control-period grid
-    t_k = k · ``period``, k < ``samples`` (the times a run samples it): a message
-    naming the joint, its value, the time and the limit; None if it never does.
-    Unlimited joints (range None) are not checked."""
+    """Where ``reference`` first is not finite or leaves a limited joint's range on the
+    control-period grid t_k = k · ``period``, k < ``samples`` (the times a run samples
+    it): a message naming the joint, the time and the value (and the limit); None if it
+    never does. q_d, q̇_d and q̈_d must be finite on every joint (the controllers use all
+    three); q_d must be inside the range of every limited joint (range None: unlimited).
+    """
     lower = np.array([-np.inf if r is None else r[0] for r in ranges])
     upper = np.array([np.inf if r is None else r[1] for r in ranges])
-    if not (np.isfinite(lower) | np.isfinite(upper)).any():
-        return None
     for start in range(0, samples, CHUNK):
         times = np.arange(start, min(start + CHUNK, samples)) * period
-        q = reference.at(times).q
-        # NaN compares false: a reference is finite by construction.
-        bad = (q < lower) | (q > upper)
-        if bad.any():
-            k, j = np.argwhere(bad)[0]  # the earliest time, then the first joint
-            value = float(q[k, j])
-            side = (f"below its lower limit {_num(lower[j])}" if value < lower[j]
-                    else f"above its upper limit {_num(upper[j])}")
-            return (f"{joints[j]} reaches {_num(value)} rad at t = "
-                    f"{_num(float(times[k]))} s, {side} rad")
+        # An overflow (a huge frequency, rows 1e-300 s apart) is what is reported here.
+        with np.errstate(all="ignore"):
+            sample = reference.at(times)
+        infinite = [~np.isfinite(x) for x in sample]
+        # NaN compares false: a non-finite q_d is reported by `infinite`, not here.
+        outside = (sample.q < lower) | (sample.q > upper)
+        bad = outside | infinite[0] | infinite[1] | infinite[2]
+        if not bad.any():
+            continue
+        k, j = np.argwhere(bad)[0]  # the earliest time, then the first joint
+        at = f"at t = {_num(float(times[k]))} s"
+        for name, values, mask in zip(QUANTITIES, sample, infinite, strict=True):
+            if mask[k, j]:
+                return (f"{joints[j]}: the reference's {name} is {float(values[k, j])} {at}: "
+                        "it must be finite")
+        value = float(sample.q[k, j])
+        limit = float(lower[j] if value < lower[j] else upper[j])
+        shown, bound = _apart(value, limit)
+        side = "below its lower" if value < lower[j] else "above its upper"
+        return f"{joints[j]} reaches {shown} rad {at}, {side} limit {bound} rad"
     return None

@@ -222,14 +222,22 @@ class CsvReference(Strict):
     (`fsmc_mj.core.references.Tabulated`, `fsmc_mj.core.references.read_csv`).
 
     ``file``: the CSV file, relative to the scenario file. ``sha256``: its content's
-    SHA-256 in hex; filled in when not given (the resolved scenario records which
-    table it ran), refused when given and the file's content differs.
+    SHA-256 in hex (64 digits, either case); filled in when not given (the resolved
+    scenario records which table it ran), refused when given and the file's content
+    differs.
     """
 
     kind: Literal["csv"]
     file: str
     sha256: str | None = None
     _table: tuple[Any, Any] = PrivateAttr()
+
+    @field_validator("sha256")
+    @classmethod
+    def _hex_digest(cls, v: str | None) -> str | None:
+        if v is not None and not re.fullmatch(r"[0-9a-fA-F]{64}", v):
+            raise ValueError(f"not a SHA-256 hex digest (64 hex digits), got {v!r}")
+        return v
 
     @model_validator(mode="wrap")
     @classmethod
@@ -244,7 +252,7 @@ class CsvReference(Strict):
         except (OSError, ValueError) as exc:  # a folder, a NUL byte, no permission
             raise AtKey(("file",), f"cannot read the CSV file: {exc}") from None
         digest = hashlib.sha256(content).hexdigest()
-        if cfg.sha256 is not None and cfg.sha256 != digest:
+        if cfg.sha256 is not None and cfg.sha256.lower() != digest:
             raise AtKey(("sha256",), f"{path} has SHA-256 {digest}: it is not the file "
                         "this scenario names")
         try:
@@ -959,13 +967,16 @@ class ScenarioSpec(Strict):
 
     @model_validator(mode="after")
     def _reference_inside_ranges(self, info: ValidationInfo) -> ScenarioSpec:
-        # Sampled where the run samples it, with the plant's joint ranges in the context.
+        # Sampled where the run samples it, with the plant's joint ranges in the context:
+        # finite on every joint, inside the range of every limited one.
         ranges = (info.context or {}).get("ranges")
         if ranges is not None:
             outside = first_outside(make_reference(self.reference), self.period,
                                     self.n_samples, plant_joints(info), ranges)
             if outside is not None:
-                raise AtKey(("reference",), outside)
+                # A table's values are its file's: a `--set reference.file=...` is blamed.
+                table = isinstance(self.reference, CsvReference)
+                raise AtKey(("reference", "file") if table else ("reference",), outside)
         return self
 
     @property
@@ -1246,13 +1257,16 @@ class OverrideError(UserError):
     """A mistake made by ``KEY=VALUE`` overrides (``--set``), named as those arguments.
 
     ``overrides`` are the ones to blame, as given; a caller that took them from a file of
-    its own (a paper profile) can place the mistake there instead.
+    its own (a paper profile) can place the mistake there instead. ``names_key``: the
+    message starts with ``key`` (a mistake at a key the overrides did not set).
     """
 
-    def __init__(self, message: str, *, key: str | None, overrides: tuple[str, ...]) -> None:
+    def __init__(self, message: str, *, key: str | None, overrides: tuple[str, ...],
+                 names_key: bool = False) -> None:
         super().__init__(message, key=key,
                          argument=", ".join(f"--set {text}" for text in overrides))
         self.overrides = overrides
+        self.names_key = names_key
 
 
 def name_from_file(path: Path) -> str:
@@ -1329,7 +1343,7 @@ def load_scenario(
             where = f" ({error.file}:{error.line})" if error.line is not None else ""
             key = f"{error.key}: " if error.key else ""
             error = OverrideError(f"{key}{error.message}{where}", key=error.key,
-                                  overrides=tuple(arguments.values()))
+                                  overrides=tuple(arguments.values()), names_key=bool(key))
         raise error from None
     except RecursionError:
         raise UserError("scenario nesting is too deep", file=file) from None
