@@ -425,3 +425,9 @@ def test_every_value_the_schema_accepts_is_one_the_implementation_knows():
     for name in INTEGRATORS:
         assert build_model(load_scenario({"name": "x", "duration": 0.01,
                                           "integrator": name})).opt.integrator == INTEGRATORS[name]
+
+
+def test_overrides_given_as_one_string_are_one_line():
+    with pytest.raises(UserError, match=r"^overrides: a list of KEY=VALUE strings, got the "
+                                        r"string 'duration=1.0'$"):
+        load_scenario("paper/cgf_60", "duration=1.0")

@@ -1357,6 +1357,8 @@ def load_scenario(
     UserError
         Naming the file, key path and line of the first mistake.
     """
+    if isinstance(overrides, str):  # a string is an iterable of one-letter overrides
+        raise UserError(f"overrides: a list of KEY=VALUE strings, got the string {overrides!r}")
     text: str | None = None
     path: Path | None = None
     if isinstance(source, Mapping):
