@@ -421,7 +421,7 @@ class Lockstep:
             self.physics.models_changed()
         self._omega = self.disturbance(t)
         self._tau, self._s = tau, s
-        self.physics.ctrl[:] = tau / self._scale
+        np.divide(tau, self._scale, out=self.physics.ctrl)
         self.physics.qfrc_applied[:] = self._omega
         return self._running
 
