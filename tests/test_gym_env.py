@@ -184,7 +184,9 @@ def test_the_step_that_diverges_shows_the_state_it_reached() -> None:
 def test_a_scenario_by_name_path_or_mapping_makes_the_same_environment() -> None:
     by_name = make_gym_env("paper/cgf_60")
     by_path = make_gym_env(CGF)
-    assert by_name.scenario == by_path.scenario == load_scenario(CGF)
+    # The shipped name may resolve to the installed copy of the file: the same values.
+    assert by_name.scenario.model_dump() == by_path.scenario.model_dump() == load_scenario(
+        CGF).model_dump()
     assert make_gym_env({"name": "m", "duration": 0.01}).scenario.duration == 0.01
     with pytest.raises(UserError, match="no-such-scenario"):
         make_gym_env("no-such-scenario")
