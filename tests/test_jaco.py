@@ -168,10 +168,10 @@ def test_initial_q_outside_a_joint_range_is_one_located_line(tmp_path: Path) -> 
                          "initial:\n  q: [0, 2.5, 6.0, 0, 0, 0]\n")
     with pytest.raises(UserError) as err:
         load_scenario(path)
-    assert str(err.value) == (f"{path}:7: initial.q: joint 'joint_3' starts at 6, outside "
-                              "its range [0.331613, 5.95157]")
+    assert str(err.value) == (f"{path}:7: initial.q: joint 'joint_3' starts at 6 rad, "
+                              "outside its range [0.331613, 5.95157] rad")
     code, _, stderr = cli("run", path, "--out", tmp_path / "out")
-    assert code == 2 and stderr.count("\n") == 1 and "joint 'joint_3' starts at 6" in stderr
+    assert code == 2 and stderr.count("\n") == 1 and "joint 'joint_3' starts at 6 rad" in stderr
     assert not (tmp_path / "out").exists()
     # Starting on the reference, initial.q is not used.
     assert load_scenario(path, ["initial.from_reference=true"]).initial.from_reference

@@ -503,6 +503,22 @@ def test_a_min_jerk_segment_too_long_to_square_is_at_rest_without_a_warning() ->
     assert np.isfinite(at.q).all() and np.isfinite(at.qdot).all()
 
 
+def test_a_slide_joint_s_range_is_in_metres(tmp_path: Path) -> None:
+    (tmp_path / "slide.xml").write_text(
+        '<mujoco><worldbody><body name="cart"><joint name="rail" type="slide" axis="1 0 0" '
+        'range="-0.5 0.5"/><geom size="0.1" mass="1"/></body></worldbody>'
+        '<actuator><motor joint="rail"/></actuator></mujoco>')
+    base = {"name": "s", "duration": 1.0, "plant": {"model": str(tmp_path / "slide.xml")},
+            "controller": {"kind": "pd", "model": {"kind": "mujoco"}}}
+    with pytest.raises(UserError) as err:
+        load_scenario({**base, "reference": {"kind": "constant", "value": 0.6}})
+    assert err.value.message == ("rail reaches 0.6 m at t = 0 s, above its upper limit "
+                                 "0.5 m")
+    with pytest.raises(UserError) as err:
+        load_scenario({**base, "initial": {"q": -0.7}})
+    assert err.value.message == "joint 'rail' starts at -0.7 m, outside its range [-0.5, 0.5] m"
+
+
 def test_the_range_message_shows_value_and_limit_apart() -> None:
     # joint_2's upper limit is 5.46288: 5.462881 reads 5.46288 to 6 digits as well.
     with pytest.raises(UserError) as err:

@@ -165,6 +165,8 @@ class ArmFacts(NamedTuple):
     joints: tuple[str, ...]
     #: The range of each joint (None: unlimited).
     ranges: tuple[Range, ...]
+    #: The unit of each joint's position: rad for a hinge, m for a slide.
+    units: tuple[str, ...]
     #: The named sites, each with whether a joint moves it (False: fixed to the world).
     sites: tuple[tuple[str, bool], ...]
     #: The named bodies.
@@ -190,7 +192,9 @@ def model_facts(model: mujoco.MjModel, path: Path) -> ArmFacts:
     meshed = tuple(bool((model.geom_type[model.geom_bodyid == body] == mesh).any())
                    for body in model.jnt_bodyid)
     from_geom = spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE
-    return ArmFacts(joint_names(model), ranges, sites, bodies, meshed, from_geom)
+    units = tuple("m" if kind == mujoco.mjtJoint.mjJNT_SLIDE else "rad"
+                  for kind in model.jnt_type)
+    return ArmFacts(joint_names(model), ranges, units, sites, bodies, meshed, from_geom)
 
 
 @functools.lru_cache(maxsize=64)

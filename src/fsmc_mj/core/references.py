@@ -275,7 +275,7 @@ QUANTITIES = ("position q_d", "velocity q̇_d", "acceleration q̈_d")
 
 
 def first_outside(reference: Reference, period: float, samples: int, joints: Sequence[str],
-                  ranges: Sequence[tuple[float, float] | None]) -> str | None:
+                  ranges: Sequence[tuple[float, float] | None], units: Sequence[str]) -> str | None:
     """Where ``reference`` first is not finite or leaves a limited joint's range on the
     control-period grid t_k = k · ``period``, k < ``samples`` (the times a run samples
     it): a message naming the joint, the time and the value (and the limit); None if it
@@ -305,5 +305,5 @@ def first_outside(reference: Reference, period: float, samples: int, joints: Seq
         limit = float(lower[j] if value < lower[j] else upper[j])
         shown, bound = _apart(value, limit)
         side = "below its lower" if value < lower[j] else "above its upper"
-        return f"{joints[j]} reaches {shown} rad {at}, {side} limit {bound} rad"
+        return f"{joints[j]} reaches {shown} {units[j]} {at}, {side} limit {bound} {units[j]}"
     return None

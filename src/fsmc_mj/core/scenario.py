@@ -161,11 +161,19 @@ class Initial(Strict):
         ranges = (info.context or {}).get("ranges")
         if ranges is None or self.from_reference:
             return self
-        for name, q, bounds in zip(plant_joints(info), self.q, ranges, strict=True):
+        for name, q, bounds, unit in zip(plant_joints(info), self.q, ranges, _units(info),
+                                         strict=True):
             if bounds is not None and not bounds[0] <= q <= bounds[1]:
-                raise AtKey(("q",), f"joint {name!r} starts at {q:.6g}, outside its range "
-                            f"[{bounds[0]:.6g}, {bounds[1]:.6g}]")
+                raise AtKey(("q",), f"joint {name!r} starts at {q:.6g} {unit}, outside its "
+                            f"range [{bounds[0]:.6g}, {bounds[1]:.6g}] {unit}")
         return self
+
+
+def _units(info: ValidationInfo) -> tuple[str, ...]:
+    """The unit of each plant joint's position in the validation context (rad when the
+    context has no arm: a hinge)."""
+    arm = (info.context or {}).get("arm")
+    return arm.units if arm is not None else ("rad",) * len(plant_joints(info))
 
 
 # --------------------------------------------------------------------- references
@@ -1028,7 +1036,8 @@ class ScenarioSpec(Strict):
         ranges = (info.context or {}).get("ranges")
         if ranges is not None:
             outside = first_outside(make_reference(self.reference), self.period,
-                                    self.n_samples, plant_joints(info), ranges)
+                                    self.n_samples, plant_joints(info), ranges,
+                                    _units(info))
             if outside is not None:
                 # A table's values are its file's: a `--set reference.file=...` is blamed.
                 table = isinstance(self.reference, CsvReference)
