@@ -314,11 +314,24 @@ def test_a_missing_mesh_file_is_one_line_naming_it(tmp_path: Path) -> None:
     assert not (tmp_path / "logs").exists()
 
 
-def test_a_length_scale_of_a_nominal_jaco_drawn_by_meshes_is_one_line() -> None:
+def test_a_length_scale_of_a_nominal_jaco_drawn_by_meshes_is_one_line(tmp_path: Path) -> None:
     from fsmc_mj.core.dynamics import nominal_model
 
+    nominal = {"kind": "mujoco", "length_scale": [1, 1, 1.1, 1, 1, 1]}
+    # The plant's own file: refused at the scenario's key, before anything is built.
+    path = scenario_file(tmp_path, "plant: {builtin: jaco}\n"
+                         f"reference: {{kind: constant, value: {list(HOME)}}}\n"
+                         "controller:\n  kind: pd\n  model:\n    kind: mujoco\n"
+                         "    length_scale: [1, 1, 1.1, 1, 1, 1]\n")
+    with pytest.raises(UserError) as err:
+        load_scenario(path)
+    assert str(err.value) == (f"{path}:9: controller.model.length_scale: the link of "
+                              "'joint_3' is drawn by meshes, which a length scale cannot "
+                              "resize (use 1 for it)")
+    # Another file, named by mjcf: refused when the model is built, naming that file.
+    mjcf = str(BUILTINS["jaco"].mjcf())
     scenario = load_scenario({**JACO, "controller": {"kind": "pd", "model": {
-        "kind": "mujoco", "length_scale": [1, 1, 1.1, 1, 1, 1]}}})
+        **nominal, "mjcf": mjcf}}})
     with pytest.raises(UserError, match=r"jaco_arm.xml: controller.model.length_scale: the "
                                         r"link of 'joint_3' is drawn by meshes"):
         nominal_model(scenario.controller.model, scenario.nominal_mjcf)

@@ -328,6 +328,21 @@ class MujocoNominalModel(Strict):
 
     _positive = field_validator("mass_scale", "length_scale")(_positive_each)
 
+    @model_validator(mode="after")
+    def _carried(self, info: ValidationInfo) -> MujocoNominalModel:
+        # The plant's own MJCF (no ``mjcf``) is in the context: its scales are checked
+        # as the plant's are. Another file is checked when the model is built.
+        arm = (info.context or {}).get("arm")
+        if self.mjcf is not None or arm is None:
+            return self
+        edits = PlantConfig.model_validate(
+            {"mass_scale": self.mass_scale, "length_scale": self.length_scale},
+            context=joint_context(arm.joints))
+        refusal = edits.refusal(arm)
+        if refusal is not None:
+            raise AtKey((refusal[0],), refusal[1])
+        return self
+
 
 def _model_kind(value: Any) -> str:
     """The ``kind`` of a ``controller.model`` section; ``paper`` when not given."""
