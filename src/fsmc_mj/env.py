@@ -175,7 +175,8 @@ class TrackingTask(base.Task):
         return t, q[0], qdot[0], ref
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict[str, np.ndarray]:
-        """q, q̇ and the reference q_d, q̇_d, q̈_d at t_k, and t_k itself."""
+        """q, q̇ as the sensors measure them (`fsmc_mj.core.sensing`) and the reference q_d,
+        q̇_d, q̈_d at t_k, and t_k itself."""
         t, q, qdot, ref = self._measured(physics)
         return collections.OrderedDict(
             q=q, qdot=qdot, q_d=ref.q.copy(), qdot_d=ref.qdot.copy(),
@@ -183,8 +184,10 @@ class TrackingTask(base.Task):
         )
 
     def get_reward(self, physics: Physics) -> float:
-        """−‖q_d − q‖² at t_k."""
+        """−‖q_d − q‖² at t_k, of the true q (the observation shows the measured one)."""
         _, q, _, ref = self._measured(physics)
+        if self.status == "ok":
+            q = self._lockstep.true[0][0]
         e = ref.q - q
         return -float(e @ e)
 

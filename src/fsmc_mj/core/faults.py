@@ -176,6 +176,12 @@ class _Saturation(_Hook):
         act.limit = min(act.limit, self.cfg.limit)
 
 
+def drift(cfg: sc.DriftFault | sc.DriftSensorFault, t: float) -> float:
+    """The offset of a drift fault at ``t``: :math:`\\mathrm{clip}(r\\,(t - t_s), -c, c)`."""
+    offset = cfg.rate * max(t - cfg.start, 0.0)
+    return offset if cfg.cap is None else min(max(offset, -cfg.cap), cfg.cap)
+
+
 class _Drift(_Hook):
     """:math:`b \\leftarrow b + \\mathrm{clip}(r\\,(t - t_s), -c, c)`."""
 
@@ -185,9 +191,7 @@ class _Drift(_Hook):
         return is_active(self.cfg, t)  # its offset changes every period while active
 
     def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
-        drift = self.cfg.rate * max(t - self.cfg.start, 0.0)
-        cap = self.cfg.cap
-        act.bias += drift if cap is None else min(max(drift, -cap), cap)
+        act.bias += drift(self.cfg, t)
 
 
 class _Noise(_Hook):
@@ -298,10 +302,11 @@ def state_of(t: float, q, qdot, e, tau) -> dict[str, float]:
 
 def label(index: int, cfg: sc.FaultConfig) -> str:
     """A short name of ``faults:`` entry ``index`` for logs and plots, e.g.
-    ``"0: gain joint1 [1, 3) s"``."""
+    ``"0: gain joint1 [1, 3) s"``, ``"1: position bias joint2 [0, ∞) s"``."""
     window = f"[{cfg.start:g}, {'∞' if cfg.end is None else f'{cfg.end:g}'}) s"
     condition = "" if cfg.when is None else f" when {cfg.when}"
-    return f"{index}: {cfg.kind} {cfg.joint} {window}{condition}"
+    kind = f"{cfg.sensor} {cfg.kind}" if isinstance(cfg, sc.SensorFault) else cfg.kind
+    return f"{index}: {kind} {cfg.joint} {window}{condition}"
 
 
 def _written(act: Actuator) -> tuple[float, float]:
@@ -331,16 +336,22 @@ class ActuatorFaults:
     seed : int
         The scenario's seed; entry ``i``'s noise is drawn from
         ``default_rng(SeedSequence([seed, i]))``, so two noise faults are independent.
+
+    The list's sensor faults act on the measurement instead
+    (`fsmc_mj.core.sensing.Sensors`): `faults` and `active` leave them out.
     """
 
     def __init__(self, faults: Sequence[sc.FaultConfig], model: mujoco.MjModel,
                  seed: int = 0) -> None:
-        self.faults = list(faults)
+        entries = [(i, f) for i, f in enumerate(faults) if not isinstance(f, sc.SensorFault)]
+        #: The actuator faults, and their indices in the ``faults:`` list.
+        self.faults = [f for _, f in entries]
+        self.columns = np.array([i for i, _ in entries], dtype=int)
         self.model = model
         joints = self._joints = model.nu
         self._joint = [f.joint_index for f in self.faults]
         self._hooks = [_hook(f, joints, np.random.SeedSequence([seed, i]))
-                       for i, f in enumerate(self.faults)]
+                       for i, f in entries]
         self._on = [False] * len(self._hooks)
         self._active = np.zeros(len(self._hooks), dtype=bool)
         #: Whether `update` needs the measured state (a fault has a ``when`` condition).
@@ -421,7 +432,7 @@ class ActuatorFaults:
 
     @property
     def active(self) -> np.ndarray:
-        """Which ``faults`` entries act in the period of the last `update`, shape (F,)."""
+        """Which of `faults` act in the period of the last `update`, shape (F,)."""
         return self._active
 
     def _write(self) -> None:

@@ -6,9 +6,11 @@ called four times per RK4 step (it would advance the fractional memory four time
 and is process-global. Every array has a leading run axis of size R. Each control
 period k, at :math:`t_k = k T`:
 
-1. `Lockstep.measure`: q, q̇ of each run (``qpos``, ``qvel``) and the shared reference
-   at t_k;
-2. the controllers (`Controllers`), or an agent's action, give the commanded torques u;
+1. `Lockstep.measure`: the true q, q̇ of each run (``qpos``, ``qvel``), what its
+   sensors read of them (`fsmc_mj.core.sensing.Sensors`: exact without sensor faults)
+   and the shared reference at t_k;
+2. the controllers (`Controllers`), or an agent's action, give the commanded torques u
+   from the measured state;
 3. `Lockstep.actuate`: a run whose torque is not finite ends here (that sample is not
    kept); each run's fault layer (`fsmc_mj.core.faults.ActuatorFaults`) writes the active ρ,
    T_off into its actuators, u goes into ``ctrl`` (divided by the actuator's gear and
@@ -43,8 +45,9 @@ from fsmc_mj.core.disturbances import make_disturbance
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.faults import ActuatorFaults, state_of
 from fsmc_mj.core.references import ReferenceSample, make_reference
-from fsmc_mj.core.result import JOINT_ARRAYS, RunResult
+from fsmc_mj.core.result import JOINT_ARRAYS, MEASURED, RunResult
 from fsmc_mj.core.scenario import Scenario
+from fsmc_mj.core.sensing import Sensors
 
 #: Samples handed to the recorders at a time.
 CHUNK = 1000
@@ -340,6 +343,9 @@ class Lockstep:
         self.disturbance = make_disturbance(first.disturbance, first.seed, self.period)
         self.faults = [ActuatorFaults(s.faults, m, s.seed)
                        for s, m in zip(scenarios, models, strict=True)]
+        self.sensors = [Sensors(s.faults, self.joints, s.seed) for s in scenarios]
+        #: The runs whose sensors are not exact.
+        self._sensed = [i for i, s in enumerate(self.sensors) if not s.exact]
         self._due = _update_periods(self.faults, self.n, self.period)
         self._scale = np.array([f.scale for f in self.faults])  # ctrl = τ / scale
         self._vmax = np.array([s.divergence.max_velocity for s in scenarios])
@@ -353,6 +359,8 @@ class Lockstep:
         self.shared = {"t": np.empty(rows), **{k: np.empty((rows, joints)) for k in _SHARED}}
         self.own = {k: np.empty((size, rows, joints)) for k in _OWN}
         self.own["fault_active"] = np.empty((size, rows, max(self._widths)), dtype=bool)
+        if self._sensed:  # else the measured state is the true one (`window`)
+            self.own.update({k: np.empty((size, rows, joints)) for k in MEASURED})
         #: Sample index of buffer row 0 (kept runs: always 0).
         self.base = 0
         # The fault layer's outputs of the last update, per run (rows change at events).
@@ -369,8 +377,12 @@ class Lockstep:
         self.status = ["ok"] * size
         self.status_time: list[float | None] = [None] * size
         self.status_reason = [""] * size
-        #: (t_k, q, q̇, reference) of the period that `measure` began.
+        #: (t_k, q̂, q̂̇, reference) of the period that `measure` began: the measured
+        #: state, which the controllers read.
         self.measured: tuple[float, np.ndarray, np.ndarray, ReferenceSample] | None = None
+        #: (q, q̇) of that period: the true state, which is recorded and which the
+        #: actuator faults' conditions read.
+        self.true: tuple[np.ndarray, np.ndarray] | None = None
 
     def start(self) -> None:
         """Put each run in its initial state (`initial_state`) and check it
@@ -381,13 +393,24 @@ class Lockstep:
         self.physics.forward()
 
     def measure(self, k: int) -> tuple[float, np.ndarray, np.ndarray, ReferenceSample]:
-        """Stage 1 of period k: (t_k, q, q̇, reference); q, q̇ are (R, n) copies (zeros
-        for runs that ended, so that their controllers see finite inputs)."""
+        """Stage 1 of period k: (t_k, q̂, q̂̇, reference), the measured state (R, n) of
+        the true one (`true`, copies of ``qpos``, ``qvel``; zeros for runs that ended,
+        so that their controllers see finite inputs)."""
         q, qdot = self.physics.qpos.copy(), self.physics.qvel.copy()
         if self.going < self.size:
             q[~self.live] = qdot[~self.live] = 0.0
         t = k * self.period
-        self.measured = t, q, qdot, self.reference(t)
+        ref = self.reference(t)
+        self.true = q, qdot
+        if self._sensed:
+            q, qdot = q.copy(), qdot.copy()
+            for i in self._sensed:
+                if self.live[i]:
+                    sensors = self.sensors[i]
+                    true_q, true_qdot = self.true[0][i], self.true[1][i]
+                    q[i], qdot[i] = sensors.read(t, true_q, true_qdot, ref.q - true_q)
+                    self._active[i, sensors.columns] = sensors.active
+        self.measured = t, q, qdot, ref
         return self.measured
 
     def actuate(self, k: int, tau: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -399,7 +422,8 @@ class Lockstep:
         ndarray of int
             The runs to step (those still going).
         """
-        t, q, qdot, ref = self.measured
+        t, _, _, ref = self.measured
+        q, qdot = self.true
         if not np.isfinite(tau).all():
             for i in np.flatnonzero(self.live & ~np.isfinite(tau).all(axis=1)):
                 self._end(i, "diverged", f"controller torque {tau[i]}", t, k)
@@ -416,7 +440,7 @@ class Lockstep:
             if gain is not self._written[i]:
                 self._written[i], changed = gain, True
                 self._gain[i], self._offset[i] = gain, offset
-                self._active[i, : self._widths[i]] = layer.active
+                self._active[i, layer.columns] = layer.active
         if changed:
             self.physics.models_changed()
         self._omega = self.disturbance(t)
@@ -428,7 +452,8 @@ class Lockstep:
     def settle(self, k: int) -> None:
         """Stage 5 of period k, after its physics steps: record sample k; end each run
         that diverged (`divergence`), keeping the sample that led there."""
-        t, q, qdot, ref = self.measured
+        t, q_measured, qdot_measured, ref = self.measured
+        q, qdot = self.true
         row = k - self.base
         shared, own = self.shared, self.own
         shared["t"][row] = t
@@ -439,6 +464,8 @@ class Lockstep:
         own["tau_applied"][:, row] = self.physics.qfrc_actuator
         own["fault_gain"][:, row], own["fault_offset"][:, row] = self._gain, self._offset
         own["fault_active"][:, row] = self._active
+        if self._sensed:
+            own["q_measured"][:, row], own["qdot_measured"][:, row] = q_measured, qdot_measured
 
         physics, live = self.physics, self.live
         qpos, qvel = physics.qpos, physics.qvel

@@ -2,9 +2,9 @@
 
 `simulate` returns it, `load_log` rebuilds it from an MCAP file, metrics, reports
 and plots take it. Every array is sampled once per control period: row ``k`` holds
-the state measured at ``t[k]``, the reference at ``t[k]``, the torque the controller
-commanded from that state and the torque the (possibly faulty) actuator applied
-during the following control period.
+the arm's state at ``t[k]`` (true, and as the controller measured it), the reference
+at ``t[k]``, the torque the controller commanded from the measured state and the torque
+the (possibly faulty) actuator applied during the following control period.
 """
 
 from __future__ import annotations
@@ -32,6 +32,10 @@ JOINT_ARRAYS: tuple[str, ...] = (
     "fault_offset",
 )
 
+#: Names of the (N, n) measured state, beside the true ``q``, ``qdot``: the controller's
+#: view of the arm (`fsmc_mj.core.sensing`). Not written by the recorders.
+MEASURED: tuple[str, ...] = ("q_measured", "qdot_measured")
+
 #: Run statuses. ``diverged`` and ``interrupted`` carry the time in ``status_time``.
 STATUSES: tuple[str, ...] = ("ok", "diverged", "interrupted")
 
@@ -45,7 +49,7 @@ class RunResult:
     t : ndarray, shape (N,)
         Simulation time of each sample, s.
     q, qdot : ndarray, shape (N, n)
-        Measured joint angles (rad) and rates (rad/s).
+        True joint angles (rad) and rates (rad/s) of the arm.
     q_ref, qdot_ref, qddot_ref : ndarray, shape (N, n)
         Reference :math:`q_d, \\dot q_d, \\ddot q_d`.
     e, edot : ndarray, shape (N, n)
@@ -63,6 +67,11 @@ class RunResult:
     fault_active : ndarray of bool, shape (N, F)
         Which of the scenario's F ``faults:`` entries is active in each control period
         (column i is entry i). Defaults to no fault entries, shape (N, 0).
+    q_measured, qdot_measured : ndarray, shape (N, n)
+        The joint angles and rates the controller measured (`fsmc_mj.core.sensing`):
+        ``q`` and ``qdot`` through the sensor faults. Default to ``q`` and ``qdot``
+        (exact sensing; also what `fsmc_mj.recorders.mcap_log.load_log` gives: the log does not
+        carry them).
     status : str
         ``"ok"``, ``"diverged"`` or ``"interrupted"``.
     status_time : float or None
@@ -90,6 +99,8 @@ class RunResult:
     fault_gain: np.ndarray
     fault_offset: np.ndarray
     fault_active: np.ndarray | None = None
+    q_measured: np.ndarray | None = None
+    qdot_measured: np.ndarray | None = None
     status: str = "ok"
     status_time: float | None = None
     status_reason: str = ""
@@ -107,6 +118,13 @@ class RunResult:
             arr = getattr(self, name)
             if arr.shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+        if self.q_measured is None:
+            self.q_measured = self.q
+        if self.qdot_measured is None:
+            self.qdot_measured = self.qdot
+        for name in MEASURED:
+            if getattr(self, name).shape != shape:
+                raise ValueError(f"{name} must have shape {shape}, got {getattr(self, name).shape}")
         if self.fault_active is None:
             self.fault_active = np.zeros((n, 0), dtype=bool)
         if self.fault_active.ndim != 2 or self.fault_active.shape[0] != n:
@@ -131,11 +149,13 @@ class RunResult:
         return self.status == "ok"
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """All sampled arrays by name: ``t``, every entry of `JOINT_ARRAYS`, ``fault_active``."""
+        """All sampled arrays by name: ``t``, every entry of `JOINT_ARRAYS`, ``fault_active``
+        and the `MEASURED` state."""
         return {
             "t": self.t,
             **{name: getattr(self, name) for name in JOINT_ARRAYS},
             "fault_active": self.fault_active,
+            **{name: getattr(self, name) for name in MEASURED},
         }
 
     @classmethod

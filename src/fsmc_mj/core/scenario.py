@@ -599,19 +599,27 @@ class SaturationFault(_FaultWindow):
     limit: Real = Field(gt=0.0)
 
 
-class DriftFault(_FaultWindow):
-    """Incipient fault: applied = u + ``rate``·(t − start), |offset| ≤ ``cap`` (N·m/s, N·m)."""
+class _Drift(Strict):
+    """The keys of a drift, of an actuator's torque or of a sensor's reading."""
 
     kind: Literal["drift"]
     rate: Real
     cap: Real | None = Field(default=None, gt=0.0)
 
 
-class NoiseFault(_FaultWindow):
-    """Additive Gaussian noise: applied = u + n, n ~ N(0, ``std``²) drawn once per period."""
+class _Noise(Strict):
+    """The keys of a Gaussian noise, on an actuator's torque or on a sensor's reading."""
 
     kind: Literal["noise"]
     std: Real = Field(ge=0.0)
+
+
+class DriftFault(_Drift, _FaultWindow):
+    """Incipient fault: applied = u + ``rate``·(t − start), |offset| ≤ ``cap`` (N·m/s, N·m)."""
+
+
+class NoiseFault(_Noise, _FaultWindow):
+    """Additive Gaussian noise: applied = u + n, n ~ N(0, ``std``²) drawn once per period."""
 
 
 class DelayFault(_FaultWindow):
@@ -627,7 +635,7 @@ class IntermittentFault(_FaultWindow):
     (counted from ``start``), or during the given ``windows`` [[t0, t1], ...] (s)."""
 
     kind: Literal["intermittent"]
-    fault: FaultConfig
+    fault: ActuatorFaultConfig
     period: Real | None = Field(default=None, gt=0.0)
     duty: Real | None = None
     windows: list[Interval] | None = None
@@ -672,12 +680,86 @@ class IntermittentFault(_FaultWindow):
         return self
 
 
-FaultConfig = Annotated[
+ActuatorFaultConfig = Annotated[
     GainFault | OffsetFault | MixedFault | FloatFault | StuckFault | SaturationFault
     | DriftFault | NoiseFault | DelayFault | IntermittentFault,
     Field(discriminator="kind"),
 ]
 IntermittentFault.model_rebuild()  # its `fault` field refers to the union defined after it
+
+#: The measured channel a sensor fault corrupts: the joint angle or the joint rate.
+Channel = Literal["position", "velocity"]
+
+
+class SensorFault(_FaultWindow):
+    """A fault of the measurement of one joint's angle or rate (``sensor``), not of its
+    actuator: the controller reads the faulty value, the arm moves as it is driven.
+
+    Its ``when`` condition is tested before the controller runs, so it may not read
+    ``tau`` (the command of the period does not exist yet)."""
+
+    sensor: Channel
+
+    @field_validator("when")
+    @classmethod
+    def _no_command(cls, v: str | None, info: ValidationInfo) -> str | None:
+        from fsmc_mj.core.conditions import parse
+
+        if v is not None and any(c.name.startswith("tau")
+                                 for c in parse(v, len(plant_joints(info))).comparisons):
+            raise ValueError("a sensor fault is tested before the controller commands "
+                             "tau: its condition may read q, qdot, e and t")
+        return v
+
+
+class BiasSensorFault(SensorFault):
+    """Offset reading: x̂ = x + ``value`` (rad or rad/s)."""
+
+    kind: Literal["bias"]
+    value: Real
+
+
+class ScaleSensorFault(SensorFault):
+    """Wrong scale: x̂ = ``value``·x."""
+
+    kind: Literal["scale"]
+    value: Real
+
+
+class NoiseSensorFault(_Noise, SensorFault):
+    """Noisy reading: x̂ = x + n, n ~ N(0, ``std``²) drawn once per period."""
+
+
+class DriftSensorFault(_Drift, SensorFault):
+    """Drifting reading: x̂ = x + ``rate``·(t − start), the offset within ±``cap``."""
+
+
+class StuckSensorFault(SensorFault):
+    """Frozen reading: x̂ holds the reading of the period before onset."""
+
+    kind: Literal["stuck"]
+
+
+SensorFaultConfig = Annotated[
+    BiasSensorFault | ScaleSensorFault | NoiseSensorFault | DriftSensorFault
+    | StuckSensorFault,
+    Field(discriminator="kind"),
+]
+
+
+def _fault_family(value: Any) -> str:
+    # An entry with a ``sensor`` key is a sensor fault; its kinds share names (noise,
+    # drift, stuck) with actuator kinds, so ``kind`` alone cannot tell them apart.
+    if isinstance(value, dict):
+        return "sensor" if "sensor" in value else "actuator"
+    return "sensor" if isinstance(value, SensorFault) else "actuator"
+
+
+FaultConfig = Annotated[
+    Annotated[ActuatorFaultConfig, Tag("actuator")]
+    | Annotated[SensorFaultConfig, Tag("sensor")],
+    Discriminator(_fault_family),
+]
 
 # -------------------------------------------------------------------- disturbance
 
@@ -1153,7 +1235,10 @@ def _clean_loc(loc: tuple[Any, ...], data: Any) -> tuple[Any, ...]:
     """Drop pydantic's union tags from ``loc``: keep only steps into the raw data."""
     out: list[Any] = []
     node = data
-    for part in loc:
+    for step, part in enumerate(loc):
+        if (step >= 2 and loc[step - 2] == "faults" and isinstance(loc[step - 1], int)
+                and isinstance(node, dict) and part == _fault_family(node)):
+            continue  # the family (actuator or sensor) of a ``faults:`` entry
         if has_part(node, part):
             node = node[part]
         elif isinstance(node, dict) and part == node.get("kind", _IMPLIED_KIND):
@@ -1220,7 +1305,10 @@ def _pick(members: list[type[BaseModel]], node: Any) -> type[BaseModel] | None:
     if len(members) == 1:
         return members[0]
     kind = node.get("kind") if isinstance(node, dict) else None
-    return next((m for m in members if _kind_of(m) == kind
+    # A sensor fault shares kind names with actuator faults: its ``sensor`` key decides.
+    sensor = isinstance(node, dict) and "sensor" in node
+    return next((m for m in members if (_kind_of(m) == kind
+                                        and sensor == ("sensor" in m.model_fields))
                  or (kind is None and not m.model_fields["kind"].is_required())), None)
 
 
@@ -1248,7 +1336,12 @@ def _sections_at(root: type[BaseModel], path: tuple[Any, ...], data: Any
         node = node[part] if has_part(node, part) else None
     members = _models(annotation)
     chosen = _pick(members, node)
-    return [chosen, *(m for m in members if m is not chosen)] if chosen is not None else []
+    if chosen is None:
+        return []
+    # Of a ``faults:`` entry, the kinds of its own family (actuator or sensor).
+    family = "sensor" in chosen.model_fields
+    return [chosen, *(m for m in members if m is not chosen
+                      and ("sensor" in m.model_fields) == family)]
 
 
 def _unknown_key(key: Any, loc: tuple[Any, ...], data: Any, root: type[BaseModel] | None,

@@ -1,0 +1,166 @@
+"""The sensing layer: what the controller measures of the arm's true state.
+
+Each control period, `Sensors.read` turns the true joint angles and rates q, q̇ of one
+run into the measured :math:`\\hat q, \\hat{\\dot q}` that the controller and the
+environment's observation read (`fsmc_mj.core.period.Lockstep.measure`). Without sensor
+faults the reading is exact, :math:`\\hat q = q`, :math:`\\hat{\\dot q} = \\dot q`.
+
+A sensor fault (a ``faults:`` entry with ``sensor: position`` or ``velocity``) corrupts
+one joint's channel x (its angle or its rate) while it is active: the same window,
+``when`` condition and ``latch`` as an actuator fault (`fsmc_mj.core.faults`). Several
+entries on one channel apply in the order of the list, each to the reading the previous
+ones left:
+
+.. math::
+
+    \\text{bias: } \\hat x = x + b \\qquad \\text{scale: } \\hat x = s\\,x \\qquad
+    \\text{noise: } \\hat x = x + \\sigma\\,n_k \\\\
+    \\text{drift: } \\hat x = x + \\mathrm{clip}(r\\,(t - t_s), -c, c) \\qquad
+    \\text{stuck: } \\hat x_k = \\hat x_{k_{on} - 1}
+
+with :math:`n_k \\sim \\mathcal N(0, 1)` drawn once per period while active, and
+:math:`k_{on}` the period of onset (at t = 0, the first reading itself).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from fsmc_mj.core import scenario as sc
+from fsmc_mj.core.faults import _Hook, drift, state_of
+
+#: Separates a sensor fault's noise stream from the actuator faults' and the
+#: disturbance's (same seed, same entry index).
+_STREAM = 0x5E45
+
+#: Row of each channel in a reading: (q̂, q̂̇).
+_ROW = {"position": 0, "velocity": 1}
+
+
+class _Reading(_Hook):
+    """The effect of one sensor fault on its channel's reading."""
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        """The reading of the period starting at ``t`` (the fault is active), from ``x``,
+        what the true value and the entries before this one give.
+
+        ``onset``: the fault was inactive in the previous period; ``last``: the
+        channel's reading in the previous period (at t = 0, ``x``).
+        """
+        raise NotImplementedError
+
+
+class _Bias(_Reading):
+    """:math:`\\hat x = x + b`."""
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        return x + self.cfg.value
+
+
+class _Scale(_Reading):
+    """:math:`\\hat x = s\\,x`."""
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        return self.cfg.value * x
+
+
+class _Noise(_Reading):
+    """:math:`\\hat x = x + \\sigma\\,n_k`."""
+
+    def __init__(self, cfg: sc.NoiseSensorFault, joints: int,
+                 seed: np.random.SeedSequence) -> None:
+        super().__init__(cfg, joints)
+        self.rng = np.random.default_rng(seed)
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        return x + self.cfg.std * self.rng.standard_normal()
+
+
+class _Drift(_Reading):
+    """:math:`\\hat x = x + \\mathrm{clip}(r\\,(t - t_s), -c, c)`."""
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        return x + drift(self.cfg, t)
+
+
+class _Stuck(_Reading):
+    """:math:`\\hat x_k = \\hat x_{k_{on} - 1}`."""
+
+    frozen = 0.0
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        if onset:
+            self.frozen = last
+        return self.frozen
+
+
+_KINDS: dict[type, type[_Reading]] = {
+    sc.BiasSensorFault: _Bias, sc.ScaleSensorFault: _Scale, sc.DriftSensorFault: _Drift,
+    sc.StuckSensorFault: _Stuck,
+}
+
+
+class Sensors:
+    """The measurement of one run: its true state through its active sensor faults.
+
+    Parameters
+    ----------
+    faults : sequence of fault configs
+        The scenario's ``faults:`` list; its sensor entries act here, the others in
+        `fsmc_mj.core.faults.ActuatorFaults`.
+    joints : int
+        The plant's joint count.
+    seed : int
+        The scenario's seed; the noise of entry ``i`` is drawn from
+        ``default_rng(SeedSequence([seed, i, _STREAM]))``: a stream of its own, apart
+        from every other entry's, the actuator noise and the disturbance.
+    """
+
+    def __init__(self, faults: Sequence[sc.FaultConfig], joints: int, seed: int = 0) -> None:
+        entries = [(i, f) for i, f in enumerate(faults) if isinstance(f, sc.SensorFault)]
+        #: The ``faults:`` entries (their indices) that act here, in list order.
+        self.columns = np.array([i for i, _ in entries], dtype=int)
+        self._hooks = [
+            (_ROW[f.sensor], f.joint_index,
+             _Noise(f, joints, np.random.SeedSequence([seed, i, _STREAM]))
+             if isinstance(f, sc.NoiseSensorFault) else _KINDS[type(f)](f, joints))
+            for i, f in entries]
+        #: Whether the reading is exact (no sensor fault): `read` returns its inputs.
+        self.exact = not entries
+        self._needs_state = any(f.when is not None for _, f in entries)
+        self._on = [False] * len(entries)
+        #: Which of `columns` act in the period of the last `read`.
+        self.active = np.zeros(len(entries), dtype=bool)
+        self._last: np.ndarray | None = None
+
+    def read(self, t: float, q: np.ndarray, qdot: np.ndarray, e: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """The measured (q̂, q̂̇), each (n,), of the period starting at ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Start of the control period, s (one call per period, t increasing).
+        q, qdot : ndarray, shape (n,)
+            The true state.
+        e : ndarray, shape (n,)
+            The true tracking error q_d − q, which a ``when`` condition may read.
+        """
+        if self.exact:
+            return q, qdot
+        reading = np.stack([q, qdot])
+        # `tau` is refused in a sensor fault's condition (the command comes later).
+        state = (state_of(t, q, qdot, e, np.full(len(q), np.nan))
+                 if self._needs_state else {})
+        for i, (row, joint, hook) in enumerate(self._hooks):
+            on = hook.active(t, state)
+            if on:
+                x = reading[row, joint]
+                last = x if self._last is None else self._last[row, joint]
+                reading[row, joint] = hook.read(x, t, not self._on[i], last)
+            self._on[i] = on
+        self.active = np.array(self._on, dtype=bool)
+        self._last = reading
+        return reading[0], reading[1]

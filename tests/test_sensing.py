@@ -1,0 +1,216 @@
+"""Sensor faults: each kind against its equation, who sees the measured state (the
+controller, the environment's observation) and who the true one (the record, the
+metrics, the reward), the schema's lines, and simulate, the batched engine and the
+environment bit for bit alike."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fsmc_mj import UserError, load_scenario, simulate
+from fsmc_mj.core.batch import simulate_batch
+from fsmc_mj.core.controllers import PD
+from fsmc_mj.core.faults import label
+from fsmc_mj.core.result import RunResult
+from fsmc_mj.core.scenario import Scenario
+from fsmc_mj.env import make_env, policy_from
+from tests.test_period import CGF, LAWS, SHORT, episode
+
+PD_LAW = ["controller.kind=pd"]
+
+
+def run(*faults: str, extra: tuple[str, ...] = ()) -> tuple[Scenario, RunResult]:
+    sc = load_scenario(CGF, [*SHORT, *PD_LAW, f"faults=[{', '.join(faults)}]", *extra])
+    return sc, simulate(sc)
+
+
+def rows(result: RunResult, start: float, end: float = np.inf) -> np.ndarray:
+    """The samples inside [start, end), as the fault window reads them."""
+    t = result.t
+    return (start <= t + 1e-9) & (t + 1e-9 < end)
+
+
+def test_bias_adds_b_inside_its_window_only() -> None:
+    _, r = run("{joint: joint1, sensor: position, kind: bias, value: 0.05, start: 0.1, "
+               "end: 0.2}")
+    on = rows(r, 0.1, 0.2)
+    np.testing.assert_array_equal(r.q_measured[on, 0], r.q[on, 0] + 0.05)
+    np.testing.assert_array_equal(r.q_measured[~on, 0], r.q[~on, 0])
+    np.testing.assert_array_equal(r.q_measured[:, 1], r.q[:, 1])
+    np.testing.assert_array_equal(r.qdot_measured, r.qdot)
+    np.testing.assert_array_equal(r.fault_active[:, 0], on)
+
+
+def test_scale_multiplies_the_velocity_reading() -> None:
+    _, r = run("{joint: joint2, sensor: velocity, kind: scale, value: 0.5}")
+    np.testing.assert_array_equal(r.qdot_measured[:, 1], 0.5 * r.qdot[:, 1])
+    np.testing.assert_array_equal(r.qdot_measured[:, 0], r.qdot[:, 0])
+    np.testing.assert_array_equal(r.q_measured, r.q)
+
+
+def test_drift_grows_at_its_rate_up_to_its_cap() -> None:
+    _, r = run("{joint: joint1, sensor: position, kind: drift, rate: 0.5, cap: 0.03, "
+               "start: 0.1}")
+    on = rows(r, 0.1)
+    offset = np.minimum(0.5 * np.maximum(r.t[on] - 0.1, 0.0), 0.03)
+    np.testing.assert_array_equal(r.q_measured[on, 0], r.q[on, 0] + offset)
+    assert offset[-1] == 0.03 and 0.0 < offset[10] < 0.03  # both regimes are reached
+    np.testing.assert_array_equal(r.q_measured[~on, 0], r.q[~on, 0])
+
+
+def test_stuck_holds_the_reading_of_the_period_before_onset_until_the_end() -> None:
+    _, r = run("{joint: joint1, sensor: velocity, kind: stuck, start: 0.1, end: 0.2}")
+    on = rows(r, 0.1, 0.2)
+    onset = int(np.flatnonzero(on)[0])
+    np.testing.assert_array_equal(r.qdot_measured[on, 0], r.qdot[onset - 1, 0])
+    assert np.ptp(r.qdot[on, 0]) > 0.01  # the arm moves while the reading stands
+    np.testing.assert_array_equal(r.qdot_measured[~on, 0], r.qdot[~on, 0])
+
+
+def test_stuck_from_t0_holds_the_first_reading() -> None:
+    _, r = run("{joint: joint2, sensor: position, kind: stuck}")
+    np.testing.assert_array_equal(r.q_measured[:, 1], r.q[0, 1])
+
+
+def test_noise_is_its_own_seeded_stream() -> None:
+    noise = "{joint: joint1, sensor: position, kind: noise, std: 0.01}"
+    sc, r = run(noise, extra=("seed=7",))
+    draws = (r.q_measured[:, 0] - r.q[:, 0]) / 0.01
+    assert abs(draws.mean()) < 0.2 and 0.8 < draws.std() < 1.2
+    assert simulate(sc).equal_arrays(r)  # same seed, same numbers
+    _, other_seed = run(noise, extra=("seed=8",))
+    assert not np.allclose(other_seed.q_measured[:, 0] - other_seed.q[:, 0], draws * 0.01)
+    # An actuator noise entry at the same index and seed draws another stream.
+    _, torque = run("{joint: joint1, kind: noise, std: 1.0}", extra=("seed=7",))
+    actuator = torque.tau_applied[:, 0] - torque.tau_cmd[:, 0]
+    assert abs(np.corrcoef(actuator[1:], draws[1:])[0, 1]) < 0.2
+
+
+def test_entries_on_one_channel_apply_in_list_order() -> None:
+    _, r = run("{joint: joint1, sensor: position, kind: bias, value: 0.05}",
+               "{joint: joint1, sensor: position, kind: scale, value: 2.0}")
+    np.testing.assert_array_equal(r.q_measured[:, 0], 2.0 * (r.q[:, 0] + 0.05))
+
+
+def test_a_condition_reads_the_true_state_and_latches() -> None:
+    _, r = run("{joint: joint1, sensor: position, kind: bias, value: 0.2, "
+               "when: 'q1 < 0.9 and q1 > 0.85', latch: true}")
+    holds = (r.q[:, 0] < 0.9) & (r.q[:, 0] > 0.85)
+    first = int(np.argmax(holds))
+    assert 0 < first < len(r) - 10
+    on = np.arange(len(r)) >= first
+    np.testing.assert_array_equal(r.fault_active[:, 0], on)
+    np.testing.assert_array_equal(r.q_measured[on, 0], r.q[on, 0] + 0.2)
+    assert not holds[on].all()  # latched: stays on after it no longer holds
+
+
+class Seeing(PD):
+    """A PD that keeps what it was given."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.seen: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def compute(self, t, q, qdot, ref):
+        self.seen.append((q.copy(), qdot.copy()))
+        return super().compute(t, q, qdot, ref)
+
+
+def test_the_controller_sees_the_measured_state_the_record_and_metrics_the_true_one() -> None:
+    sc, r = run("{joint: joint1, sensor: position, kind: bias, value: 0.05, start: 0.1}",
+                "{joint: joint2, sensor: velocity, kind: noise, std: 0.1}")
+    law = Seeing(sc.period)
+    seen = simulate(sc, controller=law)
+    assert seen.equal_arrays(r)
+    np.testing.assert_array_equal(np.array([q for q, _ in law.seen]), r.q_measured)
+    np.testing.assert_array_equal(np.array([v for _, v in law.seen]), r.qdot_measured)
+    assert not np.array_equal(r.q_measured, r.q)
+    np.testing.assert_array_equal(r.e, r.q_ref - r.q)  # the error the metrics take is true
+    on = rows(r, sc.steady_state_from)
+    assert r.metrics["joint1"]["max_steady_error"] == np.abs(r.e[on, 0]).max()
+    assert r.metrics["joint1"]["max_abs_error"] == np.abs(r.e[:, 0]).max()
+
+
+def test_without_sensor_faults_the_measured_state_is_the_true_one() -> None:
+    _, r = run("{joint: joint1, kind: gain, value: 0.4, start: 0.05}")
+    assert r.q_measured is r.q and r.qdot_measured is r.qdot
+
+
+def test_actuator_and_sensor_entries_keep_their_columns() -> None:
+    sc, r = run("{joint: joint2, kind: offset, value: 6.0, start: 0.2}",
+                "{joint: joint1, sensor: position, kind: bias, value: 0.05, start: 0.1}")
+    np.testing.assert_array_equal(r.fault_active[:, 0], rows(r, 0.2))
+    np.testing.assert_array_equal(r.fault_active[:, 1], rows(r, 0.1))
+    assert label(1, sc.faults[1]) == "1: position bias joint1 [0.1, ∞) s"
+
+
+SENSOR = {
+    "bias": "{joint: joint1, sensor: position, kind: bias, value: 0.05, start: 0.1}",
+    "scale": "{joint: joint2, sensor: velocity, kind: scale, value: 0.7, end: 0.2}",
+    "noise": "{joint: joint1, sensor: velocity, kind: noise, std: 0.2}",
+    "drift": "{joint: joint2, sensor: position, kind: drift, rate: 0.3, cap: 0.02}",
+    "stuck": "{joint: joint1, sensor: position, kind: stuck, start: 0.1, end: 0.2}",
+    "when": "{joint: joint2, sensor: position, kind: bias, value: -0.1, "
+            "when: 'abs(e2) < 0.02', latch: true}",
+    "with_actuator": "{joint: joint1, kind: noise, std: 5.0}, "
+                     "{joint: joint1, sensor: position, kind: noise, std: 0.01}",
+}
+
+
+@pytest.mark.parametrize("kind", SENSOR)
+@pytest.mark.parametrize("law", ["fsmc", "pd"])
+def test_simulate_batch_and_environment_agree_bit_for_bit(law: str, kind: str) -> None:
+    sc = load_scenario(CGF, [*SHORT, *LAWS[law], f"faults=[{SENSOR[kind]}]"])
+    alone = simulate(sc)
+    assert not np.array_equal(alone.q_measured, alone.q) or not np.array_equal(
+        alone.qdot_measured, alone.qdot)
+    other = load_scenario(CGF, [*SHORT, "controller.kind=pd", "controller.kp=300.0"])
+    batched, healthy = simulate_batch([sc, other])
+    assert batched.status == alone.status == "ok"
+    assert batched.equal_arrays(alone) and batched.metrics == alone.metrics
+    assert healthy.equal_arrays(simulate(other))
+    seen, end = episode(sc)
+    assert end == (alone.status, alone.status_time, alone.status_reason)
+    pairs = {"q": "q_measured", "qdot": "qdot_measured", "tau_cmd": "tau_cmd",
+             "tau_applied": "tau_applied", "t": "t", "q_ref": "q_ref"}
+    for shown, kept in pairs.items():
+        np.testing.assert_array_equal(getattr(seen, shown), getattr(alone, kept),
+                                      err_msg=shown)
+
+
+def test_the_environment_rewards_the_true_error() -> None:
+    sc = load_scenario(CGF, [*SHORT, *PD_LAW, f"faults=[{SENSOR['bias']}]"])
+    alone = simulate(sc)
+    env = make_env(sc)
+    policy = policy_from(PD(sc.period), sc)
+    step, rewards = env.reset(), []
+    while not step.last():
+        step = env.step(policy(step))
+        rewards.append(step.reward)
+    e = alone.q_ref[1:] - alone.q[1:]
+    np.testing.assert_array_equal(rewards[:-1], [-float(x @ x) for x in e])
+
+
+@pytest.mark.parametrize(("entry", "said"), [
+    ("{joint: joint1, sensor: torque, kind: bias, value: 0.1}",
+     "faults.0.sensor: must be 'position' or 'velocity', got 'torque'"),
+    ("{joint: joint1, sensor: position, kind: gain, value: 0.1}",
+     "faults.0.kind: unknown kind 'gain' (expected one of 'bias', 'scale', 'noise', "
+     "'drift', 'stuck')"),
+    ("{joint: joint1, sensor: position, kind: noise, rate: 1.0, std: 0.1}",
+     "faults.0.rate: unknown key: 'rate' is a key of kind 'drift', and faults.0.kind is "
+     "'noise'"),
+    ("{joint: joint1, kind: bias, value: 0.1}", "faults.0.kind: unknown kind 'bias'"),
+    ("{joint: joint1, sensor: position, kind: bias, value: 0.1, when: 'tau1 > 2'}",
+     "faults.0.when: a sensor fault is tested before the controller commands tau"),
+    ("{joint: joint1, kind: intermittent, period: 0.1, duty: 0.5, "
+     "fault: {sensor: position, kind: bias, value: 0.1}}",
+     "faults.0.fault.kind: unknown kind 'bias'"),
+])
+def test_a_bad_sensor_entry_is_one_line_at_its_key(tmp_path, entry: str, said: str) -> None:
+    path = tmp_path / "s.yaml"
+    path.write_text(f"name: s\nduration: 0.1\nfaults:\n  - {entry}\n")
+    with pytest.raises(UserError) as info:
+        load_scenario(path)
+    assert str(info.value).startswith(f"{path}:4: {said}")
