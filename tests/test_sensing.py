@@ -87,6 +87,48 @@ def test_noise_is_its_own_seeded_stream() -> None:
     assert abs(np.corrcoef(actuator[1:], draws[1:])[0, 1]) < 0.2
 
 
+def test_dropout_holds_the_last_reading_while_it_loses_every_sample() -> None:
+    _, r = run("{joint: joint2, sensor: velocity, kind: dropout, start: 0.1, end: 0.2}")
+    on = rows(r, 0.1, 0.2)
+    onset = int(np.flatnonzero(on)[0])
+    np.testing.assert_array_equal(r.qdot_measured[on, 1], r.qdot[onset - 1, 1])
+    np.testing.assert_array_equal(r.qdot_measured[~on, 1], r.qdot[~on, 1])
+
+
+def test_dropout_with_a_probability_loses_that_share_of_samples_and_holds() -> None:
+    _, r = run("{joint: joint1, sensor: position, kind: dropout, probability: 0.3}")
+    lost = r.q_measured[:, 0] != r.q[:, 0]
+    assert 0.2 < lost.mean() < 0.4
+    for k in np.flatnonzero(lost):  # a lost sample is the previous reading
+        assert r.q_measured[k, 0] == r.q_measured[k - 1, 0]
+
+
+def test_quantization_rounds_to_the_nearest_count() -> None:
+    _, r = run("{joint: joint1, sensor: position, kind: quantization, counts: 4096}")
+    step = 2 * np.pi / 4096
+    np.testing.assert_array_equal(r.q_measured[:, 0], step * np.round(r.q[:, 0] / step))
+    assert np.abs(r.q_measured[:, 0] - r.q[:, 0]).max() <= step / 2
+    assert len(np.unique(r.q_measured[:, 0])) < len(np.unique(r.q[:, 0]))
+
+
+def test_delay_reads_the_sample_of_whole_periods_earlier() -> None:
+    sc, r = run("{joint: joint1, sensor: velocity, kind: delay, value: 0.0025}")
+    lag = 3  # 2.5 ms at a 1 ms period: the latest reading at or before t − d
+    assert sc.period == 0.001
+    np.testing.assert_array_equal(r.qdot_measured[lag:, 0], r.qdot[:-lag, 0])
+    np.testing.assert_array_equal(r.qdot_measured[:lag, 0], r.qdot[0, 0])
+
+
+def test_spikes_add_plus_or_minus_the_magnitude_with_their_probability() -> None:
+    _, r = run("{joint: joint2, sensor: position, kind: spikes, probability: 0.2, "
+               "magnitude: 0.5}")
+    jump = r.q_measured[:, 1] - r.q[:, 1]
+    hit = jump != 0.0
+    assert 0.12 < hit.mean() < 0.28
+    np.testing.assert_allclose(np.abs(jump[hit]), 0.5, rtol=0, atol=1e-15)
+    assert (jump > 0).any() and (jump < 0).any()
+
+
 def test_entries_on_one_channel_apply_in_list_order() -> None:
     _, r = run("{joint: joint1, sensor: position, kind: bias, value: 0.05}",
                "{joint: joint1, sensor: position, kind: scale, value: 2.0}")
@@ -153,6 +195,11 @@ SENSOR = {
     "stuck": "{joint: joint1, sensor: position, kind: stuck, start: 0.1, end: 0.2}",
     "when": "{joint: joint2, sensor: position, kind: bias, value: -0.1, "
             "when: 'abs(e2) < 0.02', latch: true}",
+    "dropout": "{joint: joint2, sensor: velocity, kind: dropout, probability: 0.5}",
+    "quantization": "{joint: joint1, sensor: position, kind: quantization, counts: 1000}",
+    "delay": "{joint: joint2, sensor: position, kind: delay, value: 0.004, start: 0.05}",
+    "spikes": "{joint: joint1, sensor: velocity, kind: spikes, probability: 0.1, "
+              "magnitude: 0.3}",
     "with_actuator": "{joint: joint1, kind: noise, std: 5.0}, "
                      "{joint: joint1, sensor: position, kind: noise, std: 0.01}",
 }
@@ -197,13 +244,19 @@ def test_the_environment_rewards_the_true_error() -> None:
      "faults.0.sensor: must be 'position' or 'velocity', got 'torque'"),
     ("{joint: joint1, sensor: position, kind: gain, value: 0.1}",
      "faults.0.kind: unknown kind 'gain' (expected one of 'bias', 'scale', 'noise', "
-     "'drift', 'stuck')"),
+     "'drift', 'stuck', 'dropout', 'quantization', 'delay', 'spikes')"),
     ("{joint: joint1, sensor: position, kind: noise, rate: 1.0, std: 0.1}",
      "faults.0.rate: unknown key: 'rate' is a key of kind 'drift', and faults.0.kind is "
      "'noise'"),
     ("{joint: joint1, kind: bias, value: 0.1}", "faults.0.kind: unknown kind 'bias'"),
     ("{joint: joint1, sensor: position, kind: bias, value: 0.1, when: 'tau1 > 2'}",
      "faults.0.when: a sensor fault is tested before the controller commands tau"),
+    ("{joint: joint1, sensor: velocity, kind: quantization, counts: 100}",
+     "faults.0.sensor: quantization counts an encoder's angle: it needs sensor: position"),
+    ("{joint: joint1, sensor: position, kind: dropout, probability: 0.0}",
+     "faults.0.probability: must be in (0, 1], got 0.0"),
+    ("{joint: joint1, sensor: position, kind: spikes, probability: 0.1}",
+     "faults.0.magnitude: missing required key"),
     ("{joint: joint1, kind: intermittent, period: 0.1, duty: 0.5, "
      "fault: {sensor: position, kind: bias, value: 0.1}}",
      "faults.0.fault.kind: unknown kind 'bias'"),
@@ -214,3 +267,37 @@ def test_a_bad_sensor_entry_is_one_line_at_its_key(tmp_path, entry: str, said: s
     with pytest.raises(UserError) as info:
         load_scenario(path)
     assert str(info.value).startswith(f"{path}:4: {said}")
+
+
+def test_a_position_bias_settles_a_computed_torque_pd_at_its_equilibrium() -> None:
+    """Under q̂1 = q1 + b the PD (on the plant's own MuJoCo model) rests where
+    M(q̂) Kp (q_d − q̂) = G(q) − G(q̂): gravity evaluated at the biased reading."""
+    from scipy.optimize import fsolve
+
+    from fsmc_mj.core.dynamics import nominal_model
+
+    q_d, b = np.array([0.5, -0.3]), 0.05
+    sc = load_scenario(CGF, [
+        "duration=4.0", "metrics.steady_state_from=1.0", "initial.q=[0.5, -0.3]",
+        "reference={kind: constant, value: [0.5, -0.3]}",
+        "controller={kind: pd, model: {kind: mujoco}}",
+        f"faults=[{{joint: joint1, sensor: position, kind: bias, value: {b}}}]"])
+    r = simulate(sc)
+    model = nominal_model(sc.controller.model, sc.nominal_mjcf)
+    kp = np.asarray(sc.controller.kp)
+    shift = np.array([b, 0.0])
+
+    def gravity(q: np.ndarray) -> np.ndarray:
+        rest = np.zeros(2)
+        assert not model.passive(q, rest).any()  # no spring: at rest the bias is G
+        return model.bias(q, rest)
+
+    def residual(q: np.ndarray) -> np.ndarray:
+        seen = q + shift
+        return model.mass_matrix(seen) @ (kp * (q_d - seen)) - (gravity(q) - gravity(seen))
+
+    rest = fsolve(residual, q_d - shift, xtol=1e-13)
+    assert np.abs(residual(rest)).max() < 1e-9
+    np.testing.assert_allclose(r.q[-1], rest, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(r.q_measured[-1], r.q[-1] + shift)
+    assert np.abs(r.q[-1] - (q_d - shift)).max() > 1e-4  # gravity moves it off q_d − b

@@ -228,9 +228,13 @@ class _Delay(_Hook):
         while len(self.history) > 1 and self.history[1][0] <= t - self.cfg.value + _TIME_EPS:
             self.history.popleft()
 
+    def delayed(self, t: float, before: float) -> float:
+        """The value recorded at or before t − d, or ``before`` if none is that old."""
+        t_old, value = self.history[0]
+        return value if t_old <= t - self.cfg.value + _TIME_EPS else before
+
     def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
-        t_old, command = self.history[0]
-        act.command = command if t_old <= t - self.cfg.value + _TIME_EPS else 0.0
+        act.command = self.delayed(t, 0.0)
 
 
 class _Intermittent(_Hook):

@@ -23,6 +23,7 @@ from typing import Annotated, Any, Literal, TypeVar, get_args, get_origin
 
 import yaml
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
@@ -485,6 +486,16 @@ def _interval(x: Any) -> Any:
 Interval = Annotated[tuple[Real, Real], BeforeValidator(_interval)]
 
 
+def _probability(v: float) -> float:
+    if not 0.0 < v <= 1.0:
+        raise ValueError(f"must be in (0, 1], got {v}")
+    return v
+
+
+#: A probability or a fraction of a period: in (0, 1].
+Probability = Annotated[Real, AfterValidator(_probability)]
+
+
 class _FaultWindow(Strict):
     """When a fault is on: inside [start, end) and, if ``when`` is given, while that
     state condition holds (docs/faults.md) — from its first true period to ``end``
@@ -622,12 +633,16 @@ class NoiseFault(_Noise, _FaultWindow):
     """Additive Gaussian noise: applied = u + n, n ~ N(0, ``std``²) drawn once per period."""
 
 
-class DelayFault(_FaultWindow):
-    """Transport delay: applied = u(t − ``value``), the command ``value`` s earlier (0 before
-    the run started)."""
+class _Delay(Strict):
+    """The keys of a transport delay, of an actuator's command or of a sensor's reading."""
 
     kind: Literal["delay"]
     value: Real = Field(gt=0.0)
+
+
+class DelayFault(_Delay, _FaultWindow):
+    """Transport delay: applied = u(t − ``value``), the command ``value`` s earlier (0 before
+    the run started)."""
 
 
 class IntermittentFault(_FaultWindow):
@@ -637,7 +652,7 @@ class IntermittentFault(_FaultWindow):
     kind: Literal["intermittent"]
     fault: ActuatorFaultConfig
     period: Real | None = Field(default=None, gt=0.0)
-    duty: Real | None = None
+    duty: Probability | None = None
     windows: list[Interval] | None = None
 
     @model_validator(mode="before")
@@ -648,13 +663,6 @@ class IntermittentFault(_FaultWindow):
         if isinstance(inner, dict) and "joint" not in inner and "joint" in data:
             return {**data, "fault": {**inner, "joint": data["joint"]}}
         return data
-
-    @field_validator("duty")
-    @classmethod
-    def _duty_range(cls, v: float | None) -> float | None:
-        if v is not None and not 0.0 < v <= 1.0:
-            raise ValueError(f"must be in (0, 1], got {v}")
-        return v
 
     @field_validator("windows")
     @classmethod
@@ -740,9 +748,47 @@ class StuckSensorFault(SensorFault):
     kind: Literal["stuck"]
 
 
+class DropoutSensorFault(SensorFault):
+    """Lost samples: each period's sample is lost with ``probability`` (default 1: no new
+    sample while active), and x̂ holds the last reading."""
+
+    kind: Literal["dropout"]
+    probability: Probability = 1.0
+
+
+class QuantizationSensorFault(SensorFault):
+    """An encoder of ``counts`` per revolution: x̂ = Δ·round(x/Δ), Δ = 2π/``counts`` rad,
+    to the nearest count (ties to the even one). Of the angle only."""
+
+    kind: Literal["quantization"]
+    counts: int = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _angle(self) -> QuantizationSensorFault:
+        if self.sensor != "position":
+            raise AtKey(("sensor",), f"quantization counts an encoder's angle: it needs "
+                        f"sensor: position, got {self.sensor!r}")
+        return self
+
+
+class DelaySensorFault(_Delay, SensorFault):
+    """Latency: x̂ = x(t − ``value``), the reading taken ``value`` s earlier (the first
+    reading before the run had lasted ``value``)."""
+
+
+class SpikesSensorFault(SensorFault):
+    """Outliers: each period, with ``probability``, x̂ = x ± ``magnitude`` (either sign
+    equally likely)."""
+
+    kind: Literal["spikes"]
+    probability: Probability
+    magnitude: Real = Field(gt=0.0)
+
+
 SensorFaultConfig = Annotated[
     BiasSensorFault | ScaleSensorFault | NoiseSensorFault | DriftSensorFault
-    | StuckSensorFault,
+    | StuckSensorFault | DropoutSensorFault | QuantizationSensorFault | DelaySensorFault
+    | SpikesSensorFault,
     Field(discriminator="kind"),
 ]
 

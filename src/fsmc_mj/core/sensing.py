@@ -16,19 +16,30 @@ ones left:
     \\text{bias: } \\hat x = x + b \\qquad \\text{scale: } \\hat x = s\\,x \\qquad
     \\text{noise: } \\hat x = x + \\sigma\\,n_k \\\\
     \\text{drift: } \\hat x = x + \\mathrm{clip}(r\\,(t - t_s), -c, c) \\qquad
-    \\text{stuck: } \\hat x_k = \\hat x_{k_{on} - 1}
+    \\text{stuck: } \\hat x_k = \\hat x_{k_{on} - 1} \\\\
+    \\text{dropout: } \\hat x_k = \\hat x_{k-1} \\text{ if } u_k < p \\qquad
+    \\text{quantization: } \\hat x = \\Delta\\,\\mathrm{round}(x / \\Delta),\\
+    \\Delta = 2\\pi / N \\\\
+    \\text{delay: } \\hat x(t) = x(t - d) \\qquad
+    \\text{spikes: } \\hat x = x + m \\text{ if } u_k < p/2,\\ x - m \\text{ if }
+    p/2 \\le u_k < p
 
-with :math:`n_k \\sim \\mathcal N(0, 1)` drawn once per period while active, and
-:math:`k_{on}` the period of onset (at t = 0, the first reading itself).
+with :math:`n_k \\sim \\mathcal N(0, 1)` and :math:`u_k \\sim \\mathcal U[0, 1)` drawn
+once per period while active, :math:`k_{on}` the period of onset (at t = 0, the first
+reading itself; the same for the previous reading of a dropout), round to the nearest
+count (ties to even), and the delayed reading the latest taken at or before t − d (the
+first one before that).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from fsmc_mj.core import scenario as sc
+from fsmc_mj.core.faults import _Delay as _DelayedCommand
 from fsmc_mj.core.faults import _Hook, drift, state_of
 
 #: Separates a sensor fault's noise stream from the actuator faults' and the
@@ -66,16 +77,54 @@ class _Scale(_Reading):
         return self.cfg.value * x
 
 
-class _Noise(_Reading):
-    """:math:`\\hat x = x + \\sigma\\,n_k`."""
+class _Random(_Reading):
+    """A reading drawn from the entry's own random stream."""
 
-    def __init__(self, cfg: sc.NoiseSensorFault, joints: int,
+    def __init__(self, cfg: sc.SensorFault, joints: int,
                  seed: np.random.SeedSequence) -> None:
         super().__init__(cfg, joints)
         self.rng = np.random.default_rng(seed)
 
+
+class _Noise(_Random):
+    """:math:`\\hat x = x + \\sigma\\,n_k`."""
+
     def read(self, x: float, t: float, onset: bool, last: float) -> float:
         return x + self.cfg.std * self.rng.standard_normal()
+
+
+class _Dropout(_Random):
+    """:math:`\\hat x_k = \\hat x_{k-1}` when sample k is lost (:math:`u_k < p`), else x."""
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        p = self.cfg.probability
+        return last if p == 1.0 or self.rng.random() < p else x
+
+
+class _Spikes(_Random):
+    """:math:`\\hat x = x + m` when :math:`u_k < p/2`, :math:`x - m` when
+    :math:`p/2 \\le u_k < p`, else x."""
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        u, p, m = self.rng.random(), self.cfg.probability, self.cfg.magnitude
+        return x + m if u < p / 2 else x - m if u < p else x
+
+
+class _Quantization(_Reading):
+    """:math:`\\hat x = \\Delta\\,\\mathrm{round}(x / \\Delta)`,
+    :math:`\\Delta = 2\\pi / N`."""
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        step = 2.0 * math.pi / self.cfg.counts
+        return step * round(x / step)
+
+
+class _Delay(_DelayedCommand, _Reading):
+    """:math:`\\hat x(t) = x(t - d)`: the latest reading taken at or before t − d (the first
+    one before the run lasted d)."""
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        return self.delayed(t, self.history[0][1])
 
 
 class _Drift(_Reading):
@@ -97,9 +146,17 @@ class _Stuck(_Reading):
 
 
 _KINDS: dict[type, type[_Reading]] = {
-    sc.BiasSensorFault: _Bias, sc.ScaleSensorFault: _Scale, sc.DriftSensorFault: _Drift,
-    sc.StuckSensorFault: _Stuck,
+    sc.BiasSensorFault: _Bias, sc.ScaleSensorFault: _Scale, sc.NoiseSensorFault: _Noise,
+    sc.DriftSensorFault: _Drift, sc.StuckSensorFault: _Stuck,
+    sc.DropoutSensorFault: _Dropout, sc.QuantizationSensorFault: _Quantization,
+    sc.DelaySensorFault: _Delay, sc.SpikesSensorFault: _Spikes,
 }
+
+
+def _reading(cfg: sc.SensorFault, joints: int, seed: np.random.SeedSequence) -> _Reading:
+    """The hook of one sensor entry; ``seed`` seeds its random stream, if it has one."""
+    kind = _KINDS[type(cfg)]
+    return kind(cfg, joints, seed) if issubclass(kind, _Random) else kind(cfg, joints)
 
 
 class Sensors:
@@ -124,8 +181,7 @@ class Sensors:
         self.columns = np.array([i for i, _ in entries], dtype=int)
         self._hooks = [
             (_ROW[f.sensor], f.joint_index,
-             _Noise(f, joints, np.random.SeedSequence([seed, i, _STREAM]))
-             if isinstance(f, sc.NoiseSensorFault) else _KINDS[type(f)](f, joints))
+             _reading(f, joints, np.random.SeedSequence([seed, i, _STREAM])))
             for i, f in entries]
         #: Whether the reading is exact (no sensor fault): `read` returns its inputs.
         self.exact = not entries
@@ -155,9 +211,10 @@ class Sensors:
         state = (state_of(t, q, qdot, e, np.full(len(q), np.nan))
                  if self._needs_state else {})
         for i, (row, joint, hook) in enumerate(self._hooks):
+            x = reading[row, joint]
+            hook.record(t, x)  # a delay keeps every period's reading, active or not
             on = hook.active(t, state)
             if on:
-                x = reading[row, joint]
                 last = x if self._last is None else self._last[row, joint]
                 reading[row, joint] = hook.read(x, t, not self._on[i], last)
             self._on[i] = on
