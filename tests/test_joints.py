@@ -135,14 +135,17 @@ def test_an_mjcf_that_does_not_compile_is_one_line(tmp_path):
 
 def test_conditions_read_every_joint_of_the_plant(tmp_path):
     assert names(3) == ("q1", "q2", "q3", "qdot1", "qdot2", "qdot3", "e1", "e2", "e3",
-                        "tau1", "tau2", "tau3", "t")
+                        "tau1", "tau2", "tau3", "qm1", "qm2", "qm3", "qdotm1", "qdotm2",
+                        "qdotm3", "t")
     state = state_of(0.5, [0.0, 0.1, 0.2], [1.0, 1.1, 1.2], [0.0, 0.0, -0.3],
-                     [5.0, 6.0, 7.0])
+                     [5.0, 6.0, 7.0], [0.5, 0.6, 0.7], [2.0, 2.1, 2.2])
     assert state == dict(zip(names(3), [0.0, 0.1, 0.2, 1.0, 1.1, 1.2, 0.0, 0.0, -0.3,
-                                        5.0, 6.0, 7.0, 0.5], strict=True))
-    assert parse("abs(e3) > 0.2 and tau3 >= 7", 3)(state)
+                                        5.0, 6.0, 7.0, 0.5, 0.6, 0.7, 2.0, 2.1, 2.2, 0.5],
+                             strict=True))
+    assert parse("abs(e3) > 0.2 and tau3 >= 7 and qm3 > 0.65", 3)(state)
     with pytest.raises(ValueError, match=r"unknown name 'q4' \(expected q1\.\.q3, "
-                                         r"qdot1\.\.qdot3, e1\.\.e3, tau1\.\.tau3 or t\)"):
+                                         r"qdot1\.\.qdot3, e1\.\.e3, tau1\.\.tau3, "
+                                         r"qm1\.\.qm3, qdotm1\.\.qdotm3 or t\)"):
         parse("q4 > 1", 3)
     with pytest.raises(ValueError, match="unknown name 'q3'"):
         parse("q3 > 1", 2)

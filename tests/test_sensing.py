@@ -147,6 +147,16 @@ def test_a_condition_reads_the_true_state_and_latches() -> None:
     assert not holds[on].all()  # latched: stays on after it no longer holds
 
 
+def test_an_actuator_fault_condition_reads_true_or_measured_names() -> None:
+    bias = "{joint: joint1, sensor: position, kind: bias, value: 0.1, start: 0.1}"
+    _, r = run(bias, "{joint: joint2, kind: gain, value: 0.5, when: 'qm1 > 0.95'}",
+               "{joint: joint2, kind: offset, value: 1.0, when: 'q1 > 0.95'}")
+    measured, true = r.q_measured[:, 0] > 0.95, r.q[:, 0] > 0.95
+    assert measured.sum() > true.sum() > 0
+    np.testing.assert_array_equal(r.fault_active[:, 1], measured)
+    np.testing.assert_array_equal(r.fault_active[:, 2], true)
+
+
 class Seeing(PD):
     """A PD that keeps what it was given."""
 
@@ -250,7 +260,10 @@ def test_the_environment_rewards_the_true_error() -> None:
      "'noise'"),
     ("{joint: joint1, kind: bias, value: 0.1}", "faults.0.kind: unknown kind 'bias'"),
     ("{joint: joint1, sensor: position, kind: bias, value: 0.1, when: 'tau1 > 2'}",
-     "faults.0.when: a sensor fault is tested before the controller commands tau"),
+     "faults.0.when: a sensor fault is tested while the state is measured, before the "
+     "reading and the command: its condition may read q, qdot, e and t, got 'tau1 > 2'"),
+    ("{joint: joint1, sensor: position, kind: bias, value: 0.1, when: 'abs(qm2) > 2'}",
+     "faults.0.when: a sensor fault is tested while the state is measured"),
     ("{joint: joint1, sensor: velocity, kind: quantization, counts: 100}",
      "faults.0.sensor: quantization counts an encoder's angle: it needs sensor: position"),
     ("{joint: joint1, sensor: position, kind: dropout, probability: 0.0}",

@@ -5,11 +5,12 @@ A tiny, closed grammar parsed by hand (never ``eval``)::
     condition  := comparison (("and" | "or") comparison)*     # left to right
     comparison := term ("<" | "<=" | ">" | ">=") number
     term       := NAME | "abs(" NAME ")"
-    NAME       := qi | qdoti | ei | taui | t       # i = 1 .. n, the plant's joints
+    NAME       := qi | qdoti | ei | taui | qmi | qdotmi | t   # i = 1 .. n, the plant's joints
 
-``e`` is the tracking error q_d − q and ``tau`` the commanded torque of the period,
-all measured at the start of the control period; joint i is the i-th joint of the
-plant's MJCF. Anything else is a `ValueError` naming what was expected.
+``q``, ``qdot`` are the arm's true state, ``e`` the true tracking error q_d − q, ``tau``
+the commanded torque of the period and ``qm``, ``qdotm`` the measured state the
+controller read (`fsmc_mj.core.sensing`), all at the start of the control period; joint
+i is the i-th joint of the plant's MJCF. Anything else is a `ValueError` naming what was expected.
 """
 
 from __future__ import annotations
@@ -20,12 +21,12 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 #: The per-joint signals a condition reads, as ``q1`` … ``qn`` name them.
-SIGNALS: tuple[str, ...] = ("q", "qdot", "e", "tau")
+SIGNALS: tuple[str, ...] = ("q", "qdot", "e", "tau", "qm", "qdotm")
 
 
 def names(joints: int) -> tuple[str, ...]:
     """The names a condition on an arm of ``joints`` joints may read: q1..qn, qdot1..qdotn,
-    e1..en, tau1..taun, t."""
+    e1..en, tau1..taun, qm1..qmn, qdotm1..qdotmn, t."""
     return (*(f"{s}{i}" for s in SIGNALS for i in range(1, joints + 1)), "t")
 
 

@@ -295,10 +295,12 @@ def _conditional(cfg: sc.FaultConfig) -> bool:
     return cfg.when is not None or (inner is not None and _conditional(inner))
 
 
-def state_of(t: float, q, qdot, e, tau) -> dict[str, float]:
-    """The measured state a ``when`` condition reads (`fsmc_mj.core.conditions.names`), for
-    the n joints of ``q``: q1..qn, qdot1..qdotn, e1..en, tau1..taun and t."""
-    state = {f"{name}{i}": x for name, values in zip(SIGNALS, (q, qdot, e, tau), strict=True)
+def state_of(t: float, q, qdot, e, tau, qm, qdotm) -> dict[str, float]:
+    """The state a ``when`` condition reads (`fsmc_mj.core.conditions.names`), for the n
+    joints of ``q``: q1..qn, qdot1..qdotn, e1..en, tau1..taun, qm1..qmn, qdotm1..qdotmn
+    and t."""
+    signals = (q, qdot, e, tau, qm, qdotm)
+    state = {f"{name}{i}": x for name, values in zip(SIGNALS, signals, strict=True)
              for i, x in enumerate(values, start=1)}
     state["t"] = t
     return state
@@ -404,7 +406,7 @@ class ActuatorFaults:
             The torque each joint's actuator applied in the previous control period
             (``data.qfrc_actuator``): what a stuck fault freezes at its onset.
         state : mapping, optional
-            The measured state of the period (`state_of`), which
+            The state of the period (`state_of`), which
             state-triggered faults test; required when any fault has ``when``.
 
         Returns

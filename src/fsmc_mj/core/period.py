@@ -422,7 +422,7 @@ class Lockstep:
         ndarray of int
             The runs to step (those still going).
         """
-        t, _, _, ref = self.measured
+        t, q_measured, qdot_measured, ref = self.measured
         q, qdot = self.true
         if not np.isfinite(tau).all():
             for i in np.flatnonzero(self.live & ~np.isfinite(tau).all(axis=1)):
@@ -433,8 +433,8 @@ class Lockstep:
             if not self.live[i]:
                 continue
             layer = self.faults[i]
-            state = (state_of(t, q[i], qdot[i], ref.q - q[i], tau[i])
-                     if layer.needs_state else None)
+            state = (state_of(t, q[i], qdot[i], ref.q - q[i], tau[i], q_measured[i],
+                              qdot_measured[i]) if layer.needs_state else None)
             gain, offset = layer.update(t, tau[i], force[i], state)
             # `update` returns new arrays exactly when it rewrote the actuators.
             if gain is not self._written[i]:

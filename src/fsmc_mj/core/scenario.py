@@ -703,8 +703,8 @@ class SensorFault(_FaultWindow):
     """A fault of the measurement of one joint's angle or rate (``sensor``), not of its
     actuator: the controller reads the faulty value, the arm moves as it is driven.
 
-    Its ``when`` condition is tested before the controller runs, so it may not read
-    ``tau`` (the command of the period does not exist yet)."""
+    Its ``when`` condition is tested while the state is measured, so it may not read
+    ``tau``, ``qm`` or ``qdotm`` (the command and the reading do not exist yet)."""
 
     sensor: Channel
 
@@ -713,10 +713,12 @@ class SensorFault(_FaultWindow):
     def _no_command(cls, v: str | None, info: ValidationInfo) -> str | None:
         from fsmc_mj.core.conditions import parse
 
-        if v is not None and any(c.name.startswith("tau")
+        later = ("tau", "qm", "qdotm")
+        if v is not None and any(c.name.rstrip("0123456789") in later
                                  for c in parse(v, len(plant_joints(info))).comparisons):
-            raise ValueError("a sensor fault is tested before the controller commands "
-                             "tau: its condition may read q, qdot, e and t")
+            raise ValueError("a sensor fault is tested while the state is measured, before "
+                             "the reading and the command: its condition may read q, qdot, "
+                             "e and t")
         return v
 
 

@@ -207,9 +207,9 @@ class Sensors:
         if self.exact:
             return q, qdot
         reading = np.stack([q, qdot])
-        # `tau` is refused in a sensor fault's condition (the command comes later).
-        state = (state_of(t, q, qdot, e, np.full(len(q), np.nan))
-                 if self._needs_state else {})
+        # A sensor fault's condition may not read tau, qm, qdotm (they come later).
+        later = np.full(len(q), np.nan)
+        state = state_of(t, q, qdot, e, later, later, later) if self._needs_state else {}
         for i, (row, joint, hook) in enumerate(self._hooks):
             x = reading[row, joint]
             hook.record(t, x)  # a delay keeps every period's reading, active or not
