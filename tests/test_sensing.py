@@ -314,3 +314,28 @@ def test_a_position_bias_settles_a_computed_torque_pd_at_its_equilibrium() -> No
     np.testing.assert_allclose(r.q[-1], rest, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(r.q_measured[-1], r.q[-1] + shift)
     assert np.abs(r.q[-1] - (q_d - shift)).max() > 1e-4  # gravity moves it off q_d − b
+
+
+def test_a_log_of_a_sensor_faulted_run_keeps_the_true_state_and_every_entry(tmp_path) -> None:
+    import json
+
+    from mcap.reader import make_reader
+
+    from fsmc_mj import load_log
+    from fsmc_mj.recorders.mcap_log import McapRecorder
+    from fsmc_mj.recorders.rerun_rec import RerunRecorder
+
+    sc = load_scenario(CGF, [*SHORT, *PD_LAW, f"faults=[{SENSOR['with_actuator']}]"])
+    rrd = tmp_path / "run.rrd"
+    mcap = McapRecorder(tmp_path / "mcap")
+    r = simulate(sc, recorders=[mcap, RerunRecorder(rrd_path=rrd)])
+    assert rrd.stat().st_size > 0
+    loaded = load_log(mcap.path)
+    for name, array in r.arrays().items():
+        if name not in ("q_measured", "qdot_measured"):
+            np.testing.assert_array_equal(getattr(loaded, name), array, err_msg=name)
+    np.testing.assert_array_equal(loaded.q_measured, r.q)  # the log has the true state only
+    with open(mcap.path, "rb") as f:
+        channels = make_reader(f).get_summary().channels.values()
+    faults = next(json.loads(c.metadata["faults"]) for c in channels if c.topic == "/fault")
+    assert faults == ["0: noise joint1 [0, ∞) s", "1: position noise joint1 [0, ∞) s"]
