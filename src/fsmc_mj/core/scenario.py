@@ -23,6 +23,7 @@ from typing import Annotated, Any, Literal, TypeVar, get_args, get_origin
 
 import yaml
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
@@ -508,6 +509,16 @@ def _interval(x: Any) -> Any:
 Interval = Annotated[tuple[Real, Real], BeforeValidator(_interval)]
 
 
+def _probability(v: float) -> float:
+    if not 0.0 < v <= 1.0:
+        raise ValueError(f"must be in (0, 1], got {v}")
+    return v
+
+
+#: A probability or a fraction of a period: in (0, 1].
+Probability = Annotated[Real, AfterValidator(_probability)]
+
+
 class _FaultWindow(Strict):
     """When a fault is on: inside [start, end) and, if ``when`` is given, while that
     state condition holds (docs/faults.md) — from its first true period to ``end``
@@ -622,27 +633,39 @@ class SaturationFault(_FaultWindow):
     limit: Real = Field(gt=0.0)
 
 
-class DriftFault(_FaultWindow):
-    """Incipient fault: applied = u + ``rate``·(t − start), |offset| ≤ ``cap`` (N·m/s, N·m)."""
+class _Drift(Strict):
+    """The keys of a drift, of an actuator's torque or of a sensor's reading."""
 
     kind: Literal["drift"]
     rate: Real
     cap: Real | None = Field(default=None, gt=0.0)
 
 
-class NoiseFault(_FaultWindow):
-    """Additive Gaussian noise: applied = u + n, n ~ N(0, ``std``²) drawn once per period."""
+class _Noise(Strict):
+    """The keys of a Gaussian noise, on an actuator's torque or on a sensor's reading."""
 
     kind: Literal["noise"]
     std: Real = Field(ge=0.0)
 
 
-class DelayFault(_FaultWindow):
-    """Transport delay: applied = u(t − ``value``), the command ``value`` s earlier (0 before
-    the run started)."""
+class DriftFault(_Drift, _FaultWindow):
+    """Incipient fault: applied = u + ``rate``·(t − start), |offset| ≤ ``cap`` (N·m/s, N·m)."""
+
+
+class NoiseFault(_Noise, _FaultWindow):
+    """Additive Gaussian noise: applied = u + n, n ~ N(0, ``std``²) drawn once per period."""
+
+
+class _Delay(Strict):
+    """The keys of a transport delay, of an actuator's command or of a sensor's reading."""
 
     kind: Literal["delay"]
     value: Real = Field(gt=0.0)
+
+
+class DelayFault(_Delay, _FaultWindow):
+    """Transport delay: applied = u(t − ``value``), the command ``value`` s earlier (0 before
+    the run started)."""
 
 
 class IntermittentFault(_FaultWindow):
@@ -650,9 +673,9 @@ class IntermittentFault(_FaultWindow):
     (counted from ``start``), or during the given ``windows`` [[t0, t1], ...] (s)."""
 
     kind: Literal["intermittent"]
-    fault: FaultConfig
+    fault: ActuatorFaultConfig
     period: Real | None = Field(default=None, gt=0.0)
-    duty: Real | None = None
+    duty: Probability | None = None
     windows: list[Interval] | None = None
 
     @model_validator(mode="before")
@@ -663,13 +686,6 @@ class IntermittentFault(_FaultWindow):
         if isinstance(inner, dict) and "joint" not in inner and "joint" in data:
             return {**data, "fault": {**inner, "joint": data["joint"]}}
         return data
-
-    @field_validator("duty")
-    @classmethod
-    def _duty_range(cls, v: float | None) -> float | None:
-        if v is not None and not 0.0 < v <= 1.0:
-            raise ValueError(f"must be in (0, 1], got {v}")
-        return v
 
     @field_validator("windows")
     @classmethod
@@ -695,12 +711,126 @@ class IntermittentFault(_FaultWindow):
         return self
 
 
-FaultConfig = Annotated[
+ActuatorFaultConfig = Annotated[
     GainFault | OffsetFault | MixedFault | FloatFault | StuckFault | SaturationFault
     | DriftFault | NoiseFault | DelayFault | IntermittentFault,
     Field(discriminator="kind"),
 ]
 IntermittentFault.model_rebuild()  # its `fault` field refers to the union defined after it
+
+#: The measured channel a sensor fault corrupts: the joint angle or the joint rate.
+Channel = Literal["position", "velocity"]
+
+
+class SensorFault(_FaultWindow):
+    """A fault of the measurement of one joint's angle or rate (``sensor``), not of its
+    actuator: the controller reads the faulty value, the arm moves as it is driven.
+
+    Its ``when`` condition is tested while the state is measured, so it may not read
+    ``tau``, ``qm`` or ``qdotm`` (the command and the reading do not exist yet)."""
+
+    sensor: Channel
+
+    @field_validator("when")
+    @classmethod
+    def _no_command(cls, v: str | None, info: ValidationInfo) -> str | None:
+        from fsmc_mj.core.conditions import parse
+
+        later = ("tau", "qm", "qdotm")
+        if v is not None and any(c.name.rstrip("0123456789") in later
+                                 for c in parse(v, len(plant_joints(info))).comparisons):
+            raise ValueError("a sensor fault is tested while the state is measured, before "
+                             "the reading and the command: its condition may read q, qdot, "
+                             "e and t")
+        return v
+
+
+class BiasSensorFault(SensorFault):
+    """Offset reading: x̂ = x + ``value`` (rad or rad/s)."""
+
+    kind: Literal["bias"]
+    value: Real
+
+
+class ScaleSensorFault(SensorFault):
+    """Wrong scale: x̂ = ``value``·x."""
+
+    kind: Literal["scale"]
+    value: Real
+
+
+class NoiseSensorFault(_Noise, SensorFault):
+    """Noisy reading: x̂ = x + n, n ~ N(0, ``std``²) drawn once per period."""
+
+
+class DriftSensorFault(_Drift, SensorFault):
+    """Drifting reading: x̂ = x + ``rate``·(t − start), the offset within ±``cap``."""
+
+
+class StuckSensorFault(SensorFault):
+    """Frozen reading: x̂ holds the reading of the period before onset."""
+
+    kind: Literal["stuck"]
+
+
+class DropoutSensorFault(SensorFault):
+    """Lost samples: each period's sample is lost with ``probability`` (default 1: no new
+    sample while active), and x̂ holds the last reading."""
+
+    kind: Literal["dropout"]
+    probability: Probability = 1.0
+
+
+class QuantizationSensorFault(SensorFault):
+    """An encoder of ``counts`` per revolution: x̂ = Δ·round(x/Δ), Δ = 2π/``counts`` rad,
+    to the nearest count (ties to the even one). Of the angle only."""
+
+    kind: Literal["quantization"]
+    counts: int = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _angle(self) -> QuantizationSensorFault:
+        if self.sensor != "position":
+            raise AtKey(("sensor",), f"quantization counts an encoder's angle: it needs "
+                        f"sensor: position, got {self.sensor!r}")
+        return self
+
+
+class DelaySensorFault(_Delay, SensorFault):
+    """Latency: x̂ = x(t − ``value``), the reading taken ``value`` s earlier (the first
+    reading before the run had lasted ``value``)."""
+
+
+class SpikesSensorFault(SensorFault):
+    """Outliers: each period, with ``probability``, x̂ = x ± ``magnitude`` (either sign
+    equally likely)."""
+
+    kind: Literal["spikes"]
+    probability: Probability
+    magnitude: Real = Field(gt=0.0)
+
+
+SensorFaultConfig = Annotated[
+    BiasSensorFault | ScaleSensorFault | NoiseSensorFault | DriftSensorFault
+    | StuckSensorFault | DropoutSensorFault | QuantizationSensorFault | DelaySensorFault
+    | SpikesSensorFault,
+    Field(discriminator="kind"),
+]
+
+
+def _fault_family(value: Any) -> str:
+    # An entry with a ``sensor`` key is a sensor fault; its kinds share names (noise,
+    # drift, stuck) with actuator kinds, so ``kind`` alone cannot tell them apart.
+    if isinstance(value, dict):
+        return "sensor" if "sensor" in value else "actuator"
+    return "sensor" if isinstance(value, SensorFault) else "actuator"
+
+
+FaultConfig = Annotated[
+    Annotated[ActuatorFaultConfig, Tag("actuator")]
+    | Annotated[SensorFaultConfig, Tag("sensor")],
+    Discriminator(_fault_family),
+]
 
 # -------------------------------------------------------------------- disturbance
 
@@ -1177,7 +1307,10 @@ def _clean_loc(loc: tuple[Any, ...], data: Any) -> tuple[Any, ...]:
     """Drop pydantic's union tags from ``loc``: keep only steps into the raw data."""
     out: list[Any] = []
     node = data
-    for part in loc:
+    for step, part in enumerate(loc):
+        if (step >= 2 and loc[step - 2] == "faults" and isinstance(loc[step - 1], int)
+                and isinstance(node, dict) and part == _fault_family(node)):
+            continue  # the family (actuator or sensor) of a ``faults:`` entry
         if has_part(node, part):
             node = node[part]
         elif isinstance(node, dict) and part == node.get("kind", _IMPLIED_KIND):
@@ -1244,7 +1377,10 @@ def _pick(members: list[type[BaseModel]], node: Any) -> type[BaseModel] | None:
     if len(members) == 1:
         return members[0]
     kind = node.get("kind") if isinstance(node, dict) else None
-    return next((m for m in members if _kind_of(m) == kind
+    # A sensor fault shares kind names with actuator faults: its ``sensor`` key decides.
+    sensor = isinstance(node, dict) and "sensor" in node
+    return next((m for m in members if (_kind_of(m) == kind
+                                        and sensor == ("sensor" in m.model_fields))
                  or (kind is None and not m.model_fields["kind"].is_required())), None)
 
 
@@ -1272,7 +1408,12 @@ def _sections_at(root: type[BaseModel], path: tuple[Any, ...], data: Any
         node = node[part] if has_part(node, part) else None
     members = _models(annotation)
     chosen = _pick(members, node)
-    return [chosen, *(m for m in members if m is not chosen)] if chosen is not None else []
+    if chosen is None:
+        return []
+    # Of a ``faults:`` entry, the kinds of its own family (actuator or sensor).
+    family = "sensor" in chosen.model_fields
+    return [chosen, *(m for m in members if m is not chosen
+                      and ("sensor" in m.model_fields) == family)]
 
 
 def _unknown_key(key: Any, loc: tuple[Any, ...], data: Any, root: type[BaseModel] | None,
