@@ -484,7 +484,7 @@ def test_a_reference_made_not_finite_by_an_override_is_blamed_on_it(tmp_path: Pa
     assert str(err.value) == (f"--set reference.frequency=1e308: reference: joint1: the "
                               "reference's position q_d is nan at t = 0 s: it must be finite "
                               f"({sine}:{line_of(sine, 'reference')})")
-    # Finite until t = 69.9 s, in the second chunk of samples: every sample is checked.
+    # Finite until t = 69.9 s, many chunks of samples in: every sample is checked.
     late = {**CHAIN_BASE, "duration": 70.0, "reference": {
         "kind": "min_jerk", "waypoints": [[0, 0, 0], [0, 0, 0], [0, 0, 1e307]],
         "times": [0, 69.9, 69.95]}}

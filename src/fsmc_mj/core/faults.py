@@ -95,9 +95,11 @@ class Actuator:
     limit: float = math.inf
 
 
-class _Hook:
+class Hook:
     """The effect of one ``faults:`` entry on its joint's `Actuator` (a wrapper, as a
-    Gymnasium ``ActionWrapper`` wraps the action): one subclass per kind."""
+    Gymnasium ``ActionWrapper`` wraps the action): one subclass per kind. The window,
+    ``when`` and ``latch`` logic here is also the sensor faults'
+    (`fsmc_mj.core.sensing`)."""
 
     #: Whether the effect is constant inside the window and `record` keeps nothing
     #: (False for kinds that override `varying` or `record`).
@@ -134,7 +136,7 @@ class _Hook:
         raise NotImplementedError
 
 
-class _Affine(_Hook):
+class _Affine(Hook):
     """gain, offset, mixed: :math:`g \\leftarrow \\rho\\,g,\\ b \\leftarrow b + T_{off}`.
 
     With ``rho_on: model`` the gain is left to `ModelFaults`; with ``offset_on:
@@ -151,14 +153,14 @@ class _Affine(_Hook):
             act.bias += t_off
 
 
-class _Float(_Hook):
+class _Float(Hook):
     """Loss of actuator: :math:`T_a = 0`."""
 
     def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
         act.hold = 0.0
 
 
-class _Stuck(_Hook):
+class _Stuck(Hook):
     """Lock-in-place: :math:`T_a = T_a(t_{on} - T)`, or ``value``."""
 
     frozen = 0.0
@@ -169,7 +171,7 @@ class _Stuck(_Hook):
         act.hold = self.frozen
 
 
-class _Saturation(_Hook):
+class _Saturation(Hook):
     """:math:`L \\leftarrow \\min(L, \\text{limit})`."""
 
     def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
@@ -182,7 +184,7 @@ def drift(cfg: sc.DriftFault | sc.DriftSensorFault, t: float) -> float:
     return offset if cfg.cap is None else min(max(offset, -cfg.cap), cfg.cap)
 
 
-class _Drift(_Hook):
+class _Drift(Hook):
     """:math:`b \\leftarrow b + \\mathrm{clip}(r\\,(t - t_s), -c, c)`."""
 
     steady = False
@@ -194,7 +196,7 @@ class _Drift(_Hook):
         act.bias += drift(self.cfg, t)
 
 
-class _Noise(_Hook):
+class _Noise(Hook):
     """:math:`b \\leftarrow b + \\sigma\\,n_k`, :math:`n_k \\sim \\mathcal N(0, 1)` per period."""
 
     steady = False
@@ -210,8 +212,9 @@ class _Noise(_Hook):
         act.bias += self.cfg.std * self.rng.standard_normal()
 
 
-class _Delay(_Hook):
-    """:math:`u \\leftarrow u(t - d)`, the latest command issued at or before t − d."""
+class DelayLine(Hook):
+    """:math:`u \\leftarrow u(t - d)`, the latest command issued at or before t − d (its
+    history is also a delayed sensor reading's, `fsmc_mj.core.sensing`)."""
 
     steady = False
 
@@ -237,12 +240,12 @@ class _Delay(_Hook):
         act.command = self.delayed(t, 0.0)
 
 
-class _Intermittent(_Hook):
+class _Intermittent(Hook):
     """The wrapped fault, gated by the on-phases of the schedule."""
 
     steady = False
 
-    def __init__(self, cfg: sc.IntermittentFault, joints: int, inner: _Hook) -> None:
+    def __init__(self, cfg: sc.IntermittentFault, joints: int, inner: Hook) -> None:
         super().__init__(cfg, joints)
         self.inner = inner
 
@@ -266,7 +269,7 @@ class _Intermittent(_Hook):
         self.inner.apply(act, t, onset, previous)
 
 
-def _hook(cfg: sc.FaultConfig, joints: int, seed: np.random.SeedSequence) -> _Hook:
+def _hook(cfg: sc.FaultConfig, joints: int, seed: np.random.SeedSequence) -> Hook:
     """The hook of one fault entry on an arm of ``joints`` joints (what its condition may
     read); ``seed`` seeds its noise, if any."""
     match cfg:
@@ -283,7 +286,7 @@ def _hook(cfg: sc.FaultConfig, joints: int, seed: np.random.SeedSequence) -> _Ho
         case sc.NoiseFault():
             return _Noise(cfg, joints, seed)
         case sc.DelayFault():
-            return _Delay(cfg, joints)
+            return DelayLine(cfg, joints)
         case sc.IntermittentFault():
             return _Intermittent(cfg, joints, _hook(cfg.fault, joints, seed))
     raise TypeError(f"unknown fault {cfg!r}")

@@ -268,8 +268,9 @@ def _apart(value: float, limit: float) -> tuple[str, str]:
     return f"{value:.{digits}g}", f"{limit:.{digits}g}"
 
 
-#: Times per evaluation of `first_outside` (bounds its memory on long runs).
-CHUNK = 65536
+#: Times per evaluation of `first_outside`: its arrays stay small (a few hundred kB) however
+#: long the run, so checking a reference adds little to the peak memory of a long run.
+CHUNK = 4096
 #: What `first_outside` calls q_d, q̇_d and q̈_d.
 QUANTITIES = ("position q_d", "velocity q̇_d", "acceleration q̈_d")
 

@@ -39,8 +39,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from fsmc_mj.core import scenario as sc
-from fsmc_mj.core.faults import _Delay as _DelayedCommand
-from fsmc_mj.core.faults import _Hook, drift, state_of
+from fsmc_mj.core.faults import DelayLine, Hook, drift, state_of
 
 #: Separates a sensor fault's noise stream from the actuator faults' and the
 #: disturbance's (same seed, same entry index).
@@ -50,7 +49,7 @@ _STREAM = 0x5E45
 _ROW = {"position": 0, "velocity": 1}
 
 
-class _Reading(_Hook):
+class _Reading(Hook):
     """The effect of one sensor fault on its channel's reading."""
 
     def read(self, x: float, t: float, onset: bool, last: float) -> float:
@@ -119,7 +118,7 @@ class _Quantization(_Reading):
         return step * round(x / step)
 
 
-class _Delay(_DelayedCommand, _Reading):
+class _Delay(DelayLine, _Reading):
     """:math:`\\hat x(t) = x(t - d)`: the latest reading taken at or before t − d (the first
     one before the run lasted d)."""
 
