@@ -215,10 +215,9 @@ SENSOR = {
 }
 
 
-@pytest.mark.parametrize("kind", SENSOR)
-@pytest.mark.parametrize("law", ["fsmc", "pd"])
-def test_simulate_batch_and_environment_agree_bit_for_bit(law: str, kind: str) -> None:
-    sc = load_scenario(CGF, [*SHORT, *LAWS[law], f"faults=[{SENSOR[kind]}]"])
+def engines_agree(sc: Scenario) -> None:
+    """simulate, the batched engine (beside a healthy run) and the environment run ``sc``
+    bit for bit alike, with a measured state that is not the true one."""
     alone = simulate(sc)
     assert not np.array_equal(alone.q_measured, alone.q) or not np.array_equal(
         alone.qdot_measured, alone.qdot)
@@ -234,6 +233,12 @@ def test_simulate_batch_and_environment_agree_bit_for_bit(law: str, kind: str) -
     for shown, kept in pairs.items():
         np.testing.assert_array_equal(getattr(seen, shown), getattr(alone, kept),
                                       err_msg=shown)
+
+
+@pytest.mark.parametrize("kind", SENSOR)
+@pytest.mark.parametrize("law", ["fsmc", "pd"])
+def test_simulate_batch_and_environment_agree_bit_for_bit(law: str, kind: str) -> None:
+    engines_agree(load_scenario(CGF, [*SHORT, *LAWS[law], f"faults=[{SENSOR[kind]}]"]))
 
 
 def test_the_environment_rewards_the_true_error() -> None:

@@ -343,8 +343,9 @@ class Lockstep:
         self.disturbance = make_disturbance(first.disturbance, first.seed, self.period)
         self.faults = [ActuatorFaults(s.faults, m, s.seed)
                        for s, m in zip(scenarios, models, strict=True)]
-        self.sensors = [Sensors(s.faults, self.joints, s.seed) for s in scenarios]
-        #: The runs whose sensors are not exact.
+        self.sensors = [Sensors(s.faults, self.joints, s.seed, s.sensing, s.period)
+                        for s in scenarios]
+        #: The runs whose sensors are not exact (sensor faults, or estimated rates).
         self._sensed = [i for i, s in enumerate(self.sensors) if not s.exact]
         self._due = _update_periods(self.faults, self.n, self.period)
         self._scale = np.array([f.scale for f in self.faults])  # ctrl = τ / scale

@@ -1069,6 +1069,32 @@ class Divergence(Strict):
     max_velocity: Real = Field(default=1000.0, gt=0.0)
 
 
+#: Where the controller's joint rates come from (`fsmc_mj.core.sensing`).
+VelocitySource = Literal["sensor", "difference", "filtered"]
+
+
+class Sensing(Strict):
+    """How the joint rates are measured (`fsmc_mj.core.sensing.VelocityEstimate`).
+
+    ``velocity: sensor``: a rate sensor reads q̇ (through the ``sensor: velocity``
+    faults); ``difference``: the backward difference of the measured angles;
+    ``filtered``: a first-order low-pass of that difference with cutoff ``cutoff``, Hz
+    (required for ``filtered``, refused otherwise).
+    """
+
+    velocity: VelocitySource = "sensor"
+    cutoff: Real | None = Field(default=None, gt=0.0)
+
+    @model_validator(mode="after")
+    def _cutoff_of_the_filter(self) -> Sensing:
+        if self.velocity == "filtered" and self.cutoff is None:
+            raise AtKey(("cutoff",), "velocity: filtered needs a cutoff, Hz")
+        if self.velocity != "filtered" and self.cutoff is not None:
+            raise AtKey(("cutoff",), f"a cutoff belongs to velocity: filtered, and velocity "
+                        f"is {self.velocity!r}")
+        return self
+
+
 #: A scenario name: it becomes part of log file names. At most 200 characters: the log
 #: file adds 46 and a file name holds 255.
 NAME_PATTERN = r"^[A-Za-z0-9_.\-]+$"
@@ -1101,6 +1127,9 @@ class ScenarioSpec(Strict):
     plant: PlantConfig = Field(default_factory=dict, validate_default=True)
     metrics: MetricsConfig = MetricsConfig()
     divergence: Divergence = Divergence()
+    # Left out of `Scenario.resolved` at its default: a scenario without the section
+    # resolves (and hashes, `fsmc_mj.sweep`) as one that states the exact rate sensor.
+    sensing: Sensing = Field(default=Sensing(), exclude_if=lambda v: v == Sensing())
 
     @model_validator(mode="before")
     @classmethod
@@ -1163,6 +1192,18 @@ class ScenarioSpec(Strict):
         if isinstance(self.controller.model, NominalModel):
             raise AtKey(("controller", "model", "kind"), f"paper (eq. 8) is the paper's "
                         f"two-joint arm, {has_joints(joints)}: use kind mujoco")
+        return self
+
+    @model_validator(mode="after")
+    def _velocity_faults_need_the_rate_sensor(self) -> ScenarioSpec:
+        if self.sensing.velocity == "sensor":
+            return self
+        for i, fault in enumerate(self.faults):
+            if isinstance(fault, SensorFault) and fault.sensor == "velocity":
+                raise AtKey(("faults", i, "sensor"), f"a velocity sensor fault needs "
+                            f"sensing.velocity: sensor, and it is {self.sensing.velocity!r}: "
+                            f"the rates are estimated from the angles, which the position "
+                            f"faults corrupt")
         return self
 
     @model_validator(mode="after")

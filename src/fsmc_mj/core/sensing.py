@@ -29,6 +29,11 @@ once per period while active, :math:`k_{on}` the period of onset (at t = 0, the 
 reading itself; the same for the previous reading of a dropout), round to the nearest
 count (ties to even), and the delayed reading the latest taken at or before t − d (the
 first one before that).
+
+Without a rate sensor (``sensing.velocity: difference`` or ``filtered``,
+`VelocityEstimate`), :math:`\\hat{\\dot q}` is estimated from the measured angles, after
+their faults: the position faults act through the estimate, and velocity faults are
+refused by the scenario.
 """
 
 from __future__ import annotations
@@ -158,6 +163,53 @@ def _reading(cfg: sc.SensorFault, joints: int, seed: np.random.SeedSequence) -> 
     return kind(cfg, joints, seed) if issubclass(kind, _Random) else kind(cfg, joints)
 
 
+class VelocityEstimate:
+    """The joint rates of a run without a rate sensor, from its measured angles.
+
+    ``difference``: the backward difference over the control period T,
+
+    .. math:: d_k = (\\hat q_k - \\hat q_{k-1}) / T;
+
+    ``filtered``: d through a first-order low-pass of cutoff :math:`f_c`, its pole
+    :math:`-2\\pi f_c` mapped exactly, :math:`z = e^{-2\\pi f_c T}` (unit gain at rest,
+    no added period of lag):
+
+    .. math:: \\hat{\\dot q}_k = a\\,\\hat{\\dot q}_{k-1} + (1 - a)\\,d_k, \\qquad
+        a = e^{-2\\pi f_c T}.
+
+    At the first sample (t = 0) there is no earlier angle: the estimate is the arm's true
+    rate :math:`\\dot q_0` (an estimator started from the known initial state), and the
+    filter starts there.
+
+    Parameters
+    ----------
+    sensing : Sensing
+        The scenario's ``sensing:`` (``velocity`` difference or filtered).
+    period : float
+        The control period T, s.
+    """
+
+    def __init__(self, sensing: sc.Sensing, period: float) -> None:
+        self.period = period
+        #: The filter's pole a; None for the bare difference.
+        self.pole = (None if sensing.velocity == "difference"
+                     else math.exp(-2.0 * math.pi * sensing.cutoff * period))
+        self._q: np.ndarray | None = None
+        self._rate: np.ndarray | None = None
+
+    def __call__(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """The estimate (n,) of this period from the measured angles ``q``; ``qdot``,
+        the true rates, is read at the first call only."""
+        if self._q is None:
+            rate = qdot.copy()
+        else:
+            rate = (q - self._q) / self.period
+            if self.pole is not None:
+                rate = self.pole * self._rate + (1.0 - self.pole) * rate
+        self._q, self._rate = q.copy(), rate
+        return rate
+
+
 class Sensors:
     """The measurement of one run: its true state through its active sensor faults.
 
@@ -172,9 +224,15 @@ class Sensors:
         The scenario's seed; the noise of entry ``i`` is drawn from
         ``default_rng(SeedSequence([seed, i, _STREAM]))``: a stream of its own, apart
         from every other entry's, the actuator noise and the disturbance.
+    sensing : Sensing, optional
+        The scenario's ``sensing:``: with ``velocity`` other than ``sensor`` the rates are
+        a `VelocityEstimate` of the measured angles (default: a rate sensor).
+    period : float
+        The control period, s (what a `VelocityEstimate` differences over).
     """
 
-    def __init__(self, faults: Sequence[sc.FaultConfig], joints: int, seed: int = 0) -> None:
+    def __init__(self, faults: Sequence[sc.FaultConfig], joints: int, seed: int = 0,
+                 sensing: sc.Sensing | None = None, period: float = 1.0) -> None:
         entries = [(i, f) for i, f in enumerate(faults) if isinstance(f, sc.SensorFault)]
         #: The ``faults:`` entries (their indices) that act here, in list order.
         self.columns = np.array([i for i, _ in entries], dtype=int)
@@ -182,8 +240,11 @@ class Sensors:
             (_ROW[f.sensor], f.joint_index,
              _reading(f, joints, np.random.SeedSequence([seed, i, _STREAM])))
             for i, f in entries]
-        #: Whether the reading is exact (no sensor fault): `read` returns its inputs.
-        self.exact = not entries
+        self._estimate = (None if sensing is None or sensing.velocity == "sensor"
+                          else VelocityEstimate(sensing, period))
+        #: Whether the reading is exact (no sensor fault, a rate sensor): `read` returns
+        #: its inputs.
+        self.exact = not entries and self._estimate is None
         self._needs_state = any(f.when is not None for _, f in entries)
         self._on = [False] * len(entries)
         #: Which of `columns` act in the period of the last `read`.
@@ -217,6 +278,8 @@ class Sensors:
                 last = x if self._last is None else self._last[row, joint]
                 reading[row, joint] = hook.read(x, t, not self._on[i], last)
             self._on[i] = on
+        if self._estimate is not None:
+            reading[1] = self._estimate(reading[0], qdot)
         self.active = np.array(self._on, dtype=bool)
         self._last = reading
         return reading[0], reading[1]
