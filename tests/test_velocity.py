@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from fsmc_mj import UserError, load_scenario, simulate
+from fsmc_mj.core.batch import physics_key
 from fsmc_mj.core.result import RunResult
 from tests.test_period import CGF, LAWS, SHORT
 from tests.test_sensing import engines_agree
@@ -63,6 +64,12 @@ MODES = {"difference": [DIFFERENCE],
          "filtered_bias": ["sensing={velocity: filtered, cutoff: 30.0}", f"faults=[{BIAS}]"],
          "difference_when": [DIFFERENCE, "faults=[{joint: joint1, kind: gain, value: 0.5, "
                              "when: 'abs(qdotm1) > 0.2'}]"]}
+
+
+def test_runs_that_differ_in_sensing_only_step_in_one_lockstep() -> None:
+    keys = {physics_key(load_scenario(CGF, [*SHORT, *extra]))
+            for extra in ([], *MODES.values())}
+    assert len(keys) == 1
 
 
 @pytest.mark.parametrize("mode", MODES)

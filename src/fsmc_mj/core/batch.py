@@ -35,19 +35,19 @@ __all__ = ["physics_key", "simulate_batch"]
 
 #: Scenario sections that may differ between the runs of one group.
 _PER_RUN = ("name", "description", "seed", "initial", "controller", "faults", "metrics",
-            "divergence")
+            "divergence", "sensing")
 def physics_key(scenario: Scenario) -> str:
     """What runs of one lockstep group share: everything but the per-run sections.
 
     Duration, time step, control period and integrator (one time base), the plant
     section and MJCF file (one model structure), the reference and the disturbance
     (evaluated once per period for the group; a noise disturbance also shares its
-    seed). Initial state, controller, faults, seed, metrics and divergence limit may
-    differ.
+    seed). Initial state, controller, faults, seed, metrics, divergence limit and
+    sensing may differ.
     """
     resolved = scenario.resolved()
     for section in _PER_RUN:
-        resolved.pop(section)
+        resolved.pop(section, None)  # ``sensing`` is left out of `resolved` at its default
     resolved["plant_path"] = str(scenario.plant_path)
     if isinstance(scenario.disturbance, sc.NoiseDisturbance):
         resolved["seed"] = scenario.seed
