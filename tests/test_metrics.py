@@ -275,3 +275,50 @@ def test_a_non_finite_torque_power_has_no_high_frequency_share(bad) -> None:
     x[7] = bad
     with np.errstate(all="ignore"):
         assert math.isnan(hf_power_share(x, 1e-3, 20.0))
+
+
+MEASURED_METRICS = ("measured_max_abs_error", "measured_max_steady_error", "measured_rmse")
+
+
+@pytest.fixture(scope="module")
+def sensed_run() -> tuple[scn.Scenario, RunResult]:
+    """The paper's arm under a position bias from 0.5 s and a velocity noise, 9000
+    samples (three blocks)."""
+    sc = load_scenario(SCENARIOS / "paper" / "cgf_60.yaml", [
+        "duration=9.0", "controller.kind=pd",
+        "faults=[{joint: joint1, sensor: position, kind: bias, value: 0.05, start: 0.5}, "
+        "{joint: joint2, sensor: velocity, kind: noise, std: 0.1}]"])
+    result = simulate(sc)
+    assert len(result) == 9000 and result.status == "ok"
+    return sc, result
+
+
+def test_a_sensor_faulted_run_reports_the_measured_error_beside_the_true_one(sensed_run):
+    sc, result = sensed_run
+    measured = np.abs(result.q_ref - result.q_measured)
+    steady = result.t >= sc.steady_state_from
+    truth = {"max_abs_error": np.abs(result.e).max(0),
+             "max_steady_error": np.abs(result.e[steady]).max(0),
+             "rmse": np.sqrt(np.mean(result.e**2, 0))}
+    for j, name in enumerate(sc.joint_names):
+        m = result.metrics[name]
+        assert m["measured_max_abs_error"] == measured[:, j].max()
+        assert m["measured_max_steady_error"] == measured[steady, j].max()
+        assert m["measured_rmse"] == pytest.approx(np.sqrt(np.mean(measured[:, j]**2)),
+                                                   rel=1e-13, abs=0)
+        for metric, values in truth.items():  # the true ones stay on q_d − q
+            assert m[metric] == pytest.approx(values[j], rel=1e-13, abs=0), metric
+    # The bias moves the measured error of joint 1 off the true one by about b.
+    j1 = result.metrics["joint1"]
+    assert abs(j1["measured_max_steady_error"] - j1["max_steady_error"]) > 0.04
+    for size in (1, 1000, 4097):
+        assert repr(_fed(sc, result, size)) == repr(result.metrics), size
+
+
+def test_a_run_without_sensor_faults_has_the_true_metrics_only(long_run):
+    sc, result = long_run
+    for name in sc.joint_names:
+        assert not set(MEASURED_METRICS) & set(result.metrics[name])
+    # The same metrics, bit for bit, once the measured state differs: it is not read.
+    shifted = RunResult(**{**result.arrays(), "q_measured": result.q + 1.0})
+    assert repr(compute(shifted, sc)) == repr(compute(result, sc))

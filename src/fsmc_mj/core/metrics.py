@@ -19,9 +19,13 @@ Per joint, keyed by the plant's joint names (`Scenario.joint_names`, e.g.
   steady-state window) above ``chatter_cutoff`` Hz. Both are chattering measures.
 - ``control_energy``: ∫ τ_cmd² dt, N²·m²·s.
 - ``peak_torque``: max |τ_cmd|, N·m.
-- ``time_at_limit``: seconds the measured q spends at or beyond the joint's range
+- ``time_at_limit``: seconds the true q spends at or beyond the joint's range
   limits (q ≤ lower or q ≥ upper: where MuJoCo's joint-limit constraint, margin 0,
   pushes back), T per such sample; 0 for an unlimited joint.
+- ``measured_max_abs_error``, ``measured_max_steady_error``, ``measured_rmse``: only
+  in the metrics of a scenario with a sensor fault, the same definitions on the
+  measured error ê = q_d − q̂ (the controller's view; every other metric is on the true
+  error e = q_d − q).
 
 For the run (``metrics["run"]``):
 
@@ -130,6 +134,10 @@ class _Totals:
         self.steady_samples = 0
         self.max_abs_error = np.full(n, -np.inf)
         self.max_steady_error = np.full(n, -np.inf)
+        # The same three on the measured error (kept, and reported, with sensor faults).
+        self.measured_max_abs_error = np.full(n, -np.inf)
+        self.measured_max_steady_error = np.full(n, -np.inf)
+        self.measured_squared_error = _Sum(n)
         self.peak_torque = np.full(n, -np.inf)
         self.at_limit = np.zeros(n, dtype=np.int64)
         self.squared_error, self.abs_error, self.itae = _Sum(n), _Sum(n), _Sum(n)
@@ -188,9 +196,14 @@ class Accumulator:
         self.band = cfg.band
         self.cutoff = cfg.chatter_cutoff
         self.layer = cfg.boundary_layer
+        #: Whether the measured error is reported beside the true one: with a sensor
+        #: fault (without one it is the true error, and the metrics keep their keys).
+        self.measured = any(isinstance(f, sc.SensorFault) for f in scenario.faults)
         self._t = np.empty(BLOCK)
-        # Per joint rows, so that each joint's sum is NumPy's pairwise sum over a row.
-        self._e, self._tau, self._s, self._q = (np.empty((n, BLOCK)) for _ in range(4))
+        # Per joint rows, so that each joint's sum is NumPy's pairwise sum over a row;
+        # ``_em`` is the measured error q_d − q̂.
+        self._e, self._tau, self._s, self._q, self._em = (
+            np.empty((n, BLOCK)) for _ in range(5))
         self._fill = 0
         self._totals = _Totals(n)
         self._steady: list[np.ndarray] = []
@@ -208,6 +221,8 @@ class Accumulator:
             self._tau[:, cols] = block.tau_cmd[rows].T
             self._s[:, cols] = block.s[rows].T
             self._q[:, cols] = block.q[rows].T
+            if self.measured:
+                self._em[:, cols] = (block.q_ref[rows] - block.q_measured[rows]).T
             self._fill += k
             start += k
             if self._fill == BLOCK:
@@ -226,6 +241,7 @@ class Accumulator:
                  ) -> dict[str, Any]:
         n, dt = totals.samples, self.dt
         rms = np.sqrt(totals.squared_error.value() / max(n, 1))
+        measured_rms = np.sqrt(totals.measured_squared_error.value() / max(n, 1))
         iae, itae = totals.abs_error.value() * dt, totals.itae.value() * dt
         tv = totals.variation.value() / max(n * dt, dt)
         energy = totals.energy.value() * dt
@@ -249,6 +265,14 @@ class Accumulator:
                 "settling_time": settle,
                 "time_at_limit": float(at_limit[j]),
             }
+            if self.measured:
+                out[name].update({
+                    "measured_max_abs_error": (float(totals.measured_max_abs_error[j])
+                                               if n else math.nan),
+                    "measured_max_steady_error": (float(totals.measured_max_steady_error[j])
+                                                  if totals.steady_samples else math.nan),
+                    "measured_rmse": float(measured_rms[j]) if n else math.nan,
+                })
         if n < 2:
             lyapunov = math.nan
         else:
@@ -304,9 +328,21 @@ class Accumulator:
                 totals.max_steady_error = np.maximum(
                     totals.max_steady_error, err[:, in_steady].max(axis=1))
                 steady.append(tau[:, in_steady].copy())
+            if self.measured:
+                self._fold_measured(totals, np.abs(self._em[:, :m]), in_steady)
             if self.step is not None:
                 self._fold_band(totals, t, err, *self.step)
             self._fold_lyapunov(totals, s)
+
+    @staticmethod
+    def _fold_measured(totals: _Totals, err: np.ndarray, in_steady: np.ndarray) -> None:
+        """Fold |q_d − q̂| of the buffered samples: as the true error's are."""
+        totals.measured_max_abs_error = np.maximum(totals.measured_max_abs_error,
+                                                   err.max(axis=1))
+        totals.measured_squared_error.add((err**2).sum(axis=1))
+        if in_steady.any():
+            totals.measured_max_steady_error = np.maximum(
+                totals.measured_max_steady_error, err[:, in_steady].max(axis=1))
 
     def _fold_band(self, totals: _Totals, t: np.ndarray, err: np.ndarray, at: float,
                    size: np.ndarray) -> None:
