@@ -1,21 +1,35 @@
 """Sensor faults: each kind against its equation, who sees the measured state (the
 controller, the environment's observation) and who the true one (the record, the
 metrics, the reward), the schema's lines, and simulate, the batched engine and the
-environment bit for bit alike."""
+environment bit for bit alike, and the logs: the measured state on its own MCAP channel
+and beside the true angle in Rerun."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
-from fsmc_mj import UserError, load_scenario, simulate
+from fsmc_mj import UserError, load_log, load_scenario, simulate
 from fsmc_mj.core.batch import simulate_batch
 from fsmc_mj.core.controllers import PD
 from fsmc_mj.core.faults import label
 from fsmc_mj.core.result import RunResult
 from fsmc_mj.core.scenario import Scenario
 from fsmc_mj.env import make_env, policy_from
+from fsmc_mj.recorders.mcap_log import (
+    JOINT_STATES_MEASURED,
+    McapRecorder,
+    convert_log,
+    log_summary,
+)
+from fsmc_mj.recorders.rerun_rec import FAULT_LANE_STEP, RerunRecorder, replay
 from tests.test_period import CGF, LAWS, SHORT, episode
+from tests.test_rerun_rec import Rrd
 
 PD_LAW = ["controller.kind=pd"]
 
@@ -316,26 +330,77 @@ def test_a_position_bias_settles_a_computed_torque_pd_at_its_equilibrium() -> No
     assert np.abs(r.q[-1] - (q_d - shift)).max() > 1e-4  # gravity moves it off q_d − b
 
 
-def test_a_log_of_a_sensor_faulted_run_keeps_the_true_state_and_every_entry(tmp_path) -> None:
-    import json
+def sensed() -> Scenario:
+    """A position bias on joint 1 from 0.1 s and a velocity noise on joint 2."""
+    return load_scenario(CGF, [*SHORT, *PD_LAW, f"faults=[{SENSOR['bias']}, "
+                               "{joint: joint2, sensor: velocity, kind: noise, std: 0.1}]"])
 
-    from mcap.reader import make_reader
 
-    from fsmc_mj import load_log
-    from fsmc_mj.recorders.mcap_log import McapRecorder
-    from fsmc_mj.recorders.rerun_rec import RerunRecorder
-
-    sc = load_scenario(CGF, [*SHORT, *PD_LAW, f"faults=[{SENSOR['with_actuator']}]"])
+def _logged(sc: Scenario, tmp_path, ros2: bool) -> tuple[RunResult, Path, Path]:
+    """A run of ``sc`` with its MCAP log (written in chunks of 77 samples, so that the
+    channels cross chunk boundaries) and its Rerun recording."""
+    mcap = McapRecorder(tmp_path / "mcap", ros2=ros2, flush_every=77)
     rrd = tmp_path / "run.rrd"
-    mcap = McapRecorder(tmp_path / "mcap")
     r = simulate(sc, recorders=[mcap, RerunRecorder(rrd_path=rrd)])
-    assert rrd.stat().st_size > 0
-    loaded = load_log(mcap.path)
-    for name, array in r.arrays().items():
-        if name not in ("q_measured", "qdot_measured"):
-            np.testing.assert_array_equal(getattr(loaded, name), array, err_msg=name)
-    np.testing.assert_array_equal(loaded.q_measured, r.q)  # the log has the true state only
-    with open(mcap.path, "rb") as f:
-        channels = make_reader(f).get_summary().channels.values()
-    faults = next(json.loads(c.metadata["faults"]) for c in channels if c.topic == "/fault")
-    assert faults == ["0: noise joint1 [0, ∞) s", "1: position noise joint1 [0, ∞) s"]
+    assert mcap.path is not None
+    return r, mcap.path, rrd
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["protobuf", "ros2"])
+def test_a_sensor_faulted_log_carries_the_measured_state_on_its_own_channel(
+        tmp_path, ros2: bool) -> None:
+    r, path, rrd = _logged(sensed(), tmp_path, ros2)
+    assert not np.array_equal(r.q_measured, r.q) and not np.array_equal(r.qdot_measured, r.qdot)
+    loaded = load_log(path)
+    assert loaded.equal_arrays(r)  # q_measured, qdot_measured included, bit for bit
+    np.testing.assert_array_equal(loaded.q, r.q)  # /joint_states stays the true state
+    summary = log_summary(path)
+    assert summary["channels"][JOINT_STATES_MEASURED] == len(r) == summary["sample_count"]
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[Ros2DecoderFactory()])
+        channels = {c.topic: c for c in reader.get_summary().channels.values()}
+        schemas = reader.get_summary().schemas
+        states = [m for _, _, _, m in reader.iter_decoded_messages([JOINT_STATES_MEASURED])]
+    measured, true = channels[JOINT_STATES_MEASURED], channels["/joint_states"]
+    assert measured.schema_id == true.schema_id  # the same sensor_msgs/msg/JointState
+    assert schemas[measured.schema_id].name == "sensor_msgs/msg/JointState"
+    np.testing.assert_array_equal([m.position for m in states], r.q_measured)
+    np.testing.assert_array_equal([m.velocity for m in states], r.qdot_measured)
+    assert all(list(m.name) == ["joint1", "joint2"] and len(m.effort) == 0 for m in states)
+    faults = json.loads(channels["/fault"].metadata["faults"])
+    assert faults == ["0: position bias joint1 [0.1, ∞) s", "1: velocity noise joint2 [0, ∞) s"]
+    # A conversion to the other flavour carries it too.
+    converted = convert_log(path, tmp_path / "converted.mcap", ros2=not ros2)
+    assert load_log(converted).equal_arrays(r)
+    assert JOINT_STATES_MEASURED in log_summary(converted)["channels"]
+
+    # Rerun: the measured angle beside the true one, and a window lane per sensor entry.
+    recording = Rrd(rrd)
+    for j, joint in enumerate(("joint1", "joint2")):
+        _, q_hat = recording.column(f"/plots/angle/{joint}/q_measured", "Scalars:scalars")
+        np.testing.assert_array_equal(q_hat, r.q_measured[:, j])
+        _, q = recording.column(f"/plots/angle/{joint}/q", "Scalars:scalars")
+        np.testing.assert_array_equal(q, r.q[:, j])
+    for i in range(2):
+        _, lane = recording.column(f"/plots/fault/active/{i}", "Scalars:scalars")
+        np.testing.assert_array_equal(lane, i + FAULT_LANE_STEP * r.fault_active[:, i])
+    assert r.fault_active[:, 0].any() and not r.fault_active[:, 0].all()  # the bias's window
+
+
+def test_a_replay_of_a_sensor_faulted_log_plots_the_measured_angle(tmp_path) -> None:
+    r, path, _ = _logged(sensed(), tmp_path, ros2=False)
+    replay(path, rrd_path=tmp_path / "replay.rrd")
+    _, q_hat = Rrd(tmp_path / "replay.rrd").column("/plots/angle/joint1/q_measured",
+                                                   "Scalars:scalars")
+    np.testing.assert_array_equal(q_hat, r.q_measured[:, 0])
+
+
+@pytest.mark.parametrize("ros2", [False, True], ids=["protobuf", "ros2"])
+def test_a_log_without_sensor_faults_has_no_measured_channel(tmp_path, ros2: bool) -> None:
+    sc = load_scenario(CGF, [*SHORT, *PD_LAW, "faults=[{joint: joint1, kind: gain, value: 0.4}]"])
+    r, path, rrd = _logged(sc, tmp_path, ros2)
+    assert JOINT_STATES_MEASURED not in log_summary(path)["channels"]
+    loaded = load_log(path)
+    assert loaded.equal_arrays(r) and loaded.q_measured is loaded.q
+    assert not any("q_measured" in p for p in Rrd(rrd).rows)
+

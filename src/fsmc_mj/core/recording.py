@@ -33,6 +33,9 @@ class RunInfo:
     #: One label per entry of the scenario's ``faults:`` list (columns of
     #: ``RunResult.fault_active``).
     fault_labels: tuple[str, ...] = ()
+    #: Whether the run has a sensor fault: the recorders then write the measured state
+    #: (``RunResult.q_measured``, ``qdot_measured``) beside the true one.
+    measured: bool = False
 
 
 class Recorder(Protocol):

@@ -33,7 +33,8 @@ JOINT_ARRAYS: tuple[str, ...] = (
 )
 
 #: Names of the (N, n) measured state, beside the true ``q``, ``qdot``: the controller's
-#: view of the arm (`fsmc_mj.core.sensing`). Not written by the recorders.
+#: view of the arm (`fsmc_mj.core.sensing`). The recorders write it for a run with a
+#: sensor fault only (`fsmc_mj.core.recording.RunInfo.measured`).
 MEASURED: tuple[str, ...] = ("q_measured", "qdot_measured")
 
 #: Run statuses. ``diverged`` and ``interrupted`` carry the time in ``status_time``.
@@ -70,8 +71,8 @@ class RunResult:
     q_measured, qdot_measured : ndarray, shape (N, n)
         The joint angles and rates the controller measured (`fsmc_mj.core.sensing`):
         ``q`` and ``qdot`` through the sensor faults. Default to ``q`` and ``qdot``
-        (exact sensing; also what `fsmc_mj.recorders.mcap_log.load_log` gives: the log does not
-        carry them).
+        (exact sensing; also what `fsmc_mj.recorders.mcap_log.load_log` gives for a log
+        without the measured state's channel).
     status : str
         ``"ok"``, ``"diverged"`` or ``"interrupted"``.
     status_time : float or None

@@ -2,8 +2,10 @@
 
 One file per run, profile ``""``, zstd chunks, two message encodings:
 
-* ROS 2 CDR: ``/joint_states`` (``sensor_msgs/msg/JointState``) and
-  ``/robot_description`` (``std_msgs/msg/String`` holding a URDF);
+* ROS 2 CDR: ``/joint_states`` (``sensor_msgs/msg/JointState``, the true state), in
+  the log of a run with a sensor fault also ``/joint_states_measured`` (the same type,
+  the state the controller measured), and ``/robot_description`` (``std_msgs/msg/String``
+  holding a URDF);
 * protobuf: ``/tf`` (``foxglove.FrameTransforms``), ``/scene``
   (``foxglove.SceneUpdate``) and one flat message of doubles per controller signal
   (`FLAT_TOPICS`, package ``fsmc_mj``), a field per joint of the plant
@@ -149,6 +151,10 @@ RECOVERED = "recovered"
 RECOVERED_REASON = "recovered from truncated log"
 
 JOINT_STATES = "/joint_states"
+#: The measured state q̂, q̂̇ (`RunResult.q_measured`, ``qdot_measured``) as a JointState
+#: without effort, one message per sample after the others: only in the log of a run
+#: with a sensor fault (`RunInfo.measured`), so that other logs keep their channels.
+JOINT_STATES_MEASURED = "/joint_states_measured"
 TF = "/tf"
 ROBOT_DESCRIPTION = "/robot_description"
 SCENE = "/scene"
@@ -177,8 +183,16 @@ FLAT_TOPICS: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 #: The flat channel whose ``t`` field `load_log` takes the sample times from.
 TIME_TOPIC = "/reference"
-#: Channels with one message per sample, in the order each sample is written.
+#: Channels with one message per sample in every log, in the order each sample is
+#: written (`sample_topics`: with the measured state's).
 SAMPLE_TOPICS: tuple[str, ...] = (JOINT_STATES, TF, *FLAT_TOPICS)
+
+
+def sample_topics(topics: Iterable[str]) -> tuple[str, ...]:
+    """The channels with one message per sample of a log whose channels are ``topics``:
+    `SAMPLE_TOPICS`, then `JOINT_STATES_MEASURED` if it is one of them."""
+    return (*SAMPLE_TOPICS, *((JOINT_STATES_MEASURED,) if JOINT_STATES_MEASURED in set(topics)
+                              else ()))
 
 
 def flat_messages(joints: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
@@ -268,17 +282,36 @@ _TRUNCATION_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError)
 
 def _joint_states(stamps: np.ndarray, joints: tuple[str, ...], q: np.ndarray,
                   qdot: np.ndarray, effort: np.ndarray) -> Rows:
-    """``/joint_states`` payloads, one row per sample (the bytes of mcap_ros2's encoder)."""
+    """``/joint_states`` payloads, one row per sample (the bytes of mcap_ros2's encoder);
+    an ``effort`` of shape (N, 0) is an empty array (`JOINT_STATES_MEASURED`)."""
     return ros2.joint_states(stamps, joints, q, qdot, effort)[0]
 
 
 @functools.lru_cache(maxsize=16)
-def _joint_state_layout(joints: tuple[str, ...]) -> tuple[int, list[int]]:
-    """Length of a ``/joint_states`` payload naming ``joints`` (empty ``frame_id``) and
-    the offsets of its three arrays of doubles: every other byte is fixed but the stamp."""
-    empty, offsets = ros2.joint_states(np.zeros(1, np.int64), joints,
-                                       *np.zeros((3, 1, len(joints))))
+def _joint_state_layout(joints: tuple[str, ...], efforts: int) -> tuple[int, list[int]]:
+    """Length of a JointState payload naming ``joints`` (empty ``frame_id``) with
+    ``efforts`` efforts and the offsets of its three arrays of doubles: every other byte
+    is fixed but the stamp."""
+    n = len(joints)
+    empty, offsets = ros2.joint_states(np.zeros(1, np.int64), joints, np.zeros((1, n)),
+                                       np.zeros((1, n)), np.zeros((1, efforts)))
     return int(empty.lengths[0]), offsets
+
+
+def _read_joint_states(stamps: np.ndarray, states: np.ndarray, joints: tuple[str, ...],
+                       efforts: int) -> list[np.ndarray] | None:
+    """Position, velocity and effort (N, ``efforts``) of a JointState channel's payload
+    matrix, read at their fixed places; None unless encoding them again gives back
+    every byte."""
+    length, offsets = _joint_state_layout(joints, efforts)
+    if states.shape[1] != length:
+        return None
+    widths = (len(joints), len(joints), efforts)
+    arrays = [states[:, at : at + 8 * k].copy().view("<f8").reshape(len(states), k)
+              for at, k in zip(offsets, widths, strict=True)]
+    if not np.array_equal(_joint_states(stamps, joints, *arrays).array(), states.ravel()):
+        return None
+    return arrays
 
 
 def mjcf_attachment(model: mujoco.MjModel) -> str:
@@ -454,10 +487,11 @@ class _Flavour(ABC):
         check_joint_names(self.joints)
 
     @abstractmethod
-    def register(self, writer: BlockWriter,
-                 fault_labels: tuple[str, ...]) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
-        """Write schemas and channels; returns the id of each `SAMPLE_TOPICS` channel and
-        the messages written once at t = 0, as (channel id, payload)."""
+    def register(self, writer: BlockWriter, fault_labels: tuple[str, ...], measured: bool
+                 ) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
+        """Write schemas and channels (`JOINT_STATES_MEASURED` last, if ``measured``);
+        returns the id of each `sample_topics` channel and the messages written once at
+        t = 0, as (channel id, payload)."""
 
     @abstractmethod
     def frames(self, q: np.ndarray, stamps: np.ndarray) -> Rows:
@@ -499,8 +533,8 @@ class _ProtobufFlavour(_Flavour):
         ]
         self._poses = _Poses(model)
 
-    def register(self, writer: BlockWriter,
-                 fault_labels: tuple[str, ...]) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
+    def register(self, writer: BlockWriter, fault_labels: tuple[str, ...], measured: bool
+                 ) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
         def ros2_schema(name: str, msgdef: str) -> int:
             return writer.register_schema(name, SchemaEncoding.ROS2, msgdef.encode())
 
@@ -526,6 +560,9 @@ class _ProtobufFlavour(_Flavour):
                 for topic, (message, _) in FLAT_TOPICS.items()
             },
         }
+        if measured:
+            channels[JOINT_STATES_MEASURED] = writer.register_channel(
+                JOINT_STATES_MEASURED, cdr, joint_state_schema)
         return channels, list(zip((description_channel, scene_channel), self._statics,
                                   strict=True))
 
@@ -591,8 +628,8 @@ class _Ros2Flavour(_Flavour):
                             quats[:, ~self._moving]).joined(),
         ]
 
-    def register(self, writer: BlockWriter,
-                 fault_labels: tuple[str, ...]) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
+    def register(self, writer: BlockWriter, fault_labels: tuple[str, ...], measured: bool
+                 ) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
         def channel(topic: str, type_name: str, msgdef: str,
                     metadata: dict[str, str] | None = None) -> int:
             schema = schemas.get(type_name)
@@ -617,6 +654,9 @@ class _Ros2Flavour(_Flavour):
                 for topic, (message, _) in FLAT_TOPICS.items()
             },
         }
+        if measured:
+            channels[JOINT_STATES_MEASURED] = channel(
+                JOINT_STATES_MEASURED, "sensor_msgs/msg/JointState", JOINT_STATE_MSGDEF)
         return channels, list(zip(statics, self._statics, strict=True))
 
     def frames(self, q: np.ndarray, stamps: np.ndarray) -> Rows:
@@ -752,7 +792,8 @@ class McapRecorder:
             self._file, profile=self._flavour.profile,
             library=f"fsmc_mj/{package_version()} {LIBRARY_IDENTIFIER}",
         )
-        self._channels, statics = self._flavour.register(writer, info.fault_labels)
+        self._channels, statics = self._flavour.register(writer, info.fault_labels,
+                                                         info.measured)
         self._pending = Pending(len(info.fault_labels))  # samples not yet in a chunk
 
         # The versions of this process unless the run says otherwise (a converted log
@@ -814,8 +855,11 @@ class McapRecorder:
             values = np.column_stack([block.t, *(sources[a] for a in arrays)])
             active = block.fault_active if topic == FAULT_TOPIC else None
             payloads.append(self._flavour.signal(topic, stamps, values, active))
+        if JOINT_STATES_MEASURED in self._channels:
+            payloads.append(_joint_states(stamps, self._flavour.joints, block.q_measured,
+                                          block.qdot_measured, np.zeros((n, 0))))
         sequence = (self._written + np.arange(n)) & 0xFFFFFFFF
-        channels = [self._channels[topic] for topic in SAMPLE_TOPICS]
+        channels = [self._channels[topic] for topic in sample_topics(self._channels)]
         writer.add_block(channels, stamps, sequence, payloads)
         self._flush()
         if self._written == 0:
@@ -925,11 +969,12 @@ def load_log(path: Path) -> RunResult:
     UserError
         If ``path`` is not a finished fsmc-mj log (see `log_summary`).
     """
-    topics = [JOINT_STATES, *FLAT_TOPICS]
     # Fresh factories per file: the protobuf one caches classes by schema id.
     factories = [Ros2DecoderFactory(), ProtobufDecoderFactory()]
     with _open_log(path, factories) as (f, reader, summary, run, metrics):
         labels = _fault_labels(summary.channels.values())
+        topics = [topic for topic in sample_topics(c.topic for c in summary.channels.values())
+                  if topic != TF]
         try:
             flavour = _flavour(reader.get_header().profile, _log_joints(reader))
             arrays = _arrays_from_payloads(channel_payloads(f, summary, topics), len(labels),
@@ -948,6 +993,8 @@ def load_log(path: Path) -> RunResult:
         t=arrays["t"],
         **{name: arrays[name] for name in JOINT_ARRAYS},
         fault_active=arrays["fault_active"],
+        q_measured=arrays.get("q_measured"),
+        qdot_measured=arrays.get("qdot_measured"),
         status=status,
         status_time=status_time,
         status_reason=reason,
@@ -966,6 +1013,12 @@ def _log_joints(reader: McapReader) -> tuple[str, ...]:
         robot = ET.fromstring(description.data)
         return tuple(j.get("name") for j in robot.iter("joint") if j.get("type") != "fixed")
     return ()
+
+
+#: The JointState channels: topic, whether it has efforts, the `RunResult` arrays of its
+#: positions and velocities.
+_STATE_ARRAYS = ((JOINT_STATES, True, ("q", "qdot")),
+                 (JOINT_STATES_MEASURED, False, ("q_measured", "qdot_measured")))
 
 
 def _split_flat(arrays: dict[str, np.ndarray], topic: str, values: np.ndarray,
@@ -991,17 +1044,17 @@ def _arrays_from_payloads(payloads: dict[str, tuple[np.ndarray, np.ndarray]] | N
     if payloads is None:
         return None
     n = min(len(times) for times, _ in payloads.values())
-    stamps, states = payloads[JOINT_STATES][0][:n].astype(np.int64), payloads[JOINT_STATES][1][:n]
+    stamps = payloads[JOINT_STATES][0][:n].astype(np.int64)
     joints = flavour.joints
-    length, offsets = _joint_state_layout(joints)
-    if states.shape[1] != length:
-        return None
-    width = 8 * len(joints)
-    q, qdot, effort = (states[:, at : at + width].copy().view("<f8") for at in offsets)
-    if not np.array_equal(_joint_states(stamps, joints, q, qdot, effort).array(),
-                          states.ravel()):
-        return None
-    arrays = {"q": q, "qdot": qdot}
+    arrays: dict[str, np.ndarray] = {}
+    for topic, efforts, names in _STATE_ARRAYS:
+        if topic not in payloads:
+            continue
+        state = _read_joint_states(stamps, payloads[topic][1][:n], joints,
+                                   len(joints) if efforts else 0)
+        if state is None:
+            return None
+        arrays.update(zip(names, state[:2], strict=True))
     for topic in FLAT_TOPICS:
         times, matrix = payloads[topic]
         read = flavour.read_signal(topic, times[:n].astype(np.int64), matrix[:n], n_faults)
@@ -1021,12 +1074,13 @@ def _arrays_from_messages(reader: McapReader, topics: list[str], n_faults: int,
     for _, channel, _, decoded in reader.iter_decoded_messages(topics, log_time_order=False):
         rows[channel.topic].append(decoded)
     n = min(len(msgs) for msgs in rows.values())
-    states = rows[JOINT_STATES][:n]
     joints = len(flavour.joints)
-    arrays: dict[str, np.ndarray] = {
-        "q": np.array([m.position for m in states], dtype=float).reshape(n, joints),
-        "qdot": np.array([m.velocity for m in states], dtype=float).reshape(n, joints),
-    }
+    arrays: dict[str, np.ndarray] = {}
+    for topic, _, (position, velocity) in _STATE_ARRAYS:
+        if topic in rows:
+            states = rows[topic][:n]
+            arrays[position] = np.array([m.position for m in states], float).reshape(n, joints)
+            arrays[velocity] = np.array([m.velocity for m in states], float).reshape(n, joints)
     for topic, (message, _) in FLAT_TOPICS.items():
         fields = flavour.fields(message)
         values = np.array([[getattr(m, f) for f in fields] for m in rows[topic][:n]], dtype=float)
@@ -1142,7 +1196,8 @@ def _copy_records(records: list[McapRecord], writer: Writer) -> None:
     """
     header, records = records[0], records[1:]
     topic_of = {r.id: r.topic for r in records if isinstance(r, Channel)}
-    held = dict.fromkeys(SAMPLE_TOPICS, 0)
+    per_sample = sample_topics(topic_of.values())
+    held = dict.fromkeys(per_sample, 0)
     for r in records:
         if isinstance(r, Message) and topic_of.get(r.channel_id) in held:
             held[topic_of[r.channel_id]] += 1
@@ -1150,7 +1205,7 @@ def _copy_records(records: list[McapRecord], writer: Writer) -> None:
     writer.start(profile=header.profile, library=header.library)
     schema_ids: dict[int, int] = {}
     channels: dict[int, tuple[int, str]] = {}  # old id -> (new id, topic)
-    counts = dict.fromkeys(SAMPLE_TOPICS, 0)
+    counts = dict.fromkeys(per_sample, 0)
     times: list[bytes] = []  # TIME_TOPIC payloads, to find the last complete sample
     run: dict[str, str] = {}
     start: dict[str, str] = {}
@@ -1248,7 +1303,7 @@ def log_summary(path: Path) -> dict[str, Any]:
         "status_time": float(status_time) if status_time else None,
         "status_reason": run.get("status_reason", ""),
         "channels": channels,
-        "sample_count": min(channels.get(topic, 0) for topic in SAMPLE_TOPICS),
+        "sample_count": min(channels.get(topic, 0) for topic in sample_topics(channels)),
         "duration": float(run.get("duration_s", "0")),
         "metrics": metrics,
         "attachments": attachments,
@@ -1332,6 +1387,7 @@ def run_info(path: Path) -> tuple[RunInfo, RunResult]:
             # it ended is logged again by `finish`, from the result.
             metadata={k: v for k, v in run.items() if k not in (*_IDENTITY_KEYS, *_END_KEYS)},
             fault_labels=tuple(summary["faults"]),
+            measured=JOINT_STATES_MEASURED in summary["channels"],
         )
     except KeyError as exc:
         raise UserError(f"the log has no {exc.args[0]}", file=str(path)) from None

@@ -24,8 +24,10 @@ path                                when       content
 ``{frame}/{site}``                  sim_time   ``Transform3D``: pose of the site in its body
                                                frame (``world/arm/link1/link2/tip``)
                                     static     ``Points3D`` marker at the site origin
-``plots/angle/{joint}/q``           sim_time   ``Scalars``: measured angle, rad
+``plots/angle/{joint}/q``           sim_time   ``Scalars``: true angle, rad
 ``plots/angle/{joint}/q_ref``       sim_time   ``Scalars``: reference angle, rad
+``plots/angle/{joint}/q_measured``  sim_time   ``Scalars``: measured angle q̂, rad (a run
+                                               with a sensor fault only)
 ``plots/error/{joint}``             sim_time   ``Scalars``: e = q_ref − q, rad
 ``plots/torque/{joint}/commanded``  sim_time   ``Scalars``: τ commanded, N·m
 ``plots/torque/{joint}/applied``    sim_time   ``Scalars``: τ applied by the actuator, N·m
@@ -175,15 +177,18 @@ class Series:
     color: tuple[int, int, int]
 
 
-def series(joints: tuple[str, ...]) -> tuple[Series, ...]:
+def series(joints: tuple[str, ...], measured: bool = False) -> tuple[Series, ...]:
     """Every plotted series of an arm with ``joints`` (in the order of its columns), in
-    the order `RerunRecorder.write` sends them."""
+    the order `RerunRecorder.write` sends them; with ``measured`` (a run with a sensor
+    fault, `RunInfo.measured`) also the measured angle beside the true one."""
     rows: list[Series] = []
     for j, joint in enumerate(joints):
         color = _JOINT_COLORS[j % len(_JOINT_COLORS)]
         rows += [
             Series(f"plots/angle/{joint}/q", "q", j, f"{joint} q", _BLUE),
             Series(f"plots/angle/{joint}/q_ref", "q_ref", j, f"{joint} q_ref", _ORANGE),
+            *([Series(f"plots/angle/{joint}/q_measured", "q_measured", j,
+                      f"{joint} q̂ measured", _GREEN)] if measured else []),
             Series(f"plots/error/{joint}", "e", j, f"{joint} e", color),
             Series(f"plots/torque/{joint}/commanded", "tau_cmd", j, f"{joint} τ cmd", _BLUE),
             Series(
@@ -674,7 +679,7 @@ class RerunRecorder:
             self.rrd_path = Path(self._rrd_source())
         self._poses = _FramePoses(info.model)
         self._joints = joint_names(info.model)
-        self._series = series(self._joints)
+        self._series = series(self._joints, info.measured)
         geometry = _geometry(info.model)
         rec = rr.RecordingStream(
             self.application_id, recording_id=recording_id(info.scenario_name, info.seed)

@@ -87,7 +87,8 @@ def _header(cdr: Cdr, stamps: np.ndarray, frame_id: str) -> None:
 def joint_states(stamps: np.ndarray, names: tuple[str, ...], position: np.ndarray,
                  velocity: np.ndarray, effort: np.ndarray) -> tuple[Rows, list[int]]:
     """``sensor_msgs/msg/JointState`` payloads (empty ``frame_id``) and the offsets of
-    ``position``, ``velocity`` and ``effort``."""
+    ``position``, ``velocity`` and ``effort`` (each (N, len(names)), or (N, 0): an empty
+    array)."""
     cdr = Cdr(len(stamps))
     _header(cdr, stamps, "")
     cdr.count(len(names))
@@ -95,7 +96,7 @@ def joint_states(stamps: np.ndarray, names: tuple[str, ...], position: np.ndarra
         cdr.string(name)
     offsets = []
     for values in (position, velocity, effort):
-        cdr.count(len(names))
+        cdr.count(values.shape[1])
         offsets.append(cdr.values(values, "<f8"))
     return cdr.rows(), offsets
 
