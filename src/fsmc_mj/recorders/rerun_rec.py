@@ -148,6 +148,8 @@ _BLUE, _ORANGE, _GREEN, _RED, _PURPLE = (
 #: the ten of matplotlib's ``tab10``, so that an arm of up to ten joints has a colour each.
 _JOINT_COLORS = (_BLUE, _GREEN, _PURPLE, _ORANGE, _RED, (140, 86, 75), (227, 119, 194),
                  (127, 127, 127), (188, 189, 34), (23, 190, 207))
+#: Line width of the measured angle, UI points (wider than the other series').
+MEASURED_WIDTH = 4.0
 #: Colours of the fault windows, entry i taking colour i (cycling).
 _FAULT_COLORS = (_RED, _ORANGE, _PURPLE, _GREEN, _BLUE)
 
@@ -168,6 +170,8 @@ class Series:
         Legend name.
     color : tuple of int
         RGB colour.
+    width : float or None
+        Line width in UI points (None: Rerun's default).
     """
 
     path: str
@@ -175,6 +179,7 @@ class Series:
     column: int | None
     label: str
     color: tuple[int, int, int]
+    width: float | None = None
 
 
 def series(joints: tuple[str, ...], measured: bool = False) -> tuple[Series, ...]:
@@ -187,8 +192,11 @@ def series(joints: tuple[str, ...], measured: bool = False) -> tuple[Series, ...
         rows += [
             Series(f"plots/angle/{joint}/q", "q", j, f"{joint} q", _BLUE),
             Series(f"plots/angle/{joint}/q_ref", "q_ref", j, f"{joint} q_ref", _ORANGE),
+            # Wider than the reference it tracks, which Rerun draws over it (the views
+            # draw their series in path order): a controller that holds q̂ on q_ref
+            # still shows q̂ as a green rim around it.
             *([Series(f"plots/angle/{joint}/q_measured", "q_measured", j,
-                      f"{joint} q̂ measured", _GREEN)] if measured else []),
+                      f"{joint} q̂ measured", _GREEN, MEASURED_WIDTH)] if measured else []),
             Series(f"plots/error/{joint}", "e", j, f"{joint} e", color),
             Series(f"plots/torque/{joint}/commanded", "tau_cmd", j, f"{joint} τ cmd", _BLUE),
             Series(
@@ -698,8 +706,8 @@ class RerunRecorder:
             for path, archetypes in geometry.items():
                 rec.log(path, *archetypes, static=True)
             for line in self._series:
-                rec.log(line.path, rr.SeriesLines(names=line.label, colors=line.color),
-                        static=True)
+                rec.log(line.path, rr.SeriesLines(names=line.label, colors=line.color,
+                                                  widths=line.width), static=True)
             for i, label in enumerate(self._faults):
                 color = _FAULT_COLORS[i % len(_FAULT_COLORS)]
                 rec.log(f"{FAULT_ACTIVE}/{i}", rr.SeriesLines(names=label, colors=color),
