@@ -26,6 +26,8 @@ from fsmc_mj.recorders.mcap_log import (
     McapRecorder,
     convert_log,
     log_summary,
+    recover,
+    run_info,
 )
 from fsmc_mj.recorders.rerun_rec import FAULT_LANE_STEP, RerunRecorder, replay
 from tests.test_period import CGF, LAWS, SHORT, episode
@@ -394,6 +396,26 @@ def test_a_replay_of_a_sensor_faulted_log_plots_the_measured_angle(tmp_path) -> 
     _, q_hat = Rrd(tmp_path / "replay.rrd").column("/plots/angle/joint1/q_measured",
                                                    "Scalars:scalars")
     np.testing.assert_array_equal(q_hat, r.q_measured[:, 0])
+
+
+def test_a_cut_sensor_faulted_log_recovers_with_its_measured_state(tmp_path) -> None:
+    r, path, _ = _logged(sensed(), tmp_path, ros2=False)
+    info, _ = run_info(path)
+    assert info.measured
+    rec = McapRecorder(tmp_path / "again", flush_every=40)
+    rec.start(info)
+    assert rec.path is not None
+    part = rec.path.with_name(rec.path.name + ".part")
+    for start in range(0, 200, 40):
+        rec.write(r.window(start, start + 40))
+    crashed = tmp_path / "crashed.mcap.part"  # what a SIGKILL leaves, cut inside a chunk
+    crashed.write_bytes(part.read_bytes()[: int(0.8 * part.stat().st_size)])
+    rec.abort()
+    recovered = recover(crashed)
+    summary = log_summary(recovered)
+    assert 0 < summary["sample_count"] < 200
+    assert summary["channels"][JOINT_STATES_MEASURED] == summary["sample_count"]
+    assert load_log(recovered).equal_arrays(r.window(0, summary["sample_count"]))
 
 
 @pytest.mark.parametrize("ros2", [False, True], ids=["protobuf", "ros2"])
