@@ -384,6 +384,7 @@ def test_a_sensor_faulted_log_carries_the_measured_state_on_its_own_channel(
         _, q = recording.column(f"/plots/angle/{joint}/q", "Scalars:scalars")
         np.testing.assert_array_equal(q, r.q[:, j])
     assert "SeriesLines:widths" in recording.static["/plots/angle/joint1/q_measured"]
+    assert "| measured_rmse | rad |" in recording.text("/run/metrics")
     for i in range(2):
         _, lane = recording.column(f"/plots/fault/active/{i}", "Scalars:scalars")
         np.testing.assert_array_equal(lane, i + FAULT_LANE_STEP * r.fault_active[:, i])

@@ -553,6 +553,9 @@ METRIC_UNITS: dict[str, str] = {
     "band_entry_time": "s",
     "settling_time": "s",
     "time_at_limit": "s",
+    "measured_max_abs_error": "rad",
+    "measured_max_steady_error": "rad",
+    "measured_rmse": "rad",
 }
 
 
