@@ -24,8 +24,10 @@ path                                when       content
 ``{frame}/{site}``                  sim_time   ``Transform3D``: pose of the site in its body
                                                frame (``world/arm/link1/link2/tip``)
                                     static     ``Points3D`` marker at the site origin
-``plots/angle/{joint}/q``           sim_time   ``Scalars``: measured angle, rad
+``plots/angle/{joint}/q``           sim_time   ``Scalars``: true angle, rad
 ``plots/angle/{joint}/q_ref``       sim_time   ``Scalars``: reference angle, rad
+``plots/angle/{joint}/q_measured``  sim_time   ``Scalars``: measured angle q̂, rad (a run
+                                               with a sensor fault only)
 ``plots/error/{joint}``             sim_time   ``Scalars``: e = q_ref − q, rad
 ``plots/torque/{joint}/commanded``  sim_time   ``Scalars``: τ commanded, N·m
 ``plots/torque/{joint}/applied``    sim_time   ``Scalars``: τ applied by the actuator, N·m
@@ -146,6 +148,8 @@ _BLUE, _ORANGE, _GREEN, _RED, _PURPLE = (
 #: the ten of matplotlib's ``tab10``, so that an arm of up to ten joints has a colour each.
 _JOINT_COLORS = (_BLUE, _GREEN, _PURPLE, _ORANGE, _RED, (140, 86, 75), (227, 119, 194),
                  (127, 127, 127), (188, 189, 34), (23, 190, 207))
+#: Line width of the measured angle, UI points (wider than the other series').
+MEASURED_WIDTH = 4.0
 #: Colours of the fault windows, entry i taking colour i (cycling).
 _FAULT_COLORS = (_RED, _ORANGE, _PURPLE, _GREEN, _BLUE)
 
@@ -166,6 +170,8 @@ class Series:
         Legend name.
     color : tuple of int
         RGB colour.
+    width : float or None
+        Line width in UI points (None: Rerun's default).
     """
 
     path: str
@@ -173,17 +179,24 @@ class Series:
     column: int | None
     label: str
     color: tuple[int, int, int]
+    width: float | None = None
 
 
-def series(joints: tuple[str, ...]) -> tuple[Series, ...]:
+def series(joints: tuple[str, ...], measured: bool = False) -> tuple[Series, ...]:
     """Every plotted series of an arm with ``joints`` (in the order of its columns), in
-    the order `RerunRecorder.write` sends them."""
+    the order `RerunRecorder.write` sends them; with ``measured`` (a run with a sensor
+    fault, `RunInfo.measured`) also the measured angle beside the true one."""
     rows: list[Series] = []
     for j, joint in enumerate(joints):
         color = _JOINT_COLORS[j % len(_JOINT_COLORS)]
         rows += [
             Series(f"plots/angle/{joint}/q", "q", j, f"{joint} q", _BLUE),
             Series(f"plots/angle/{joint}/q_ref", "q_ref", j, f"{joint} q_ref", _ORANGE),
+            # Wider than the reference it tracks, which Rerun draws over it (the views
+            # draw their series in path order): a controller that holds q̂ on q_ref
+            # still shows q̂ as a green rim around it.
+            *([Series(f"plots/angle/{joint}/q_measured", "q_measured", j,
+                      f"{joint} q̂ measured", _GREEN, MEASURED_WIDTH)] if measured else []),
             Series(f"plots/error/{joint}", "e", j, f"{joint} e", color),
             Series(f"plots/torque/{joint}/commanded", "tau_cmd", j, f"{joint} τ cmd", _BLUE),
             Series(
@@ -540,6 +553,9 @@ METRIC_UNITS: dict[str, str] = {
     "band_entry_time": "s",
     "settling_time": "s",
     "time_at_limit": "s",
+    "measured_max_abs_error": "rad",
+    "measured_max_steady_error": "rad",
+    "measured_rmse": "rad",
 }
 
 
@@ -674,7 +690,7 @@ class RerunRecorder:
             self.rrd_path = Path(self._rrd_source())
         self._poses = _FramePoses(info.model)
         self._joints = joint_names(info.model)
-        self._series = series(self._joints)
+        self._series = series(self._joints, info.measured)
         geometry = _geometry(info.model)
         rec = rr.RecordingStream(
             self.application_id, recording_id=recording_id(info.scenario_name, info.seed)
@@ -693,8 +709,8 @@ class RerunRecorder:
             for path, archetypes in geometry.items():
                 rec.log(path, *archetypes, static=True)
             for line in self._series:
-                rec.log(line.path, rr.SeriesLines(names=line.label, colors=line.color),
-                        static=True)
+                rec.log(line.path, rr.SeriesLines(names=line.label, colors=line.color,
+                                                  widths=line.width), static=True)
             for i, label in enumerate(self._faults):
                 color = _FAULT_COLORS[i % len(_FAULT_COLORS)]
                 rec.log(f"{FAULT_ACTIVE}/{i}", rr.SeriesLines(names=label, colors=color),
