@@ -9,9 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from fsmc_mj import UserError, load_scenario, simulate
+from fsmc_mj import UserError, load_log, load_scenario, simulate
 from fsmc_mj.core.batch import physics_key
 from fsmc_mj.core.result import RunResult
+from fsmc_mj.recorders.mcap_log import McapRecorder
 from tests.test_period import CGF, LAWS, SHORT
 from tests.test_sensing import engines_agree
 
@@ -100,3 +101,18 @@ def test_a_bad_sensing_section_is_one_line_at_its_key(tmp_path, text: str, line:
         load_scenario(path)
     assert str(info.value).startswith(f"{path}:{line}: {said}")
     assert "\n" not in str(info.value)
+
+
+def test_estimated_rates_alone_are_logged_and_scored_beside_the_true_ones(tmp_path) -> None:
+    # No sensor fault: the estimate still differs from the true rate, so the measured
+    # state has its channel and the measured error its metrics.
+    sc = load_scenario(CGF, [*SHORT, "controller.kind=pd", "faults=[]",
+                             "sensing={velocity: filtered, cutoff: 20.0}"])
+    assert sc.measured_apart and not load_scenario(CGF, SHORT).measured_apart
+    recorder = McapRecorder(tmp_path)
+    result = simulate(sc, recorders=[recorder])
+    assert not np.array_equal(result.qdot_measured, result.qdot)
+    assert "measured_rmse" in result.metrics["joint1"]
+    back = load_log(recorder.path)
+    assert back.equal_arrays(result)
+    np.testing.assert_array_equal(back.qdot_measured, result.qdot_measured)

@@ -196,9 +196,10 @@ class Accumulator:
         self.band = cfg.band
         self.cutoff = cfg.chatter_cutoff
         self.layer = cfg.boundary_layer
-        #: Whether the measured error is reported beside the true one: with a sensor
-        #: fault (without one it is the true error, and the metrics keep their keys).
-        self.measured = any(isinstance(f, sc.SensorFault) for f in scenario.faults)
+        #: Whether the measured error is reported beside the true one
+        #: (`Scenario.measured_apart`; else it is the true error, and the metrics keep
+        #: their keys).
+        self.measured = scenario.measured_apart
         self._t = np.empty(BLOCK)
         # Per joint rows, so that each joint's sum is NumPy's pairwise sum over a row;
         # ``_em`` is the measured error q_d − q̂.

@@ -1297,6 +1297,14 @@ class Scenario(ScenarioSpec):
         return file_ranges(self.plant_path)
 
     @property
+    def measured_apart(self) -> bool:
+        """Whether what the controller measures may differ from the true state: a sensor
+        fault, or rates estimated from the angles (``sensing.velocity`` other than
+        ``sensor``). Logs and metrics then carry the measured state beside the true."""
+        return (any(isinstance(f, SensorFault) for f in self.faults)
+                or self.sensing.velocity != "sensor")
+
+    @property
     def nominal_mjcf(self) -> Path | None:
         """The MJCF of a ``controller.model.kind: mujoco`` nominal model (relative to the
         scenario file; default `plant_path`), None for ``kind: paper``."""

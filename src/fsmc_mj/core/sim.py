@@ -27,7 +27,7 @@ from fsmc_mj.core.period import Controllers, Lockstep, OneRun, Physics, drive, s
 from fsmc_mj.core.plant import build_plant
 from fsmc_mj.core.recording import Recorder, RunInfo
 from fsmc_mj.core.result import RunResult
-from fsmc_mj.core.scenario import Scenario, SensorFault
+from fsmc_mj.core.scenario import Scenario
 
 
 @dataclass
@@ -101,7 +101,7 @@ def run_info(setup: Setup) -> RunInfo:
         seed=sc.seed,
         metadata=provenance.metadata(),
         fault_labels=tuple(fault_label(i, f) for i, f in enumerate(sc.faults)),
-        measured=any(isinstance(f, SensorFault) for f in sc.faults),
+        measured=sc.measured_apart,
     )
 
 
