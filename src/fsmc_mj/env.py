@@ -185,10 +185,7 @@ class TrackingTask(base.Task):
 
     def get_reward(self, physics: Physics) -> float:
         """−‖q_d − q‖² at t_k, of the true q (the observation shows the measured one)."""
-        _, q, _, ref = self._measured(physics)
-        if self.status == "ok":
-            q = self._lockstep.true[0][0]
-        e = ref.q - q
+        e = self._lockstep.measured[3].q - physics.joint_angles()
         return -float(e @ e)
 
     def get_termination(self, physics: Physics) -> float | None:

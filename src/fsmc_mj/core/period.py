@@ -345,8 +345,9 @@ class Lockstep:
                        for s, m in zip(scenarios, models, strict=True)]
         self.sensors = [Sensors(s.faults, self.joints, s.seed, s.sensing, s.period)
                         for s in scenarios]
-        #: The runs whose sensors are not exact (sensor faults, or estimated rates).
-        self._sensed = [i for i, s in enumerate(self.sensors) if not s.exact]
+        #: The runs whose sensors are not exact (`Scenario.measured_apart`): the others
+        #: measure the true state.
+        self._sensed = [i for i, s in enumerate(scenarios) if s.measured_apart]
         self._due = _update_periods(self.faults, self.n, self.period)
         self._scale = np.array([f.scale for f in self.faults])  # ctrl = τ / scale
         self._vmax = np.array([s.divergence.max_velocity for s in scenarios])

@@ -47,6 +47,7 @@ from fsmc_mj.core.arm import (
     file_joints,
     file_ranges,
 )
+from fsmc_mj.core.conditions import parse as parse_condition
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.fractional import Derivative, Method
 from fsmc_mj.core.model import PAPER, GravityConvention
@@ -561,9 +562,7 @@ class _FaultWindow(Strict):
     @classmethod
     def _condition(cls, v: str | None, info: ValidationInfo) -> str | None:
         if v is not None:
-            from fsmc_mj.core.conditions import parse
-
-            parse(v, len(plant_joints(info)))  # raises ValueError naming what it expected
+            parse_condition(v, len(plant_joints(info)))  # a ValueError naming what it expected
         return v
 
 
@@ -734,11 +733,9 @@ class SensorFault(_FaultWindow):
     @field_validator("when")
     @classmethod
     def _no_command(cls, v: str | None, info: ValidationInfo) -> str | None:
-        from fsmc_mj.core.conditions import parse
-
         later = ("tau", "qm", "qdotm")
-        if v is not None and any(c.name.rstrip("0123456789") in later
-                                 for c in parse(v, len(plant_joints(info))).comparisons):
+        if v is not None and any(c.name.rstrip("0123456789") in later for c in
+                                 parse_condition(v, len(plant_joints(info))).comparisons):
             raise ValueError("a sensor fault is tested while the state is measured, before "
                              "the reading and the command: its condition may read q, qdot, "
                              "e and t")

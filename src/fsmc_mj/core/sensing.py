@@ -242,9 +242,6 @@ class Sensors:
             for i, f in entries]
         self._estimate = (None if sensing is None or sensing.velocity == "sensor"
                           else VelocityEstimate(sensing, period))
-        #: Whether the reading is exact (no sensor fault, a rate sensor): `read` returns
-        #: its inputs.
-        self.exact = not entries and self._estimate is None
         self._needs_state = any(f.when is not None for _, f in entries)
         self._on = [False] * len(entries)
         #: Which of `columns` act in the period of the last `read`.
@@ -264,8 +261,6 @@ class Sensors:
         e : ndarray, shape (n,)
             The true tracking error q_d − q, which a ``when`` condition may read.
         """
-        if self.exact:
-            return q, qdot
         reading = np.stack([q, qdot])
         # A sensor fault's condition may not read tau, qm, qdotm (they come later).
         later = np.full(len(q), np.nan)
