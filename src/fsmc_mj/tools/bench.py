@@ -53,11 +53,16 @@ def _best_of(fn: Callable[[], Any], repeats: int = 3) -> float:
     return best
 
 
-def _cgf_60(duration: float, *overrides: str):
+def _shortened(path: Path, duration: float, *overrides: str) -> Scenario:
+    """The scenario file ``path`` shortened to ``duration`` seconds, its steady window the
+    second half, with ``overrides``."""
+    return load_scenario(path, [f"duration={duration}",
+                                f"metrics.steady_state_from={duration / 2}", *overrides])
+
+
+def _cgf_60(duration: float, *overrides: str) -> Scenario:
     """The paper's cgf_60 scenario shortened to ``duration`` seconds."""
-    return load_scenario(paper.paper_dir() / "cgf_60.yaml",
-                         [f"duration={duration}", f"metrics.steady_state_from={duration / 2}",
-                          *overrides])
+    return _shortened(paper.paper_dir() / "cgf_60.yaml", duration, *overrides)
 
 
 def recording(quick: bool = False) -> dict[str, Any]:
@@ -161,9 +166,8 @@ def _bare_step(scenario: Scenario) -> tuple[float, float, str]:
 
 def _jaco(duration: float, *overrides: str) -> Scenario:
     """The shipped jaco/gain50_joint2 scenario shortened to ``duration`` seconds."""
-    return load_scenario(shipped.path("scenarios", "jaco", "gain50_joint2.yaml"),
-                         [f"duration={duration}", f"metrics.steady_state_from={duration / 2}",
-                          *overrides])
+    return _shortened(shipped.path("scenarios", "jaco", "gain50_joint2.yaml"), duration,
+                      *overrides)
 
 
 #: The plants `closed_loop` measures: (scenario of a duration and overrides, what it is,
