@@ -158,7 +158,7 @@ BAD = [
              "bad.yaml:8: faults.0.fault.kind: unknown kind 'jam'"),
             ("wrapped fault on the other joint",
              "kind: intermittent, windows: [[0, 1]], fault: {kind: float, joint: joint2}",
-             "bad.yaml:8: faults.0: fault.joint must be the wrapper's joint (joint1)"),
+             "bad.yaml:8: faults.0.fault.joint: must be the wrapper's joint (joint1)"),
         ]
     ),
 ]

@@ -103,6 +103,28 @@ def test_noise_is_its_own_seeded_stream() -> None:
     assert abs(np.corrcoef(actuator[1:], draws[1:])[0, 1]) < 0.2
 
 
+def test_intermittent_applies_the_wrapped_reading_in_its_on_phases_only() -> None:
+    _, r = run("{joint: joint1, sensor: position, kind: intermittent, start: 0.05, "
+               "period: 0.1, duty: 0.3, fault: {kind: bias, value: 0.05}}")
+    on = rows(r, 0.05) & ((r.t - 0.05 + 1e-9) % 0.1 < 0.03)
+    assert 0.2 < on.mean() < 0.35
+    np.testing.assert_array_equal(r.q_measured[on, 0], r.q[on, 0] + 0.05)
+    np.testing.assert_array_equal(r.q_measured[~on, 0], r.q[~on, 0])
+    np.testing.assert_array_equal(r.fault_active[:, 0], on)
+
+
+def test_an_intermittent_stuck_reading_freezes_anew_at_each_on_phase() -> None:
+    _, r = run("{joint: joint2, sensor: position, kind: intermittent, "
+               "windows: [[0.1, 0.15], [0.2, 0.25]], fault: {kind: stuck}}")
+    for t0, t1 in ((0.1, 0.15), (0.2, 0.25)):
+        on = rows(r, t0, t1)
+        onset = int(np.flatnonzero(on)[0])
+        np.testing.assert_array_equal(r.q_measured[on, 1], r.q[onset - 1, 1])
+    off = ~(rows(r, 0.1, 0.15) | rows(r, 0.2, 0.25))
+    np.testing.assert_array_equal(r.q_measured[off, 1], r.q[off, 1])
+    assert r.q_measured[rows(r, 0.1, 0.15), 1][0] != r.q_measured[rows(r, 0.2, 0.25), 1][0]
+
+
 def test_dropout_holds_the_last_reading_while_it_loses_every_sample() -> None:
     _, r = run("{joint: joint2, sensor: velocity, kind: dropout, start: 0.1, end: 0.2}")
     on = rows(r, 0.1, 0.2)
@@ -226,6 +248,8 @@ SENSOR = {
     "delay": "{joint: joint2, sensor: position, kind: delay, value: 0.004, start: 0.05}",
     "spikes": "{joint: joint1, sensor: velocity, kind: spikes, probability: 0.1, "
               "magnitude: 0.3}",
+    "intermittent": "{joint: joint2, sensor: velocity, kind: intermittent, period: 0.05, "
+                    "duty: 0.4, fault: {kind: noise, std: 0.2}}",
     "with_actuator": "{joint: joint1, kind: noise, std: 5.0}, "
                      "{joint: joint1, sensor: position, kind: noise, std: 0.01}",
 }
@@ -275,7 +299,7 @@ def test_the_environment_rewards_the_true_error() -> None:
      "faults.0.sensor: must be 'position' or 'velocity', got 'torque'"),
     ("{joint: joint1, sensor: position, kind: gain, value: 0.1}",
      "faults.0.kind: unknown kind 'gain' (expected one of 'bias', 'scale', 'noise', "
-     "'drift', 'stuck', 'dropout', 'quantization', 'delay', 'spikes')"),
+     "'drift', 'stuck', 'dropout', 'quantization', 'delay', 'spikes', 'intermittent')"),
     ("{joint: joint1, sensor: position, kind: noise, rate: 1.0, std: 0.1}",
      "faults.0.rate: unknown key: 'rate' is a key of kind 'drift', and faults.0.kind is "
      "'noise'"),
@@ -293,7 +317,17 @@ def test_the_environment_rewards_the_true_error() -> None:
      "faults.0.magnitude: missing required key"),
     ("{joint: joint1, kind: intermittent, period: 0.1, duty: 0.5, "
      "fault: {sensor: position, kind: bias, value: 0.1}}",
-     "faults.0.fault.kind: unknown kind 'bias'"),
+     "faults.0.fault.sensor: an intermittent sensor fault takes sensor: on the "
+     "intermittent entry itself"),
+    ("{joint: joint1, sensor: position, kind: intermittent, period: 0.1, duty: 0.5, "
+     "fault: {kind: gain, value: 0.1}}",
+     "faults.0.fault.kind: unknown kind 'gain'"),
+    ("{joint: joint1, sensor: position, kind: intermittent, period: 0.1, duty: 0.5, "
+     "fault: {sensor: velocity, kind: bias, value: 0.1}}",
+     "faults.0.fault.sensor: must be the wrapper's sensor (position)"),
+    ("{joint: joint1, sensor: velocity, kind: intermittent, period: 0.1, duty: 0.5, "
+     "fault: {kind: quantization, counts: 100}}",
+     "faults.0.fault.sensor: quantization counts an encoder's angle"),
 ])
 def test_a_bad_sensor_entry_is_one_line_at_its_key(tmp_path, entry: str, said: str) -> None:
     path = tmp_path / "s.yaml"

@@ -240,12 +240,14 @@ class DelayLine(Hook):
         act.command = self.delayed(t, 0.0)
 
 
-class _Intermittent(Hook):
-    """The wrapped fault, gated by the on-phases of the schedule."""
+class Intermittent(Hook):
+    """The wrapped fault, gated by the on-phases of the schedule (an actuator fault's here,
+    a sensor fault's in `fsmc_mj.core.sensing`)."""
 
     steady = False
 
-    def __init__(self, cfg: sc.IntermittentFault, joints: int, inner: Hook) -> None:
+    def __init__(self, cfg: sc.IntermittentFault | sc.IntermittentSensorFault, joints: int,
+                 inner: Hook) -> None:
         super().__init__(cfg, joints)
         self.inner = inner
 
@@ -288,7 +290,7 @@ def _hook(cfg: sc.FaultConfig, joints: int, seed: np.random.SeedSequence) -> Hoo
         case sc.DelayFault():
             return DelayLine(cfg, joints)
         case sc.IntermittentFault():
-            return _Intermittent(cfg, joints, _hook(cfg.fault, joints, seed))
+            return Intermittent(cfg, joints, _hook(cfg.fault, joints, seed))
     raise TypeError(f"unknown fault {cfg!r}")
 
 

@@ -667,24 +667,26 @@ class DelayFault(_Delay, _FaultWindow):
     the run started)."""
 
 
-class IntermittentFault(_FaultWindow):
-    """``fault`` switched on for ``duty``·``period`` at the start of each ``period``
-    (counted from ``start``), or during the given ``windows`` [[t0, t1], ...] (s)."""
+class _Schedule(Strict):
+    """The keys of an intermittent entry: ``fault`` switched on for ``duty``·``period`` at
+    the start of each ``period`` (counted from ``start``), or during the given
+    ``windows`` [[t0, t1], ...] (s). The wrapped fault acts on the wrapper's joint (and, for
+    a sensor fault, its channel): writing them twice is optional."""
 
     kind: Literal["intermittent"]
-    fault: ActuatorFaultConfig
     period: Real | None = Field(default=None, gt=0.0)
     duty: Probability | None = None
     windows: list[Interval] | None = None
 
     @model_validator(mode="before")
     @classmethod
-    def _inner_joint(cls, data: Any) -> Any:
-        # The wrapped fault acts on the wrapper's joint; writing it twice is optional.
+    def _inherited(cls, data: Any) -> Any:
         inner = data.get("fault") if isinstance(data, dict) else None
-        if isinstance(inner, dict) and "joint" not in inner and "joint" in data:
-            return {**data, "fault": {**inner, "joint": data["joint"]}}
-        return data
+        if not isinstance(inner, dict):
+            return data
+        given = {key: data[key] for key in ("joint", "sensor")
+                 if key in data and key not in inner}
+        return {**data, "fault": {**inner, **given}} if given else data
 
     @field_validator("windows")
     @classmethod
@@ -696,17 +698,38 @@ class IntermittentFault(_FaultWindow):
         return v
 
     @model_validator(mode="after")
-    def _one_schedule(self) -> IntermittentFault:
-        if self.fault.joint != self.joint:
-            raise ValueError(f"fault.joint must be the wrapper's joint ({self.joint})")
-        if getattr(self.fault, "rho_on", "applied") != "applied":
-            raise ValueError("an intermittent fault's ρ must enter the applied torque "
-                             "(fault.rho_on: applied)")
+    def _one_schedule(self) -> _Schedule:
+        for key in ("joint", "sensor"):
+            if getattr(self.fault, key, None) != getattr(self, key, None):
+                raise AtKey(("fault", key), f"must be the wrapper's {key} "
+                            f"({getattr(self, key)})")
         if self.windows is not None:
             if self.period is not None or self.duty is not None:
                 raise ValueError("give either windows or period and duty, not both")
         elif self.period is None or self.duty is None:
             raise ValueError("needs period and duty, or windows")
+        return self
+
+
+class IntermittentFault(_Schedule, _FaultWindow):
+    """An actuator ``fault`` switched on and off by a schedule (`_Schedule`)."""
+
+    fault: ActuatorFaultConfig
+
+    @model_validator(mode="before")
+    @classmethod
+    def _actuator_inside(cls, data: Any) -> Any:
+        inner = data.get("fault") if isinstance(data, dict) else None
+        if isinstance(inner, dict) and "sensor" in inner:
+            raise AtKey(("fault", "sensor"), "an intermittent sensor fault takes sensor: on "
+                        "the intermittent entry itself")
+        return data
+
+    @model_validator(mode="after")
+    def _applied(self) -> IntermittentFault:
+        if getattr(self.fault, "rho_on", "applied") != "applied":
+            raise ValueError("an intermittent fault's ρ must enter the applied torque "
+                             "(fault.rho_on: applied)")
         return self
 
 
@@ -807,12 +830,20 @@ class SpikesSensorFault(SensorFault):
     magnitude: Real = Field(gt=0.0)
 
 
+class IntermittentSensorFault(_Schedule, SensorFault):
+    """A sensor ``fault`` of the same channel switched on and off by a schedule
+    (`_Schedule`)."""
+
+    fault: SensorFaultConfig
+
+
 SensorFaultConfig = Annotated[
     BiasSensorFault | ScaleSensorFault | NoiseSensorFault | DriftSensorFault
     | StuckSensorFault | DropoutSensorFault | QuantizationSensorFault | DelaySensorFault
-    | SpikesSensorFault,
+    | SpikesSensorFault | IntermittentSensorFault,
     Field(discriminator="kind"),
 ]
+IntermittentSensorFault.model_rebuild()  # its `fault` refers to the union defined after it
 
 
 def _fault_family(value: Any) -> str:

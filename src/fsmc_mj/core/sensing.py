@@ -28,7 +28,8 @@ with :math:`n_k \\sim \\mathcal N(0, 1)` and :math:`u_k \\sim \\mathcal U[0, 1)`
 once per period while active, :math:`k_{on}` the period of onset (at t = 0, the first
 reading itself; the same for the previous reading of a dropout), round to the nearest
 count (ties to even), and the delayed reading the latest taken at or before t − d (the
-first one before that).
+first one before that). An ``intermittent`` entry applies the sensor fault it wraps during
+the on-phases of its schedule, as it does an actuator fault.
 
 Without a rate sensor (``sensing.velocity: difference`` or ``filtered``,
 `VelocityEstimate`), :math:`\\hat{\\dot q}` is estimated from the measured angles, after
@@ -44,7 +45,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from fsmc_mj.core import scenario as sc
-from fsmc_mj.core.faults import DelayLine, Hook, drift, state_of
+from fsmc_mj.core.faults import DelayLine, Hook, Intermittent, drift, state_of
 
 #: Separates a sensor fault's noise stream from the actuator faults' and the
 #: disturbance's (same seed, same entry index).
@@ -149,6 +150,14 @@ class _Stuck(_Reading):
         return self.frozen
 
 
+class _Intermittent(Intermittent, _Reading):
+    """The wrapped reading during the schedule's on-phases, x otherwise (an onset at each
+    on-phase: a wrapped ``stuck`` freezes anew)."""
+
+    def read(self, x: float, t: float, onset: bool, last: float) -> float:
+        return self.inner.read(x, t, onset, last)
+
+
 _KINDS: dict[type, type[_Reading]] = {
     sc.BiasSensorFault: _Bias, sc.ScaleSensorFault: _Scale, sc.NoiseSensorFault: _Noise,
     sc.DriftSensorFault: _Drift, sc.StuckSensorFault: _Stuck,
@@ -159,6 +168,8 @@ _KINDS: dict[type, type[_Reading]] = {
 
 def _reading(cfg: sc.SensorFault, joints: int, seed: np.random.SeedSequence) -> _Reading:
     """The hook of one sensor entry; ``seed`` seeds its random stream, if it has one."""
+    if isinstance(cfg, sc.IntermittentSensorFault):
+        return _Intermittent(cfg, joints, _reading(cfg.fault, joints, seed))
     kind = _KINDS[type(cfg)]
     return kind(cfg, joints, seed) if issubclass(kind, _Random) else kind(cfg, joints)
 
