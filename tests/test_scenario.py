@@ -321,6 +321,19 @@ def test_exponent_numbers_without_a_dot_are_floats(tmp_path):
         load_scenario(path, ["duration=1e"])
 
 
+def test_only_true_and_false_are_booleans(tmp_path):
+    # YAML 1.1 (PyYAML's default) reads `off` and `yes` as booleans; a scenario must not.
+    from fsmc_mj.core.yamlfiles import load_yaml
+
+    assert load_yaml("[true, True, TRUE, false, False, FALSE]") == [True] * 3 + [False] * 3
+    assert load_yaml("[off, on, yes, no, y, n]") == ["off", "on", "yes", "no", "y", "n"]
+    path = tmp_path / "good.yaml"
+    path.write_text(GOOD + "plant: {gravity: off}\n")
+    assert load_scenario(path).plant.gravity == "off"
+    with pytest.raises(UserError, match="must be a valid boolean, got 'yes'"):
+        load_scenario(path, ["faults=[{joint: joint1, kind: float, latch: yes}]"])
+
+
 def test_paper_scenarios_validate_under_every_controller():
     paths = sorted(p for pattern in ("cgf_*", "cdf_*", "hw_*")
                    for p in (SCENARIOS / "paper").glob(f"{pattern}.yaml"))

@@ -371,6 +371,23 @@ def test_a_position_bias_settles_a_computed_torque_pd_at_its_equilibrium() -> No
     assert np.abs(r.q[-1] - (q_d - shift)).max() > 1e-4  # gravity moves it off q_d − b
 
 
+@pytest.mark.parametrize("model", ["{kind: mujoco, gravity: off}", "{gravity: off}"])
+def test_without_gravity_a_position_bias_moves_the_true_joint_by_minus_b(model: str) -> None:
+    """With the plant's gravity off (and the nominal model's), the PD drives the measured
+    error to zero, so the true joint rests at q1 = q_d − b."""
+    q_d, b = np.array([0.5, -0.3]), 0.05
+    sc = load_scenario(CGF, [
+        "duration=4.0", "metrics.steady_state_from=1.0", "initial.q=[0.5, -0.3]",
+        "plant.gravity=off", "reference={kind: constant, value: [0.5, -0.3]}",
+        f"controller={{kind: pd, model: {model}}}",
+        f"faults=[{{joint: joint1, sensor: position, kind: bias, value: {b}}}]"])
+    r = simulate(sc)
+    np.testing.assert_allclose(r.q[-1], q_d - [b, 0.0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(q_d - r.q_measured[-1], 0.0, rtol=0, atol=1e-9)
+    assert r.metrics["joint1"]["measured_max_steady_error"] < 1e-6
+    assert abs(r.metrics["joint1"]["max_steady_error"] - b) < 1e-6  # the true error is b
+
+
 def sensed() -> Scenario:
     """A position bias on joint 1 from 0.1 s and a velocity noise on joint 2."""
     return load_scenario(CGF, [*SHORT, *PD_LAW, f"faults=[{SENSOR['bias']}, "

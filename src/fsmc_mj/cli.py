@@ -226,8 +226,9 @@ def model_check(
     states: Annotated[int, typer.Option(min=1, help="Random states to compare.")] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of the random states.")] = 0,
     tolerance: Annotated[float, typer.Option(help="Largest accepted difference.")] = 1e-9,
-    gravity: Annotated[str, typer.Option(help="Gravity convention of the plant: eq7 (as "
-                                         "printed) or template (sign reversed).")] = "eq7",
+    gravity: Annotated[str, typer.Option(
+        help="Gravity convention of the plant: eq7 (as printed), template (sign reversed) "
+             "or off (none).")] = "eq7",
 ) -> None:
     """Compare MuJoCo's M, Coriolis and gravity with the paper's eq. (8)."""
     from fsmc_mj.core.arm import default_model_path

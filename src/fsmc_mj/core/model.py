@@ -46,10 +46,11 @@ class ModelParams:
         Gravity coefficient of :math:`\\cos(q_1 + q_2)` (paper: 8.75).
     g : float
         Gravitational acceleration, m/s² (paper: 9.8).
-    gravity : {"eq7", "template"}
+    gravity : {"eq7", "template", "off"}
         Sign convention of the gravity term: ``"eq7"`` as printed in eq. (7)
         (:math:`+G` on the left), ``"template"`` the textbook template's
-        :math:`q̈ = M^{-1}(T - B\\dot q + w)` (:math:`-G` on the left).
+        :math:`q̈ = M^{-1}(T - B\\dot q + w)` (:math:`-G` on the left), ``"off"`` no
+        gravity (:math:`G = 0`: an arm in free fall, or lying in a horizontal plane).
     actuator_gain : tuple of float
         Actuator effectiveness ρ the model assumes per joint: every row of
         M, B and G is multiplied by it (:math:`M_0 = \\mathrm{diag}(ρ) M`, etc.).
@@ -70,10 +71,11 @@ class ModelParams:
             raise ValueError(f"gravity must be one of {GRAVITY_CONVENTIONS}, got {self.gravity!r}")
 
 
-#: The gravity sign conventions (`ModelParams.gravity`, ``plant.gravity``): ``eq7``,
+#: The gravity conventions (`ModelParams.gravity`, ``plant.gravity``): ``eq7``,
 #: M q̈ + B q̇ + G = T + ω as printed; ``template``, the textbook template's
-#: M q̈ + B q̇ − G = T + ω (docs/paper-origin.md, docs/model.md).
-GravityConvention = Literal["eq7", "template"]
+#: M q̈ + B q̇ − G = T + ω (docs/paper-origin.md, docs/model.md); ``off``, no gravity,
+#: M q̈ + B q̇ = T + ω.
+GravityConvention = Literal["eq7", "template", "off"]
 GRAVITY_CONVENTIONS: tuple[str, ...] = get_args(GravityConvention)
 _HEALTHY = (1.0, 1.0)
 
@@ -159,7 +161,8 @@ def gravity(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
                                 8.75 g \\cos(q_1 + q_2) \\end{bmatrix}
 
     With ``p.gravity == "template"`` the result is :math:`-G(q)` (the template's
-    :math:`-w`): in both conventions it is the torque that holds the arm still.
+    :math:`-w`): in both conventions it is the torque that holds the arm still. With
+    ``"off"`` it is zero.
 
     Returns
     -------
@@ -171,6 +174,8 @@ def gravity(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
     out[..., 0] = p.gc1 * p.g * np.cos(q[..., 0]) + out[..., 1]
     if p.gravity == "template":
         out = -out
+    elif p.gravity == "off":
+        out[:] = 0.0
     return _rows(out, p, matrix=False)
 
 
@@ -219,6 +224,8 @@ def computed_torque(
     g0 = p.gc1 * p.g * np.cos(q1) + g1
     if p.gravity == "template":
         g0, g1 = -g0, -g1
+    elif p.gravity == "off":
+        g0 = g1 = 0.0
     m10 = m01
     if p.actuator_gain != _HEALTHY:  # row i of M, B and G times rho_i, as `_rows` does
         r0, r1 = (float(r) for r in p.actuator_gain)

@@ -135,7 +135,8 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
     ``forcerange = [-L, L] / |gear|``, which MuJoCo applies to gain·ctrl + bias, i.e. to
     the applied joint torque after the fault layer. ``gravity: template`` reverses
     ``option/gravity``, so that MuJoCo's gravity torque is :math:`-G(q)` of
-    eq. (8) (the textbook template's sign, `fsmc_mj.core.model.ModelParams.gravity`).
+    eq. (8) (the textbook template's sign, `fsmc_mj.core.model.ModelParams.gravity`);
+    ``gravity: off`` sets it to zero.
 
     Parameters
     ----------
@@ -189,6 +190,8 @@ def variant_mjcf(path: Path, plant: PlantConfig, base: mujoco.MjModel,
         # Reversing gravity turns MuJoCo's gravity torque G(q) into −G(q): the
         # template's M q̈ + B q̇ − w = τ with w the printed G (docs/model.md).
         root.option.gravity = -np.asarray(base.opt.gravity)
+    elif plant.gravity == "off":
+        root.option.gravity = np.zeros(3)
     if plant.torque_limit is not None:
         # check_arm has made actuator i the motor of joint i, in document order.
         # forcerange bounds the actuator's force, which its gear multiplies.

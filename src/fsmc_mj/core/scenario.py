@@ -319,7 +319,8 @@ class MujocoNominalModel(Strict):
 
     ``mjcf``: the file, relative to the scenario file (default: the plant's own,
     ``plant.model``, without its ``plant:`` variants). ``mass_scale``, ``length_scale``
-    and ``gravity: template`` edit it as the same ``plant:`` keys edit the plant.
+    and ``gravity`` (``template``, ``off``) edit it as the same ``plant:`` keys edit the
+    plant.
     """
 
     kind: Literal["mujoco"]
@@ -970,7 +971,7 @@ class PlantConfig(Strict):
     ``torque_limit``: saturation of each applied torque, N·m (null: none).
     ``gravity``: ``eq7`` the file's gravity (eq. 7 as printed), ``template`` the
     gravity direction reversed, which gives the textbook template's
-    q̈ = M⁻¹(τ − B q̇ + w). At the defaults the plant is the MJCF file unchanged.
+    q̈ = M⁻¹(τ − B q̇ + w), ``off`` no gravity. At the defaults the plant is the MJCF file unchanged.
     """
 
     # Left out of the resolved scenario when not given: a scenario of the paper's arm

@@ -1,8 +1,8 @@
 """The YAML toolkit of every fsmc-mj file (scenarios, sweeps, profiles, expected values)
-and of ``--set``: one loader (YAML 1.2 floats), a line index of every key path (duplicate
-keys refused), located messages for bad YAML, and ``KEY=VALUE`` overrides. Validation
-against a schema, with the messages that name key and line, is `fsmc_mj.core.scenario`'s
-(`fsmc_mj.core.scenario.validated`).
+and of ``--set``: one loader (YAML 1.2 floats and booleans), a line index of every key
+path (duplicate keys refused), located messages for bad YAML, and ``KEY=VALUE``
+overrides. Validation against a schema, with the messages that name key and line, is
+`fsmc_mj.core.scenario`'s (`fsmc_mj.core.scenario.validated`).
 """
 
 from __future__ import annotations
@@ -21,13 +21,23 @@ _MAX_NODES = 100_000
 
 
 class YamlLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that reads ``1e-3`` and ``2E6`` as floats, as YAML 1.2 does.
+    """``yaml.SafeLoader`` that reads floats and booleans as YAML 1.2 does.
 
     PyYAML follows YAML 1.1, whose float needs a dot (``1.0e-3``): ``timestep: 1e-3``
-    would be the string ``"1e-3"``. Every YAML file and ``--set`` value of fsmc-mj is
-    read with this loader.
+    would be the string ``"1e-3"``; and whose booleans include yes, no, on and off:
+    ``gravity: off`` would be ``False``. Here ``1e-3`` and ``2E6`` are floats and only
+    true and false (also True, TRUE, False, FALSE) are booleans. Every YAML file and
+    ``--set`` value of fsmc-mj is read with this loader.
     """
 
+
+_BOOL = "tag:yaml.org,2002:bool"
+# YAML 1.1's boolean rules out, YAML 1.2's in.
+YamlLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag != _BOOL]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+YamlLoader.add_implicit_resolver(
+    _BOOL, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
 
 # YAML 1.1's float pattern with the dot made optional before an exponent.
 YamlLoader.add_implicit_resolver(
