@@ -376,6 +376,16 @@ def test_sweep_plot_names_every_metric_a_run_has(tmp_path: Path) -> None:
         check_plot(sweep, metric)  # every metric column of a real table passes
 
 
+def test_sweep_plot_takes_a_metric_that_only_some_points_have(tmp_path: Path) -> None:
+    # Only the point with a sensor fault has the measured error: the plot draws it there.
+    sweep = _sweep_file(tmp_path, SWEEP.split("axes:")[0] + "axes:\n  - {key: faults, values: "
+                        "[[], [{joint: joint1, sensor: position, kind: bias, value: 0.05}]]}\n")
+    code, _, err = cli("sweep", sweep, "--plot", "--metric", "joint1.measured_rmse",
+                       "--out", tmp_path / "o", "--workers", "1")
+    assert code == 0, err
+    assert (tmp_path / "o" / "sweep.png").stat().st_size > 0
+
+
 # ------------------------------------------------------------------ other inputs
 
 

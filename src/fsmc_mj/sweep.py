@@ -839,13 +839,15 @@ def _metric_or_default(metric: str | None, metrics: list[str]) -> str:
 
 def check_plot(sweep: Sweep, metric: str | None = None) -> None:
     """Before any run: a `UserError` if `plot_sweep` would refuse ``metric`` (None: its
-    default) on this sweep's table. The metric columns are the metrics of a run of no
-    sample (their names do not depend on the values)."""
+    default) on this sweep's table. The metric columns are those of any point's run (an
+    axis may add a metric, e.g. a sensor fault the measured error), each known from a run
+    of no sample (their names do not depend on the values)."""
     from fsmc_mj.core.metrics import compute, flatten_metrics
 
-    scenario = sweep.points[0].scenario
-    empty = RunResult.empty(len(scenario.joint_names))
-    metrics = list(flatten_metrics(compute(empty, scenario)))
+    metrics = list(dict.fromkeys(
+        name for point in sweep.points
+        for name in flatten_metrics(compute(RunResult.empty(len(point.scenario.joint_names)),
+                                            point.scenario))))
     _check_plot(_metric_or_default(metric, metrics), metrics, len(sweep.axis_keys),
                 str(sweep.path))
 
