@@ -13,7 +13,13 @@ from fsmc_mj.core import model as eq8
 from fsmc_mj.core.arm import default_model_path
 from fsmc_mj.core.batch import simulate_batch
 from fsmc_mj.core.controllers import PD, make_controller
-from fsmc_mj.core.dynamics import MujocoDynamics, PaperDynamics, nominal_model
+from fsmc_mj.core.dynamics import (
+    PAPER_DYNAMICS,
+    DynamicsModel,
+    MujocoDynamics,
+    PaperDynamics,
+    nominal_model,
+)
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.faults import with_model_faults
 from fsmc_mj.core.references import ReferenceSample
@@ -58,6 +64,35 @@ def test_paper_dynamics_computed_torque_is_eq8_bit_for_bit():
                        + eq8.gravity(q, p), rtol=1e-14, atol=0.0)
     assert model.with_actuator_gain((1.0, 1.0)) == PaperDynamics(
         eq8.ModelParams(q01=7.0))
+
+
+def test_coriolis_transposed_of_eq8_is_b_transposed_times_qdot():
+    q, qdot = _states(np.random.default_rng(8), 500)
+    p = eq8.ModelParams(q02=7.5, actuator_gain=(0.5, 1.5))
+    paper = PaperDynamics(p)
+    b_t = np.swapaxes(eq8.coriolis_matrix(q, qdot, eq8.ModelParams(q02=7.5)), -1, -2)
+    expected = np.array([0.5, 1.5]) * (b_t @ qdot[..., None])[..., 0]
+    np.testing.assert_allclose(paper.coriolis_transposed(q, qdot), expected,
+                               rtol=1e-12, atol=1e-10)
+    # The generic central difference of M agrees with the closed form.
+    generic = DynamicsModel.coriolis_transposed(paper, q, qdot)
+    assert np.abs(generic - expected).max() < 1e-7 * np.abs(expected).max()
+    assert np.abs(_mujoco().coriolis_transposed(q, qdot)
+                  - PAPER_DYNAMICS.coriolis_transposed(q, qdot)).max() < 1e-6
+
+
+def test_coriolis_transposed_of_a_mujoco_chain_closes_mdot_equals_c_plus_ct():
+    """On the three-link chain: Ṁ q̇ (a difference of M along q̇) − C q̇ (MuJoCo's
+    Newton–Euler bias less gravity) = Cᵀ q̇ (a difference of M along each q_k)."""
+    model = MujocoDynamics(mujoco.MjModel.from_xml_path(str(CHAIN)))
+    q, qdot = _states(np.random.default_rng(9), 50, 3)
+    h = 1e-5
+    mdot = (model.mass_matrix(q + h * qdot) - model.mass_matrix(q - h * qdot)) / (2 * h)
+    c_qdot = model.bias(q, qdot) - model.bias(q, 0 * qdot)
+    lhs = (mdot @ qdot[..., None])[..., 0] - c_qdot
+    ct = model.coriolis_transposed(q, qdot)
+    assert np.abs(ct).max() > 1.0  # a test of something
+    assert np.abs(lhs - ct).max() < 1e-6 * np.abs(ct).max()
 
 
 def test_a_batch_is_evaluated_row_by_row_as_single_states():

@@ -74,6 +74,36 @@ class DynamicsModel(ABC):
         """:math:`f_p(q, \\dot q)`, shape (..., n): none unless the model has them."""
         return np.zeros(np.broadcast_shapes(np.shape(q), np.shape(qdot)))
 
+    def coriolis_transposed(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """:math:`C^T(q, \\dot q)\\,\\dot q`, shape (..., n): with
+        :math:`\\dot M = C + C^T`, the generalised momentum :math:`p = M \\dot q` obeys
+        :math:`\\dot p = \\tau + f_p + C^T \\dot q - G` (a momentum observer's model).
+
+        .. math::
+
+            \\left(C^T \\dot q\\right)_k = \\tfrac12\\,\\dot q^T
+            \\frac{\\partial M}{\\partial q_k}\\,\\dot q
+
+        Here :math:`\\partial M / \\partial q_k` is the central difference of
+        `mass_matrix` over :math:`q_k \\pm h`, :math:`h = 10^{-5} \\max(1, |q_k|)` (about
+        the cube root of the float spacing: truncation and rounding errors balance near
+        1e-10 of M's scale), on the healthy model, then row k times ρ_k as every term. A
+        model with the derivative in closed form overrides it.
+        """
+        q, qdot = np.broadcast_arrays(np.asarray(q, dtype=float),
+                                      np.asarray(qdot, dtype=float))
+        healthy = self.with_actuator_gain((1.0,) * self.n)
+        out = np.empty(q.shape)
+        for k in range(self.n):
+            up, down = q.copy(), q.copy()
+            step = 1e-5 * np.maximum(1.0, np.abs(q[..., k]))
+            up[..., k] += step
+            down[..., k] -= step
+            width = (up[..., k] - down[..., k])[..., None, None]  # the step as rounded
+            slope = (healthy.mass_matrix(up) - healthy.mass_matrix(down)) / width
+            out[..., k] = 0.5 * (qdot * _matvec(slope, qdot)).sum(axis=-1)
+        return out * np.asarray(self.actuator_gain)
+
     def computed_torque(self, q: np.ndarray, qdot: np.ndarray, accel: np.ndarray
                         ) -> np.ndarray:
         """Inverse dynamics: the torque that gives acceleration ``accel``.
@@ -128,6 +158,10 @@ class PaperDynamics(DynamicsModel):
     def coriolis_matrix(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         """:math:`B(q, \\dot q)` of eq. (8), shape (..., 2, 2)."""
         return eq8.coriolis_matrix(q, qdot, self.params)
+
+    def coriolis_transposed(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """:math:`B^T \\dot q` in closed form (`fsmc_mj.core.model.coriolis_transposed`)."""
+        return eq8.coriolis_transposed(q, qdot, self.params)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """:math:`G(q)` of eq. (8) in the model's convention, shape (..., 2)."""

@@ -152,6 +152,28 @@ def coriolis_matrix(q: np.ndarray, qdot: np.ndarray, p: ModelParams = PAPER) -> 
     return _rows(out, p, matrix=True)
 
 
+def coriolis_transposed(q: np.ndarray, qdot: np.ndarray, p: ModelParams = PAPER
+                        ) -> np.ndarray:
+    """:math:`B^T(q, \\dot q)\\,\\dot q` of eq. (8), the term of the generalised momentum's
+    rate :math:`\\dot p = \\tau + B^T \\dot q - G` (`fsmc_mj.core.dynamics`).
+
+    .. math::
+
+        B^T(q, \\dot q)\\,\\dot q = \\tfrac12 \\frac{\\partial}{\\partial q}
+        \\left(\\dot q^T M(q) \\dot q\\right) = \\begin{bmatrix} 0 \\\\
+        -q_{02} \\sin q_2\\, \\dot q_1 (\\dot q_1 + \\dot q_2) \\end{bmatrix}
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    q = _check_state(q)
+    qdot = _check_state(qdot, "qdot")
+    out = np.zeros(np.broadcast_shapes(q.shape, qdot.shape))
+    out[..., 1] = -p.q02 * np.sin(q[..., 1]) * qdot[..., 0] * (qdot[..., 0] + qdot[..., 1])
+    return _rows(out, p, matrix=False)
+
+
 def gravity(q: np.ndarray, p: ModelParams = PAPER) -> np.ndarray:
     """Gravity vector of eq. (8).
 
