@@ -494,8 +494,79 @@ class TemplateFsmcConfig(TemplateSmcConfig):
     _k = field_validator("K")(_nonneg_each)
 
 
+class SuperTwistingConfig(Strict):
+    """Super-twisting SMC (Levant 1993): s = ė + λe, v̇ = k2 sign(s);
+    τ = M[q̈_d + λė + k1 |s|^½ sign(s) + v] + B q̇ + G (docs/controllers.md)."""
+
+    kind: Literal["super_twisting"]
+    lambda_: PerJoint = Field(default=20.0, alias="lambda")
+    k1: PerJoint = 30.0
+    k2: PerJoint = 300.0
+    model: ControllerModel = NominalModel()
+
+    _positive = field_validator("lambda_", "k1", "k2")(_positive_each)
+
+
+class TerminalSmcConfig(Strict):
+    """Nonsingular fast terminal SMC (Yang & Yang 2011):
+    s = e + k1 |e|^γ1 sign(e) + k2 |ė|^γ2 sign(ė), 1 < γ2 < 2, γ1 > γ2, reaching law
+    κ s + η sign(s) (docs/controllers.md)."""
+
+    kind: Literal["terminal_smc"]
+    gamma1: Real = 1.5
+    gamma2: Real = 1.2
+    k1: PerJoint = 1.0
+    k2: PerJoint = 0.05
+    kappa: PerJoint = 300.0
+    eta: PerJoint = 0.1
+    model: ControllerModel = NominalModel()
+
+    _positive = field_validator("k2")(_positive_each)
+    _nonneg = field_validator("k1", "kappa", "eta")(_nonneg_each)
+
+    @field_validator("gamma2")
+    @classmethod
+    def _gamma2_range(cls, v: float) -> float:
+        if not 1.0 < v < 2.0:
+            raise ValueError(f"must be in (1, 2), got {v}")
+        return v
+
+    @model_validator(mode="after")
+    def _gamma1_above_gamma2(self) -> TerminalSmcConfig:
+        if not self.gamma1 > self.gamma2:
+            raise AtKey(("gamma1",), f"must be greater than gamma2 ({self.gamma2}), "
+                        f"got {self.gamma1}")
+        return self
+
+
+class AdaptiveSmcConfig(Strict):
+    """Adaptive-gain SMC (Plestan et al. 2010): s = ė + λe,
+    k̂' = γ |s| sign(|s| − ε) with k0 ≤ k̂ ≤ k_max, τ = M[q̈_d + λė + k̂ sat(s/φ)] + B q̇ + G
+    (docs/controllers.md)."""
+
+    kind: Literal["adaptive_smc"]
+    lambda_: PerJoint = Field(default=20.0, alias="lambda")
+    k0: PerJoint = 5.0
+    k_max: PerJoint = 500.0
+    gamma: PerJoint = 200.0
+    epsilon: PerJoint = 0.005
+    phi: PerJoint = 0.05
+    model: ControllerModel = NominalModel()
+
+    _positive = field_validator("lambda_", "phi")(_positive_each)
+    _nonneg = field_validator("k0", "gamma", "epsilon")(_nonneg_each)
+
+    @model_validator(mode="after")
+    def _ceiling_above_start(self) -> AdaptiveSmcConfig:
+        if any(high < low for low, high in zip(self.k0, self.k_max, strict=True)):
+            raise AtKey(("k_max",), f"must be >= k0 ({list(self.k0)}) for each joint, "
+                        f"got {list(self.k_max)}")
+        return self
+
+
 ControllerConfig = Annotated[
-    SmcConfig | FsmcConfig | PdConfig | TemplateSmcConfig | TemplateFsmcConfig,
+    SmcConfig | FsmcConfig | PdConfig | TemplateSmcConfig | TemplateFsmcConfig
+    | SuperTwistingConfig | TerminalSmcConfig | AdaptiveSmcConfig,
     Field(discriminator="kind"),
 ]
 
@@ -1185,7 +1256,8 @@ class ScenarioSpec(Strict):
                         "min_jerk or csv")
         if isinstance(self.controller, TemplateSmcConfig):
             raise AtKey(("controller", "kind"), f"{self.controller.kind} needs eq. (8) of the "
-                        f"paper's two-joint arm, {has_joints(joints)}: use smc, fsmc or pd")
+                        f"paper's two-joint arm, {has_joints(joints)}: use smc, fsmc, pd, "
+                        "super_twisting, terminal_smc or adaptive_smc")
         if isinstance(self.controller.model, NominalModel):
             raise AtKey(("controller", "model", "kind"), f"paper (eq. 8) is the paper's "
                         f"two-joint arm, {has_joints(joints)}: use kind mujoco")

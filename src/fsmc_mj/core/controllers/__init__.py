@@ -1,5 +1,6 @@
 """Controllers: SMC (eq. 10), FSMC (eq. 11–16), computed-torque PD, the textbook
-template's bound-based laws (`template`), and the interface.
+template's bound-based laws (`template`), the sliding-mode baselines (super-twisting,
+nonsingular fast terminal and adaptive-gain SMC), and the interface.
 
 `make_controller` builds one from a scenario's ``controller:`` section; a user's
 own controller subclasses `Controller`.
@@ -10,15 +11,18 @@ from __future__ import annotations
 from pathlib import Path
 
 from fsmc_mj.core import scenario as sc
+from fsmc_mj.core.controllers.adaptive_smc import AdaptiveSMC
 from fsmc_mj.core.controllers.base import Command, Controller
 from fsmc_mj.core.controllers.fsmc import FSMC
 from fsmc_mj.core.controllers.pd import PD
 from fsmc_mj.core.controllers.smc import SMC
+from fsmc_mj.core.controllers.super_twisting import SuperTwisting
 from fsmc_mj.core.controllers.template import TemplateFSMC, TemplateSMC
+from fsmc_mj.core.controllers.terminal_smc import TerminalSMC
 from fsmc_mj.core.dynamics import nominal_model
 
-__all__ = ["FSMC", "PD", "SMC", "Command", "Controller", "TemplateFSMC", "TemplateSMC",
-           "make_controller"]
+__all__ = ["FSMC", "PD", "SMC", "AdaptiveSMC", "Command", "Controller", "SuperTwisting",
+           "TemplateFSMC", "TemplateSMC", "TerminalSMC", "make_controller"]
 
 
 def make_controller(cfg: sc.ControllerConfig, period: float, mjcf: Path | None = None
@@ -57,4 +61,12 @@ def make_controller(cfg: sc.ControllerConfig, period: float, mjcf: Path | None =
         case sc.TemplateSmcConfig():
             return TemplateSMC(period, C=cfg.C, eta=cfg.eta, nominal_scale=cfg.nominal_scale,
                                model=model, true_model=nominal_model(cfg.true_model))
+        case sc.SuperTwistingConfig():
+            return SuperTwisting(period, lam=cfg.lambda_, k1=cfg.k1, k2=cfg.k2, model=model)
+        case sc.TerminalSmcConfig():
+            return TerminalSMC(period, gamma1=cfg.gamma1, gamma2=cfg.gamma2, k1=cfg.k1,
+                               k2=cfg.k2, kappa=cfg.kappa, eta=cfg.eta, model=model)
+        case sc.AdaptiveSmcConfig():
+            return AdaptiveSMC(period, lam=cfg.lambda_, k0=cfg.k0, k_max=cfg.k_max,
+                               gamma=cfg.gamma, epsilon=cfg.epsilon, phi=cfg.phi, model=model)
     raise TypeError(f"unknown controller config {cfg!r}")
