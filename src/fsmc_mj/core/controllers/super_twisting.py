@@ -38,8 +38,8 @@ class SuperTwisting(Controller):
     Discretisation: the command of period j uses :math:`v_j`, and :math:`v` is then
     integrated by forward Euler over the control period T,
     :math:`v_{j+1} = v_j + T\\,k_2\\,\\mathrm{sign}(s_j)`, :math:`v_0 = 0`. On the
-    surface the sampled algorithm keeps :math:`|s| = O(T^2)`, so the command moves by
-    :math:`O(T)` from one period to the next.
+    surface the sampled algorithm keeps :math:`|s|` of order :math:`k_2 T^2`, so the
+    command moves by :math:`O(T)` from one period to the next.
 
     Parameters
     ----------

@@ -57,12 +57,13 @@ class TerminalSMC(Controller):
     from 0 through :math:`k_1 x^{\\gamma_1}`.
 
     The law has no singularity: its only powers, :math:`2 - \\gamma_2 \\in (0, 1)` and
-    :math:`\\gamma_1 - 1 > 0`, are positive, so each term is bounded (and 0) at
-    :math:`\\dot e = 0` and :math:`e = 0`, and nothing is divided by the vanishing
+    :math:`\\gamma_1 - 1 > 0`, are positive, so each power is finite, and 0 where
+    its base is (:math:`\\dot e = 0`, :math:`e = 0`), and nothing is divided by the vanishing
     factor :math:`|\\dot e|^{\\gamma_2-1}` of ṡ. In discrete time the state therefore
     passes through :math:`\\dot e = 0` (a sample exactly at 0 gives
     :math:`0^{2-\\gamma_2}\\cdot 0 = 0`), and the sign term, sampled once per control
-    period, keeps s in a band of order η T near the surface.
+    period T, keeps s within about :math:`k_2\\gamma_2|\\dot e|^{\\gamma_2-1}\\eta T` of
+    the surface.
 
     Parameters
     ----------
