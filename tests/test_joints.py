@@ -178,7 +178,7 @@ def test_a_fault_on_joint3_changes_joint3_s_applied_torque_only(fault, expected)
     command = np.array([3.0, -4.0, 8.0])
 
     def applied(t: float) -> np.ndarray:
-        layer.update(t, command, data.actuator_force)
+        layer.update(t, command, data.actuator_force, data.qpos)
         data.ctrl[:] = command
         mujoco.mj_forward(model, data)
         return data.actuator_force.copy()

@@ -28,6 +28,7 @@ from dm_env import specs
 from gymnasium import spaces
 
 from fsmc_mj.core.controllers import Controller
+from fsmc_mj.core.faults import MODEL_FIELDS
 from fsmc_mj.core.period import Lockstep, OneRun, stepping
 from fsmc_mj.core.plant import build_model
 from fsmc_mj.core.references import ReferenceSample
@@ -119,14 +120,12 @@ class TrackingTask(base.Task):
     def initialize_episode(self, physics: Physics) -> None:
         """Put the arm in the scenario's initial state and heal the actuators."""
         model = physics.model.ptr
-        # ActuatorFaults remembers the actuators it finds as the healthy ones: give each
-        # episode's layer the actuators as built, not as the last episode left them.
-        params = ("actuator_gainprm", "actuator_biasprm", "actuator_biastype",
-                  "actuator_forcelimited", "actuator_forcerange")
+        # ActuatorFaults remembers the actuators and joints it finds as the healthy ones:
+        # give each episode's layer them as built, not as the last episode left them.
         if self._healthy is None:
-            self._healthy = tuple(getattr(model, name).copy() for name in params)
+            self._healthy = tuple(getattr(model, name).copy() for name in MODEL_FIELDS)
         else:
-            for name, healthy in zip(params, self._healthy, strict=True):
+            for name, healthy in zip(MODEL_FIELDS, self._healthy, strict=True):
                 getattr(model, name)[:] = healthy
         # A fresh lockstep each episode: the fault layer, a noise disturbance's stream
         # and the state restart as in `simulate`. dm_control steps the physics.

@@ -31,6 +31,10 @@ drift and noise add to the bias :math:`b`; float and stuck hold the output
 (:math:`g = 0`, :math:`b` = 0 or the frozen torque); saturation narrows the
 actuator's ``forcerange`` to :math:`\\pm L`; delay writes the delayed command
 :math:`g\\,u(t - d) + b` into the bias (:math:`g = 0`); intermittent gates another kind.
+
+The mechanical kinds act on the joint instead, through its MuJoCo parameters (`Joint`):
+lock makes the joint's range the single angle :math:`q_{on}` it had at onset (a limit
+constraint, made stiff), friction adds to its ``dof_damping`` and ``dof_frictionloss``.
 """
 
 from __future__ import annotations
@@ -95,6 +99,18 @@ class Actuator:
     limit: float = math.inf
 
 
+@dataclass
+class Joint:
+    """One joint's mechanics for one control period, as the active mechanical faults
+    leave them: held at the angle ``lock`` (rad or m) when set, with ``damping`` and
+    ``frictionloss`` added to the plant's own.
+    """
+
+    lock: float | None = None
+    damping: float = 0.0
+    frictionloss: float = 0.0
+
+
 class Hook:
     """The effect of one ``faults:`` entry on its joint's `Actuator` (a wrapper, as a
     Gymnasium ``ActionWrapper`` wraps the action): one subclass per kind. The window,
@@ -134,6 +150,10 @@ class Hook:
         ``previous``: the torque this joint applied in the period before ``t``.
         """
         raise NotImplementedError
+
+    def apply_joint(self, joint: Joint, t: float, onset: bool, angle: float) -> None:
+        """Modify ``joint`` for the period starting at ``t`` (the fault is active);
+        ``angle``: the joint's true angle at ``t``. The actuator kinds leave it whole."""
 
 
 class _Affine(Hook):
@@ -240,6 +260,36 @@ class DelayLine(Hook):
         act.command = self.delayed(t, 0.0)
 
 
+class _Mechanical(Hook):
+    """A fault of the joint, not of its actuator: it leaves `Actuator` whole."""
+
+    def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
+        pass
+
+
+class _Lock(_Mechanical):
+    """Brake or jam: the joint held at its true angle at onset,
+    :math:`q \\equiv q(t_{on})`, until the window ends (a lock active since an earlier
+    onset keeps its angle)."""
+
+    held = 0.0
+
+    def apply_joint(self, joint: Joint, t: float, onset: bool, angle: float) -> None:
+        if onset:
+            self.held = angle
+        if joint.lock is None:
+            joint.lock = self.held
+
+
+class _Friction(_Mechanical):
+    """:math:`d \\leftarrow d + \\Delta d,\\ f \\leftarrow f + \\Delta f`: the
+    joint's viscous damping and friction loss raised."""
+
+    def apply_joint(self, joint: Joint, t: float, onset: bool, angle: float) -> None:
+        joint.damping += self.cfg.damping
+        joint.frictionloss += self.cfg.frictionloss
+
+
 class _Intermittent(Hook):
     """The wrapped fault, gated by the on-phases of the schedule."""
 
@@ -268,6 +318,9 @@ class _Intermittent(Hook):
     def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
         self.inner.apply(act, t, onset, previous)
 
+    def apply_joint(self, joint: Joint, t: float, onset: bool, angle: float) -> None:
+        self.inner.apply_joint(joint, t, onset, angle)
+
 
 def _hook(cfg: sc.FaultConfig, joints: int, seed: np.random.SeedSequence) -> Hook:
     """The hook of one fault entry on an arm of ``joints`` joints (what its condition may
@@ -287,6 +340,10 @@ def _hook(cfg: sc.FaultConfig, joints: int, seed: np.random.SeedSequence) -> Hoo
             return _Noise(cfg, joints, seed)
         case sc.DelayFault():
             return DelayLine(cfg, joints)
+        case sc.LockFault():
+            return _Lock(cfg, joints)
+        case sc.FrictionFault():
+            return _Friction(cfg, joints)
         case sc.IntermittentFault():
             return _Intermittent(cfg, joints, _hook(cfg.fault, joints, seed))
     raise TypeError(f"unknown fault {cfg!r}")
@@ -296,6 +353,13 @@ def _conditional(cfg: sc.FaultConfig) -> bool:
     """Whether a fault entry, or the fault it wraps, is state-triggered."""
     inner = getattr(cfg, "fault", None)
     return cfg.when is not None or (inner is not None and _conditional(inner))
+
+
+def _mechanical(cfg: sc.FaultConfig) -> bool:
+    """Whether a fault entry, or the fault it wraps, acts on the joint's mechanics."""
+    inner = getattr(cfg, "fault", None)
+    return isinstance(cfg, sc.LockFault | sc.FrictionFault) or (
+        inner is not None and _mechanical(inner))
 
 
 def state_of(t: float, q, qdot, e, tau, qm, qdotm) -> dict[str, float]:
@@ -329,8 +393,26 @@ def _written(act: Actuator) -> tuple[float, float]:
     return act.gain, act.bias + shift
 
 
+#: The model fields the fault layer writes: the actuators' always, the joints' (the
+#: second line) only when a mechanical fault is in the list.
+MODEL_FIELDS = ("actuator_gainprm", "actuator_biasprm", "actuator_biastype",
+                "actuator_forcelimited", "actuator_forcerange",
+                "jnt_limited", "jnt_range", "jnt_solref", "jnt_solimp", "dof_damping",
+                "dof_frictionloss")
+_JOINT_FIELDS = MODEL_FIELDS[5:]
+
+#: A locked joint's limit time constant, in physics steps: MuJoCo's stiffest stable one
+#: (it raises shorter ones to two steps), for the lock to hold closely (docs/faults.md).
+LOCK_STEPS = 2
+#: A locked joint's limit impedance (MuJoCo's ``solimp``: d0, dwidth, width, midpoint,
+#: power): 0.99 at every depth, against MuJoCo's default 0.9–0.95, holds a joint pushed
+#: by the controller ten times closer (docs/faults.md "Mechanical faults").
+LOCK_SOLIMP = (0.99, 0.99, 0.001, 0.5, 2.0)
+
+
 class ActuatorFaults:
-    """Writes the active faults of each control period into the MuJoCo actuators.
+    """Writes the active faults of each control period into the MuJoCo actuators, and
+    the mechanical ones into the joints.
 
     Parameters
     ----------
@@ -341,7 +423,9 @@ class ActuatorFaults:
         joint a fault names is the one at its ``joint_index``. It is modified in
         place (the healthy gains and force ranges are remembered; a motor has no bias).
         Torques, offsets and limits are joint torques: the layer divides what it
-        writes by the gear.
+        writes by the gear. With a mechanical fault, the joints' limits, limit
+        ``solref``, damping and friction loss are remembered too and rewritten each
+        time the active set changes (`MODEL_FIELDS`); without one they are not touched.
     seed : int
         The scenario's seed; entry ``i``'s noise is drawn from
         ``default_rng(SeedSequence([seed, i]))``, so two noise faults are independent.
@@ -388,9 +472,21 @@ class ActuatorFaults:
         self.gain = np.ones(joints)
         self.offset = np.zeros(joints)
         self.limit = np.full(joints, np.inf)
+        #: Whether a fault acts on the joints' mechanics (only then are they written).
+        self.mechanical = any(_mechanical(f) for f in self.faults)
+        self._healthy_joint = {name: getattr(model, name).copy() for name in _JOINT_FIELDS
+                               } if self.mechanical else {}
+        self._dof = model.jnt_dofadr.copy()  # joint i's degree of freedom
+        # A critically damped limit with a time constant of LOCK_STEPS physics steps.
+        self._lock_solref = np.array([LOCK_STEPS * model.opt.timestep, 1.0])
+        #: Per joint, while locked its held angle (else NaN), and the damping and friction
+        #: loss the faults add.
+        self.lock = np.full(joints, np.nan)
+        self.damping = np.zeros(joints)
+        self.frictionloss = np.zeros(joints)
         self._write()
 
-    def update(self, t: float, command: ArrayLike, previous: ArrayLike,
+    def update(self, t: float, command: ArrayLike, previous: ArrayLike, q: ArrayLike,
                state: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Set the actuators for the control period starting at ``t``.
 
@@ -408,6 +504,9 @@ class ActuatorFaults:
         previous : array_like, shape (n,)
             The torque each joint's actuator applied in the previous control period
             (``data.qfrc_actuator``): what a stuck fault freezes at its onset.
+        q : array_like, shape (n,)
+            The true joint angles at ``t`` (``data.qpos``): what a lock holds from its
+            onset.
         state : mapping, optional
             The state of the period (`state_of`), which
             state-triggered faults test; required when any fault has ``when``.
@@ -422,11 +521,14 @@ class ActuatorFaults:
             hook.record(t, float(command[joint]))
         if self._varying or t + _TIME_EPS >= self._next_event:
             acts = [Actuator() for _ in range(self._joints)]
+            mechanics = [Joint() for _ in range(self._joints)]
             self._varying = False
             for i, (joint, hook) in enumerate(zip(self._joint, self._hooks, strict=True)):
                 on = hook.active(t, state or {})
                 if on:
-                    hook.apply(acts[joint], t, not self._on[i], float(previous[joint]))
+                    onset = not self._on[i]
+                    hook.apply(acts[joint], t, onset, float(previous[joint]))
+                    hook.apply_joint(mechanics[joint], t, onset, float(q[joint]))
                 self._on[i] = on
                 self._varying = self._varying or hook.varying(t)
             self._active = np.array(self._on, dtype=bool)
@@ -434,6 +536,9 @@ class ActuatorFaults:
             self.gain = np.array([gain for gain, _ in written])
             self.offset = np.array([bias for _, bias in written])
             self.limit = np.array([a.limit for a in acts])
+            self.lock = np.array([np.nan if m.lock is None else m.lock for m in mechanics])
+            self.damping = np.array([m.damping for m in mechanics])
+            self.frictionloss = np.array([m.frictionloss for m in mechanics])
             self._write()
             later = [x for x in self.events if x > t + _TIME_EPS]
             self._next_event = min(later, default=np.inf)
@@ -456,6 +561,23 @@ class ActuatorFaults:
         narrowed = np.clip(own, -bound, bound)
         model.actuator_forcelimited[:] = limited
         model.actuator_forcerange[:] = np.where(limited[:, None], narrowed, self._healthy_range)
+        if self.mechanical:
+            self._write_joints()
+
+    def _write_joints(self) -> None:
+        """A locked joint: its range the held angle, limited, with the stiff `LOCK_STEPS`
+        time constant and `LOCK_SOLIMP`; every joint: its own damping and friction loss
+        plus the faults'. Released, a joint gets its own range, limit flag, solref and
+        solimp back."""
+        model, healthy, dof = self.model, self._healthy_joint, self._dof
+        locked = ~np.isnan(self.lock)
+        model.jnt_limited[:] = np.where(locked, 1, healthy["jnt_limited"])
+        model.jnt_range[:] = np.where(locked[:, None], self.lock[:, None], healthy["jnt_range"])
+        model.jnt_solref[:] = np.where(locked[:, None], self._lock_solref,
+                                       healthy["jnt_solref"])
+        model.jnt_solimp[:] = np.where(locked[:, None], LOCK_SOLIMP, healthy["jnt_solimp"])
+        model.dof_damping[dof] = healthy["dof_damping"][dof] + self.damping
+        model.dof_frictionloss[dof] = healthy["dof_frictionloss"][dof] + self.frictionloss
 
 
 def _model_entries(faults: Sequence[sc.FaultConfig]

@@ -13,7 +13,8 @@ period k, at :math:`t_k = k T`:
    from the measured state;
 3. `Lockstep.actuate`: a run whose torque is not finite ends here (that sample is not
    kept); each run's fault layer (`fsmc_mj.core.faults.ActuatorFaults`) writes the active ρ,
-   T_off into its actuators, u goes into ``ctrl`` (divided by the actuator's gear and
+   T_off into its actuators (and a mechanical fault into its joints, from the true q),
+   u goes into ``ctrl`` (divided by the actuator's gear and
    gain, `ActuatorFaults.scale`: u is a joint torque), the shared disturbance ω into
    ``qfrc_applied``;
 4. the physics takes ``substeps`` MuJoCo steps of the runs still going (`OneRun`: an
@@ -437,7 +438,7 @@ class Lockstep:
             layer = self.faults[i]
             state = (state_of(t, q[i], qdot[i], ref.q - q[i], tau[i], q_measured[i],
                               qdot_measured[i]) if layer.needs_state else None)
-            gain, offset = layer.update(t, tau[i], force[i], state)
+            gain, offset = layer.update(t, tau[i], force[i], q[i], state)
             # `update` returns new arrays exactly when it rewrote the actuators.
             if gain is not self._written[i]:
                 self._written[i], changed = gain, True

@@ -24,7 +24,9 @@ from fsmc_mj.core.arm import arm_model, check_arm, compiled, joint_names
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.scenario import (
     PAYLOAD_BODY,
+    FrictionFault,
     Integrator,
+    LockFault,
     PlantConfig,
     Scenario,
     joint_context,
@@ -83,7 +85,46 @@ def build_plant(scenario: Scenario) -> tuple[mujoco.MjModel, str]:
         check_arm(model, where)
     model.opt.timestep = scenario.timestep
     model.opt.integrator = INTEGRATORS[scenario.integrator]
+    check_mechanics(model, scenario)
     return model, xml
+
+
+#: Per effect of a mechanical fault, what MuJoCo computes it as and the option flags
+#: (MJCF names) that disable it: a lock is a joint limit, friction loss a constraint,
+#: damping a passive force.
+_VOIDING = {
+    "lock": ("joint limits", (("constraint", mujoco.mjtDisableBit.mjDSBL_CONSTRAINT),
+                              ("limit", mujoco.mjtDisableBit.mjDSBL_LIMIT))),
+    "frictionloss": ("friction loss", (
+        ("constraint", mujoco.mjtDisableBit.mjDSBL_CONSTRAINT),
+        ("frictionloss", mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS))),
+    "damping": ("joint damping", (("damper", mujoco.mjtDisableBit.mjDSBL_DAMPER),)),
+}
+
+
+def check_mechanics(model: mujoco.MjModel, scenario: Scenario) -> None:
+    """Refuse a mechanical fault (``lock``, ``friction``, bare or wrapped) whose effect the
+    MJCF's options disable: it would silently do nothing.
+
+    Raises
+    ------
+    UserError
+        Naming the entry and the option flag.
+    """
+    flags = model.opt.disableflags
+    for i, entry in enumerate(scenario.faults):
+        fault = getattr(entry, "fault", entry)  # an intermittent wrapper's fault
+        needs = ("lock",) if isinstance(fault, LockFault) else (
+            [name for name in ("damping", "frictionloss") if getattr(fault, name) > 0]
+            if isinstance(fault, FrictionFault) else ())
+        for effect in needs:
+            what, voiding = _VOIDING[effect]
+            for flag, bit in voiding:
+                if flags & bit:
+                    raise UserError(f"a {fault.kind} fault acts through MuJoCo's {what}, "
+                                    f"which the MJCF disables (option flag {flag}='disable')",
+                                    file=str(scenario.source_path or "<scenario>"),
+                                    key=f"faults.{i}.kind")
 
 
 def with_asset_files(xml: str, base: str) -> str:

@@ -667,6 +667,29 @@ class DelayFault(_Delay, _FaultWindow):
     the run started)."""
 
 
+class LockFault(_FaultWindow):
+    """Mechanical lock (a brake or a jam): the joint is held at its true angle at onset
+    until the window ends, whatever its actuator applies."""
+
+    kind: Literal["lock"]
+
+
+class FrictionFault(_FaultWindow):
+    """Mechanical friction: the joint's viscous damping and its friction loss raised by
+    ``damping`` (N·m·s/rad) and ``frictionloss`` (N·m) above the plant's own."""
+
+    kind: Literal["friction"]
+    damping: Real = Field(default=0.0, ge=0.0)
+    frictionloss: Real = Field(default=0.0, ge=0.0)
+
+    @model_validator(mode="after")
+    def _some_friction(self) -> FrictionFault:
+        if self.damping == 0.0 and self.frictionloss == 0.0:
+            raise ValueError("needs damping or frictionloss > 0 (both are 0: the fault "
+                             "would change nothing)")
+        return self
+
+
 class IntermittentFault(_FaultWindow):
     """``fault`` switched on for ``duty``·``period`` at the start of each ``period``
     (counted from ``start``), or during the given ``windows`` [[t0, t1], ...] (s)."""
@@ -712,7 +735,7 @@ class IntermittentFault(_FaultWindow):
 
 ActuatorFaultConfig = Annotated[
     GainFault | OffsetFault | MixedFault | FloatFault | StuckFault | SaturationFault
-    | DriftFault | NoiseFault | DelayFault | IntermittentFault,
+    | DriftFault | NoiseFault | DelayFault | LockFault | FrictionFault | IntermittentFault,
     Field(discriminator="kind"),
 ]
 IntermittentFault.model_rebuild()  # its `fault` field refers to the union defined after it
