@@ -13,7 +13,14 @@ import pytest
 
 from fsmc_mj import UserError, build_model, load_scenario, simulate
 from fsmc_mj.core.batch import simulate_batch
-from fsmc_mj.core.faults import LOCK_SOLIMP, LOCK_STEPS, MODEL_FIELDS, ActuatorFaults, label
+from fsmc_mj.core.faults import (
+    JOINT_FIELDS,
+    LOCK_SOLIMP,
+    LOCK_STEPS,
+    MODEL_FIELDS,
+    ActuatorFaults,
+    label,
+)
 from fsmc_mj.core.result import RunResult
 from tests.conftest import SCENARIOS, base_scenario
 from tests.test_period import CGF, SEEN, SHORT, episode
@@ -119,7 +126,7 @@ def test_a_lock_on_an_unlimited_joint_is_released_unlimited() -> None:
 def test_default_runs_leave_the_joints_alone() -> None:
     sc = load_scenario(CGF, SHORT)  # gain faults only
     model = build_model(sc)
-    own = {name: getattr(model, name).copy() for name in MODEL_FIELDS[5:]}
+    own = {name: getattr(model, name).copy() for name in JOINT_FIELDS}
     layer = ActuatorFaults(sc.faults, model, sc.seed)
     assert not layer.mechanical
     layer.update(0.0, np.ones(2), np.zeros(2), np.ones(2))
@@ -237,7 +244,7 @@ def test_an_environment_episode_starts_with_the_joints_as_built() -> None:
 
     env = make_env(sc)
     model = env.physics.model.ptr
-    built = {name: getattr(model, name).copy() for name in MODEL_FIELDS[5:]}
+    built = {name: getattr(model, name).copy() for name in JOINT_FIELDS}
     starts = []
     for _ in range(2):
         step = env.reset()

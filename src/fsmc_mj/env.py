@@ -118,7 +118,7 @@ class TrackingTask(base.Task):
         return self._k * self.scenario.period
 
     def initialize_episode(self, physics: Physics) -> None:
-        """Put the arm in the scenario's initial state and heal the actuators."""
+        """Put the arm in the scenario's initial state and heal the actuators and joints."""
         model = physics.model.ptr
         # ActuatorFaults remembers the actuators and joints it finds as the healthy ones:
         # give each episode's layer them as built, not as the last episode left them.

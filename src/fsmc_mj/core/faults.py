@@ -102,8 +102,14 @@ class Actuator:
 @dataclass
 class Joint:
     """One joint's mechanics for one control period, as the active mechanical faults
-    leave them: held at the angle ``lock`` (rad or m) when set, with ``damping`` and
-    ``frictionloss`` added to the plant's own.
+    leave them: held at the angle ``lock`` (rad or m) when set, with ``damping``
+    :math:`\\Delta d` and ``frictionloss`` :math:`\\Delta f` added to the plant's own
+    :math:`d_0`, :math:`f_0`:
+
+    .. math::
+
+        q(t) = q_{lock}, \\qquad \\tau_d = -(d_0 + \\Delta d)\\,\\dot q, \\qquad
+        |\\tau_f| \\le f_0 + \\Delta f
     """
 
     lock: float | None = None
@@ -113,7 +119,8 @@ class Joint:
 
 class Hook:
     """The effect of one ``faults:`` entry on its joint's `Actuator` (a wrapper, as a
-    Gymnasium ``ActionWrapper`` wraps the action): one subclass per kind. The window,
+    Gymnasium ``ActionWrapper`` wraps the action), or, for a mechanical kind, on the
+    `Joint` itself: one subclass per kind. The window,
     ``when`` and ``latch`` logic here is also the sensor faults'
     (`fsmc_mj.core.sensing`)."""
 
@@ -393,13 +400,12 @@ def _written(act: Actuator) -> tuple[float, float]:
     return act.gain, act.bias + shift
 
 
-#: The model fields the fault layer writes: the actuators' always, the joints' (the
-#: second line) only when a mechanical fault is in the list.
-MODEL_FIELDS = ("actuator_gainprm", "actuator_biasprm", "actuator_biastype",
-                "actuator_forcelimited", "actuator_forcerange",
-                "jnt_limited", "jnt_range", "jnt_solref", "jnt_solimp", "dof_damping",
+#: The joint fields the fault layer writes, only when a mechanical fault is in the list.
+JOINT_FIELDS = ("jnt_limited", "jnt_range", "jnt_solref", "jnt_solimp", "dof_damping",
                 "dof_frictionloss")
-_JOINT_FIELDS = MODEL_FIELDS[5:]
+#: Every model field the fault layer may write: the actuators' (always), the joints'.
+MODEL_FIELDS = ("actuator_gainprm", "actuator_biasprm", "actuator_biastype",
+                "actuator_forcelimited", "actuator_forcerange", *JOINT_FIELDS)
 
 #: A locked joint's limit time constant, in physics steps: MuJoCo's stiffest stable one
 #: (it raises shorter ones to two steps), for the lock to hold closely (docs/faults.md).
@@ -474,7 +480,7 @@ class ActuatorFaults:
         self.limit = np.full(joints, np.inf)
         #: Whether a fault acts on the joints' mechanics (only then are they written).
         self.mechanical = any(_mechanical(f) for f in self.faults)
-        self._healthy_joint = {name: getattr(model, name).copy() for name in _JOINT_FIELDS
+        self._healthy_joint = {name: getattr(model, name).copy() for name in JOINT_FIELDS
                                } if self.mechanical else {}
         self._dof = model.jnt_dofadr.copy()  # joint i's degree of freedom
         # A critically damped limit with a time constant of LOCK_STEPS physics steps.

@@ -160,7 +160,7 @@ class Physics(Protocol):
         """Advance the runs ``runs`` (indices, increasing) by ``nstep`` physics steps."""
 
     def models_changed(self) -> None:
-        """The fault layers edited the models' actuators."""
+        """The fault layers edited the models' actuators (or joints)."""
 
 
 class OneRun:
