@@ -430,8 +430,9 @@ class ActuatorFaults:
         place (the healthy gains and force ranges are remembered; a motor has no bias).
         Torques, offsets and limits are joint torques: the layer divides what it
         writes by the gear. With a mechanical fault, the joints' limits, limit
-        ``solref``, damping and friction loss are remembered too and rewritten each
-        time the active set changes (`MODEL_FIELDS`); without one they are not touched.
+        ``solref`` and ``solimp``, damping and friction loss (`JOINT_FIELDS`) are
+        remembered too and rewritten each time the active set changes; without one
+        they are not touched.
     seed : int
         The scenario's seed; entry ``i``'s noise is drawn from
         ``default_rng(SeedSequence([seed, i]))``, so two noise faults are independent.
@@ -494,7 +495,7 @@ class ActuatorFaults:
 
     def update(self, t: float, command: ArrayLike, previous: ArrayLike, q: ArrayLike,
                state: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Set the actuators for the control period starting at ``t``.
+        """Set the actuators (and joints) for the control period starting at ``t``.
 
         Between start and end times faults are constant, except drift, noise and
         intermittent ones: the active set is recomputed when ``t`` passes a start

@@ -26,6 +26,7 @@ from fsmc_mj.core.scenario import (
     PAYLOAD_BODY,
     FrictionFault,
     Integrator,
+    IntermittentFault,
     LockFault,
     PlantConfig,
     Scenario,
@@ -112,8 +113,9 @@ def check_mechanics(model: mujoco.MjModel, scenario: Scenario) -> None:
         Naming the entry and the option flag.
     """
     flags = model.opt.disableflags
-    for i, entry in enumerate(scenario.faults):
-        fault = getattr(entry, "fault", entry)  # an intermittent wrapper's fault
+    for i, fault in enumerate(scenario.faults):
+        while isinstance(fault, IntermittentFault):  # the fault it switches
+            fault = fault.fault
         needs = ("lock",) if isinstance(fault, LockFault) else (
             [name for name in ("damping", "frictionloss") if getattr(fault, name) > 0]
             if isinstance(fault, FrictionFault) else ())
