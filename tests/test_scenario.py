@@ -289,8 +289,8 @@ def test_a_key_of_another_kind_names_that_kind(tmp_path):
                               "'smc', and controller.kind is 'fsmc'")
     with pytest.raises(UserError) as err:
         load_scenario(path, ["controller={kind: pd}", "controller.K=3"])
-    assert "'K' is a key of kind 'fsmc' or 'template_fsmc', and controller.kind is 'pd'" in (
-        str(err.value))
+    assert ("'K' is a key of kind 'fsmc' or 'template_fsmc' or 'ndob_smc', and "
+            "controller.kind is 'pd'") in str(err.value)
     # A typo is matched against the keys of its own section only.
     with pytest.raises(UserError) as err:
         load_scenario(path, ["controller.fractional.methd=soe"])

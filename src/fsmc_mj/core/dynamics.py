@@ -89,7 +89,7 @@ class DynamicsModel(ABC):
         -------
         ndarray, shape (..., n)
         """
-        return _matvec(self.mass_matrix(q), accel) + self.bias(q, qdot) - self.passive(q, qdot)
+        return matvec(self.mass_matrix(q), accel) + self.bias(q, qdot) - self.passive(q, qdot)
 
 
 @dataclass(frozen=True)
@@ -246,10 +246,10 @@ class MujocoDynamics(DynamicsModel):
     def computed_torque(self, q: np.ndarray, qdot: np.ndarray, accel: np.ndarray
                         ) -> np.ndarray:
         m, b, p = self.terms(q, qdot)  # one evaluation for the three terms
-        return _matvec(m, accel) + b - p
+        return matvec(m, accel) + b - p
 
 
-def _matvec(m: np.ndarray, x: np.ndarray) -> np.ndarray:
+def matvec(m: np.ndarray, x: np.ndarray) -> np.ndarray:
     """(..., n, n) times (..., n), each row summed alone: a row of a batch is computed
     as that state alone (`matmul` may round a stack differently)."""
     return (m * np.asarray(x, dtype=float)[..., None, :]).sum(axis=-1)

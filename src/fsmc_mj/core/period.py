@@ -10,7 +10,7 @@ period k, at :math:`t_k = k T`:
    sensors read of them (`fsmc_mj.core.sensing.Sensors`: exact without sensor faults)
    and the shared reference at t_k;
 2. the controllers (`Controllers`), or an agent's action, give the commanded torques u
-   from the measured state;
+   from the measured state, and the signals a controller reports (`Controller.signals`);
 3. `Lockstep.actuate`: a run whose torque is not finite ends here (that sample is not
    kept); each run's fault layer (`fsmc_mj.core.faults.ActuatorFaults`) writes the active ρ,
    T_off into its actuators, u goes into ``ctrl`` (divided by the actuator's gear and
@@ -239,6 +239,12 @@ class Controllers:
                                 for rows in by_key.values()]
         size = len(controllers)
         self.tau, self.s = np.empty((size, joints)), np.empty((size, joints))
+        #: Per run, the names of its controller's signals (`Controller.signals`).
+        self.names = [tuple(c.signals) for c in controllers]
+        #: The signals of the last call by name, (R, n) each (zeros in the rows of runs
+        #: whose controller does not report it).
+        self.reported = {name: np.zeros((size, joints))
+                         for name in dict.fromkeys(n for names in self.names for n in names)}
 
     def reset(self) -> None:
         if self._one is not None:
@@ -254,10 +260,16 @@ class Controllers:
             # Copies: what a controller does to its inputs must not reach the record.
             command = self._one.compute(t, q[0].copy(), qdot[0].copy(), ref)
             tau[0], s[0] = _command(command, self._one, self.joints)
+            if self.reported:
+                for name, value in zip(self.names[0], _report(self._one, self.joints),
+                                       strict=True):
+                    self.reported[name][0] = value
             return tau, s
         with np.errstate(all="ignore"):  # rows that ended may overflow: ignored
             for rows, controller in self._groups:
                 tau[rows], s[rows] = controller.compute(t, q[rows], qdot[rows], ref)
+                for name, value in zip(controller.signals, controller.report(), strict=True):
+                    self.reported[name][rows] = value
         return tau, s
 
 
@@ -275,6 +287,19 @@ def _command(command: object, controller: Controller, joints: int
                         f"torque and one sliding variable per joint") from None
     return _per_joint(tau, f"{name} returned the torque", joints), _per_joint(
         s, f"{name} returned the sliding variable", joints)
+
+
+def _report(controller: Controller, joints: int) -> list[np.ndarray]:
+    """A single controller's `Controller.report` as (n,) arrays, one per name of its
+    `Controller.signals`; a user's controller that reports otherwise is told in one line."""
+    name = f"{type(controller).__name__}.report"
+    values = controller.report()
+    if not isinstance(values, tuple) or len(values) != len(controller.signals):
+        raise UserError(f"{name} returned {values!r}: expected a tuple of "
+                        f"{len(controller.signals)} arrays, one per name of its signals "
+                        f"{controller.signals}")
+    return [_per_joint(value, f"{name} returned the signal {signal!r}", joints)
+            for signal, value in zip(controller.signals, values, strict=True)]
 
 
 def _per_joint(value: object, what: str, joints: int) -> np.ndarray:
@@ -330,10 +355,14 @@ class Lockstep:
         The runs' MuJoCo data.
     keep : bool
         Keep every sample for `result` (else only the last `CHUNK`, for the sinks).
+    signals : sequence of tuple of str, optional
+        Per run, the names of the signals its controller reports (`Controllers.names`),
+        recorded as ``RunResult.signals``; none by default (an agent's action).
     """
 
     def __init__(self, scenarios: Sequence[Scenario], models: Sequence[mujoco.MjModel],
-                 physics: Physics, keep: bool = True) -> None:
+                 physics: Physics, keep: bool = True,
+                 signals: Sequence[tuple[str, ...]] | None = None) -> None:
         first = scenarios[0]
         self.scenarios, self.physics = list(scenarios), physics
         self.size, self.n = len(scenarios), first.n_samples
@@ -363,6 +392,11 @@ class Lockstep:
         self.own["fault_active"] = np.empty((size, rows, max(self._widths)), dtype=bool)
         if self._sensed:  # else the measured state is the true one (`window`)
             self.own.update({k: np.empty((size, rows, joints)) for k in MEASURED})
+        self._names = [()] * size if signals is None else [tuple(n) for n in signals]
+        #: The controllers' signals by name, (R, rows, n) each.
+        self.reported = {name: np.zeros((size, rows, joints))
+                         for name in dict.fromkeys(n for names in self._names for n in names)}
+        self._reported: dict[str, np.ndarray] = {}
         #: Sample index of buffer row 0 (kept runs: always 0).
         self.base = 0
         # The fault layer's outputs of the last update, per run (rows change at events).
@@ -415,9 +449,11 @@ class Lockstep:
         self.measured = t, q, qdot, ref
         return self.measured
 
-    def actuate(self, k: int, tau: np.ndarray, s: np.ndarray) -> np.ndarray:
+    def actuate(self, k: int, tau: np.ndarray, s: np.ndarray,
+                reported: dict[str, np.ndarray] | None = None) -> np.ndarray:
         """Stage 3 of period k: the commanded (R, n) torques ``tau`` (and sliding
-        variables ``s``) through each run's fault layer into the actuators, and ω.
+        variables ``s``, the controllers' signals ``reported`` by name, (R, n) each)
+        through each run's fault layer into the actuators, and ω.
 
         Returns
         -------
@@ -447,6 +483,7 @@ class Lockstep:
             self.physics.models_changed()
         self._omega = self.disturbance(t)
         self._tau, self._s = tau, s
+        self._reported = reported or {}
         np.divide(tau, self._scale, out=self.physics.ctrl)
         self.physics.qfrc_applied[:] = self._omega
         return self._running
@@ -468,6 +505,8 @@ class Lockstep:
         own["fault_active"][:, row] = self._active
         if self._sensed:
             own["q_measured"][:, row], own["qdot_measured"][:, row] = q_measured, qdot_measured
+        for name, buffer in self.reported.items():
+            buffer[:, row] = self._reported[name]
 
         physics, live = self.physics, self.live
         qpos, qvel = physics.qpos, physics.qvel
@@ -509,6 +548,7 @@ class Lockstep:
             **shared, **own,
             e=shared["q_ref"] - own["q"],
             edot=shared["qdot_ref"] - own["qdot"],
+            signals={name: take(self.reported[name][i, rows]) for name in self._names[i]},
             scenario_name=self.scenarios[i].name,
         )
 
@@ -548,7 +588,7 @@ def drive(lockstep: Lockstep, controllers: Controllers, sinks: Sinks = ()) -> No
             interrupts.check()
             t, q, qdot, ref = lockstep.measure(k)
             tau, s = controllers(t, q, qdot, ref)
-            runs = lockstep.actuate(k, tau, s)
+            runs = lockstep.actuate(k, tau, s, controllers.reported)
             if len(runs) == 0:
                 break
             physics.step(runs, substeps)

@@ -36,6 +36,9 @@ class RunInfo:
     #: Whether the run has a sensor fault: the recorders then write the measured state
     #: (``RunResult.q_measured``, ``qdot_measured``) beside the true one.
     measured: bool = False
+    #: The names of the signals the controller reports (``RunResult.signals``), which the
+    #: recorders write each on its own channel; none for most controllers.
+    signals: tuple[str, ...] = ()
 
 
 class Recorder(Protocol):

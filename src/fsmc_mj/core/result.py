@@ -73,6 +73,10 @@ class RunResult:
         ``q`` and ``qdot`` through the sensor faults. Default to ``q`` and ``qdot``
         (exact sensing; also what `fsmc_mj.recorders.mcap_log.load_log` gives for a log
         without the measured state's channel).
+    signals : dict of str to ndarray, shape (N, n)
+        The per-joint signals the controller reported each period, by name
+        (`fsmc_mj.core.controllers.Controller.signals`, e.g. an observer's estimate
+        ``d_hat``); empty for a controller that reports none.
     status : str
         ``"ok"``, ``"diverged"`` or ``"interrupted"``.
     status_time : float or None
@@ -102,6 +106,7 @@ class RunResult:
     fault_active: np.ndarray | None = None
     q_measured: np.ndarray | None = None
     qdot_measured: np.ndarray | None = None
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
     status: str = "ok"
     status_time: float | None = None
     status_reason: str = ""
@@ -126,6 +131,9 @@ class RunResult:
         for name in MEASURED:
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {getattr(self, name).shape}")
+        for name, arr in self.signals.items():
+            if arr.shape != shape:
+                raise ValueError(f"signal {name!r} must have shape {shape}, got {arr.shape}")
         if self.fault_active is None:
             self.fault_active = np.zeros((n, 0), dtype=bool)
         if self.fault_active.ndim != 2 or self.fault_active.shape[0] != n:
@@ -170,6 +178,7 @@ class RunResult:
         rows = slice(start, stop)
         return RunResult(
             **{name: arr[rows] for name, arr in self.arrays().items()},
+            signals={name: arr[rows] for name, arr in self.signals.items()},
             scenario_name=self.scenario_name,
         )
 
@@ -182,13 +191,17 @@ class RunResult:
         arrays = [part.arrays() for part in parts]
         return cls(
             **{name: np.concatenate([a[name] for a in arrays]) for name in arrays[0]},
+            signals={name: np.concatenate([part.signals[name] for part in parts])
+                     for name in parts[0].signals},
             scenario_name=parts[0].scenario_name,
         )
 
     def equal_arrays(self, other: RunResult) -> bool:
-        """True when every sampled array of ``other`` is bit-identical to ours."""
+        """True when every sampled array of ``other`` (its signals too) is bit-identical
+        to ours."""
         return all(
             np.array_equal(getattr(self, f.name), getattr(other, f.name))
             for f in fields(self)
             if isinstance(getattr(self, f.name), np.ndarray)
-        )
+        ) and self.signals.keys() == other.signals.keys() and all(
+            np.array_equal(array, other.signals[name]) for name, array in self.signals.items())

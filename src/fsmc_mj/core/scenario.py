@@ -374,6 +374,22 @@ def _alpha_range(v: float) -> float:
     return v
 
 
+def _plain_options(v: Any) -> Any:
+    """A fractional operator's ``options``: names to numbers or lists of numbers."""
+    if not isinstance(v, dict):
+        raise ValueError(f"must be a mapping, got {v!r}")
+    for key, value in v.items():
+        if not isinstance(key, str):
+            raise ValueError(f"option names must be strings, got {key!r}")
+        items = value if isinstance(value, list) else [value]
+        for item in items:
+            if isinstance(item, bool) or not isinstance(item, int | float):
+                raise ValueError(f"option {key!r} must be a number or a list of numbers")
+            if _too_big(item) or not math.isfinite(item):
+                raise ValueError(f"option {key!r} must be finite, got {item!r}")
+    return v
+
+
 class FractionalConfig(Strict):
     """How D^α e and D^(1+α) e are computed (see docs/fractional.md).
 
@@ -389,21 +405,7 @@ class FractionalConfig(Strict):
     derivative: Derivative = "caputo"
     options: dict[str, Any] = Field(default_factory=dict)
 
-    @field_validator("options", mode="before")
-    @classmethod
-    def _options_are_plain(cls, v: Any) -> Any:
-        if not isinstance(v, dict):
-            raise ValueError(f"must be a mapping, got {v!r}")
-        for key, value in v.items():
-            if not isinstance(key, str):
-                raise ValueError(f"option names must be strings, got {key!r}")
-            items = value if isinstance(value, list) else [value]
-            for item in items:
-                if isinstance(item, bool) or not isinstance(item, int | float):
-                    raise ValueError(f"option {key!r} must be a number or a list of numbers")
-                if _too_big(item) or not math.isfinite(item):
-                    raise ValueError(f"option {key!r} must be finite, got {item!r}")
-        return v
+    _options = field_validator("options", mode="before")(_plain_options)
 
 
 class FsmcConfig(Strict):
@@ -494,8 +496,68 @@ class TemplateFsmcConfig(TemplateSmcConfig):
     _k = field_validator("K")(_nonneg_each)
 
 
+def _order_range(v: float) -> float:
+    if not 0.0 < v <= 1.0:
+        raise ValueError(f"must be in (0, 1], got {v}")
+    return v
+
+
+class FractionalOperator(Strict):
+    """The operator of a PI^λD^μ's fractional terms (docs/fractional.md): ``method`` and
+    its ``options``, as an FSMC's ``fractional:``."""
+
+    method: Method = "soe"
+    options: dict[str, Any] = Field(default_factory=dict)
+
+    _options = field_validator("options", mode="before")(_plain_options)
+
+
+class FopidConfig(Strict):
+    """Fractional-order PID PI^λD^μ (Podlubny 1999) in computed-torque form:
+    τ = M[q̈_d + K_p e + K_i D^(−λ) e + K_d D^μ e] + B q̇ + G, orders 0 < λ, μ ≤ 1
+    (λ = μ = 1: the integer PID).
+
+    Defaults: the PD's K_p = 400, K_d = 40 with K_i = 400 and λ = μ = 0.9.
+    """
+
+    kind: Literal["fopid"]
+    lambda_: Real = Field(default=0.9, alias="lambda")
+    mu: Real = 0.9
+    kp: PerJoint = 400.0
+    ki: PerJoint = 400.0
+    kd: PerJoint = 40.0
+    fractional: FractionalOperator = FractionalOperator()
+    model: ControllerModel = NominalModel()
+
+    _orders = field_validator("lambda_", "mu")(_order_range)
+    _nonneg = field_validator("kp", "ki", "kd")(_nonneg_each)
+
+
+class NdobSmcConfig(Strict):
+    """SMC with a nonlinear disturbance observer (Chen et al. 2000, Mohammadi et al.
+    2013): s = ė + C e; τ = M[q̈_d + C ė + K s + ε tanh(s/φ)] + B q̇ + G − d̂, with d̂
+    the observer's estimate of the lumped joint torque disturbance (gain ``observer``,
+    N·m·s/rad; joint i's time constant about M_ii/c_i).
+
+    Defaults: the FSMC's C = 20, K = 5, ε = 1, φ = 1; observer gain 1000 (time
+    constants 5–40 ms on the paper's arm).
+    """
+
+    kind: Literal["ndob_smc"]
+    C: PerJoint = 20.0
+    K: PerJoint = 5.0
+    epsilon: PerJoint = 1.0
+    phi: PerJoint = 1.0
+    observer: PerJoint = 1000.0
+    model: ControllerModel = NominalModel()
+
+    _positive = field_validator("C", "phi", "observer")(_positive_each)
+    _nonneg = field_validator("K", "epsilon")(_nonneg_each)
+
+
 ControllerConfig = Annotated[
-    SmcConfig | FsmcConfig | PdConfig | TemplateSmcConfig | TemplateFsmcConfig,
+    SmcConfig | FsmcConfig | PdConfig | TemplateSmcConfig | TemplateFsmcConfig
+    | FopidConfig | NdobSmcConfig,
     Field(discriminator="kind"),
 ]
 

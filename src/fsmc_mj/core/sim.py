@@ -102,6 +102,7 @@ def run_info(setup: Setup) -> RunInfo:
         metadata=provenance.metadata(),
         fault_labels=tuple(fault_label(i, f) for i, f in enumerate(sc.faults)),
         measured=sc.measured_apart,
+        signals=setup.controller.signals,
     )
 
 
@@ -202,13 +203,14 @@ def run_lockstep(setups: Sequence[Setup], physics: Physics,
     them as they come, then finished with its result (or aborted, `Recording`). The
     results carry their metrics, computed as the samples come when they are not kept."""
     with stepping(), Recording(setups, recorders) as recording:
+        controllers = Controllers([s.controller for s in setups], setups[0].model.nu)
         lockstep = Lockstep([s.scenario for s in setups], [s.model for s in setups], physics,
-                            keep=keep)
+                            keep=keep, signals=controllers.names)
         lockstep.start()
         online = None if keep else [metrics_mod.Accumulator(s.scenario) for s in setups]
         takers = [[rec.write for rec in recs] + ([] if online is None else [online[i].add])
                   for i, recs in enumerate(recorders)]
-        drive(lockstep, Controllers([s.controller for s in setups], lockstep.joints), takers)
+        drive(lockstep, controllers, takers)
         results = []
         for i, setup in enumerate(setups):
             result = lockstep.result(i)

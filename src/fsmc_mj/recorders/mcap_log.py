@@ -9,7 +9,9 @@ One file per run, profile ``""``, zstd chunks, two message encodings:
 * protobuf: ``/tf`` (``foxglove.FrameTransforms``), ``/scene``
   (``foxglove.SceneUpdate``) and one flat message of doubles per controller signal
   (`FLAT_TOPICS`, package ``fsmc_mj``), a field per joint of the plant
-  (`flat_messages`).
+  (`flat_messages`); in the log of a controller that reports signals
+  (`RunInfo.signals`, e.g. an observer's estimate) also one ``JointPair`` channel per
+  signal, ``/controller/NAME`` (`signal_topic`).
 
 Every message is stamped with the simulation time (``log_time = publish_time =
 round(t * 1e9)``) and no payload holds wall-clock time, so one scenario run twice
@@ -131,6 +133,7 @@ __all__ = [
     "mjcf_attachment",
     "recover",
     "run_info",
+    "signal_topic",
 ]
 
 #: Metadata record describing the run and how it ended, written by `McapRecorder.finish`
@@ -188,11 +191,32 @@ TIME_TOPIC = "/reference"
 SAMPLE_TOPICS: tuple[str, ...] = (JOINT_STATES, TF, *FLAT_TOPICS)
 
 
+#: A controller's signal NAME (`RunResult.signals`) is logged on ``/controller/NAME`` as
+#: a ``JointPair``, one message per sample after the others: only in the log of a
+#: controller that reports it (`RunInfo.signals`), so that other logs keep their channels.
+SIGNAL_PREFIX = "/controller/"
+#: The flat message of a signal's channel.
+SIGNAL_MESSAGE = "JointPair"
+
+
+def signal_topic(name: str) -> str:
+    """The channel of the controller's signal ``name``."""
+    return SIGNAL_PREFIX + name
+
+
 def sample_topics(topics: Iterable[str]) -> tuple[str, ...]:
-    """The channels with one message per sample of a log whose channels are ``topics``:
-    `SAMPLE_TOPICS`, then `JOINT_STATES_MEASURED` if it is one of them."""
-    return (*SAMPLE_TOPICS, *((JOINT_STATES_MEASURED,) if JOINT_STATES_MEASURED in set(topics)
-                              else ()))
+    """The channels with one message per sample of a log whose channels are ``topics``
+    (in their order): `SAMPLE_TOPICS`, then `JOINT_STATES_MEASURED` if it is one of them,
+    then the controller's signals (`signal_topic`)."""
+    topics = list(topics)
+    return (*SAMPLE_TOPICS, *((JOINT_STATES_MEASURED,) if JOINT_STATES_MEASURED in topics
+                              else ()),
+            *(topic for topic in topics if topic.startswith(SIGNAL_PREFIX)))
+
+
+def _message(topic: str) -> str:
+    """The flat message of a flat or signal channel."""
+    return FLAT_TOPICS[topic][0] if topic in FLAT_TOPICS else SIGNAL_MESSAGE
 
 
 def flat_messages(joints: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
@@ -487,11 +511,13 @@ class _Flavour(ABC):
         check_joint_names(self.joints)
 
     @abstractmethod
-    def register(self, writer: BlockWriter, fault_labels: tuple[str, ...], measured: bool
-                 ) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
-        """Write schemas and channels (`JOINT_STATES_MEASURED` last, if ``measured``);
-        returns the id of each `sample_topics` channel and the messages written once at
-        t = 0, as (channel id, payload)."""
+    def register(self, writer: BlockWriter, fault_labels: tuple[str, ...], measured: bool,
+                 signals: tuple[str, ...] = ()) -> tuple[dict[str, int],
+                                                        list[tuple[int, bytes]]]:
+        """Write schemas and channels (`JOINT_STATES_MEASURED` if ``measured``, then a
+        channel per controller signal of ``signals``, last); returns the id of each
+        `sample_topics` channel and the messages written once at t = 0, as (channel id,
+        payload)."""
 
     @abstractmethod
     def frames(self, q: np.ndarray, stamps: np.ndarray) -> Rows:
@@ -533,8 +559,9 @@ class _ProtobufFlavour(_Flavour):
         ]
         self._poses = _Poses(model)
 
-    def register(self, writer: BlockWriter, fault_labels: tuple[str, ...], measured: bool
-                 ) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
+    def register(self, writer: BlockWriter, fault_labels: tuple[str, ...], measured: bool,
+                 signals: tuple[str, ...] = ()) -> tuple[dict[str, int],
+                                                        list[tuple[int, bytes]]]:
         def ros2_schema(name: str, msgdef: str) -> int:
             return writer.register_schema(name, SchemaEncoding.ROS2, msgdef.encode())
 
@@ -563,6 +590,9 @@ class _ProtobufFlavour(_Flavour):
         if measured:
             channels[JOINT_STATES_MEASURED] = writer.register_channel(
                 JOINT_STATES_MEASURED, cdr, joint_state_schema)
+        for name in signals:
+            channels[signal_topic(name)] = writer.register_channel(
+                signal_topic(name), protobuf, flat_schemas[SIGNAL_MESSAGE])
         return channels, list(zip((description_channel, scene_channel), self._statics,
                                   strict=True))
 
@@ -577,7 +607,7 @@ class _ProtobufFlavour(_Flavour):
 
     def read_signal(self, topic: str, stamps: np.ndarray, matrix: np.ndarray,
                     n_faults: int) -> tuple[np.ndarray, np.ndarray | None] | None:
-        k = 1 + len(flat_messages(self.joints)[FLAT_TOPICS[topic][0]])
+        k = 1 + len(flat_messages(self.joints)[_message(topic)])
         size = pb_doubles_size(k)
         if matrix.shape[1] < size:
             return None
@@ -628,8 +658,9 @@ class _Ros2Flavour(_Flavour):
                             quats[:, ~self._moving]).joined(),
         ]
 
-    def register(self, writer: BlockWriter, fault_labels: tuple[str, ...], measured: bool
-                 ) -> tuple[dict[str, int], list[tuple[int, bytes]]]:
+    def register(self, writer: BlockWriter, fault_labels: tuple[str, ...], measured: bool,
+                 signals: tuple[str, ...] = ()) -> tuple[dict[str, int],
+                                                        list[tuple[int, bytes]]]:
         def channel(topic: str, type_name: str, msgdef: str,
                     metadata: dict[str, str] | None = None) -> int:
             schema = schemas.get(type_name)
@@ -657,6 +688,10 @@ class _Ros2Flavour(_Flavour):
         if measured:
             channels[JOINT_STATES_MEASURED] = channel(
                 JOINT_STATES_MEASURED, "sensor_msgs/msg/JointState", JOINT_STATE_MSGDEF)
+        for name in signals:
+            channels[signal_topic(name)] = channel(
+                signal_topic(name), f"{ros2.SIGNALS_PACKAGE}/msg/{SIGNAL_MESSAGE}",
+                _signal_msgdef(SIGNAL_MESSAGE, self.joints))
         return channels, list(zip(statics, self._statics, strict=True))
 
     def frames(self, q: np.ndarray, stamps: np.ndarray) -> Rows:
@@ -670,7 +705,7 @@ class _Ros2Flavour(_Flavour):
 
     def read_signal(self, topic: str, stamps: np.ndarray, matrix: np.ndarray,
                     n_faults: int) -> tuple[np.ndarray, np.ndarray | None] | None:
-        k = 1 + len(flat_messages(self.joints)[FLAT_TOPICS[topic][0]])
+        k = 1 + len(flat_messages(self.joints)[_message(topic)])
         flags = np.zeros((1, n_faults), bool) if topic == FAULT_TOPIC else None
         empty, at = ros2.signal(np.zeros(1, np.int64), np.zeros((1, k)), flags)
         if matrix.shape[1] != int(empty.lengths[0]):
@@ -793,7 +828,7 @@ class McapRecorder:
             library=f"fsmc_mj/{package_version()} {LIBRARY_IDENTIFIER}",
         )
         self._channels, statics = self._flavour.register(writer, info.fault_labels,
-                                                         info.measured)
+                                                         info.measured, info.signals)
         self._pending = Pending(len(info.fault_labels))  # samples not yet in a chunk
 
         # The versions of this process unless the run says otherwise (a converted log
@@ -858,6 +893,10 @@ class McapRecorder:
         if JOINT_STATES_MEASURED in self._channels:
             payloads.append(_joint_states(stamps, self._flavour.joints, block.q_measured,
                                           block.qdot_measured, np.zeros((n, 0))))
+        for topic in sample_topics(self._channels):
+            if topic.startswith(SIGNAL_PREFIX):
+                values = np.column_stack([block.t, block.signals[topic[len(SIGNAL_PREFIX):]]])
+                payloads.append(self._flavour.signal(topic, stamps, values, None))
         sequence = (self._written + np.arange(n)) & 0xFFFFFFFF
         channels = [self._channels[topic] for topic in sample_topics(self._channels)]
         writer.add_block(channels, stamps, sequence, payloads)
@@ -995,6 +1034,8 @@ def load_log(path: Path) -> RunResult:
         fault_active=arrays["fault_active"],
         q_measured=arrays.get("q_measured"),
         qdot_measured=arrays.get("qdot_measured"),
+        signals={topic[len(SIGNAL_PREFIX):]: arrays[topic] for topic in topics
+                 if topic.startswith(SIGNAL_PREFIX)},
         status=status,
         status_time=status_time,
         status_reason=reason,
@@ -1064,6 +1105,13 @@ def _arrays_from_payloads(payloads: dict[str, tuple[np.ndarray, np.ndarray]] | N
         if active is not None:
             arrays["fault_active"] = active
         _split_flat(arrays, topic, values, len(joints))
+    for topic in payloads:
+        if topic.startswith(SIGNAL_PREFIX):
+            times, matrix = payloads[topic]
+            read = flavour.read_signal(topic, times[:n].astype(np.int64), matrix[:n], n_faults)
+            if read is None:
+                return None
+            arrays[topic] = read[0][:, 1:].copy()  # a signal's channel: its name's values
     return arrays
 
 
@@ -1085,6 +1133,11 @@ def _arrays_from_messages(reader: McapReader, topics: list[str], n_faults: int,
         fields = flavour.fields(message)
         values = np.array([[getattr(m, f) for f in fields] for m in rows[topic][:n]], dtype=float)
         _split_flat(arrays, topic, values.reshape(n, len(fields)), joints)
+    fields = flavour.fields(SIGNAL_MESSAGE)[1:]
+    for topic in rows:
+        if topic.startswith(SIGNAL_PREFIX):
+            values = np.array([[getattr(m, f) for f in fields] for m in rows[topic][:n]], float)
+            arrays[topic] = values.reshape(n, joints)
     active = [list(getattr(m, FAULT_ACTIVE_FIELD)) for m in rows[FAULT_TOPIC][:n]]
     arrays["fault_active"] = np.array(active, dtype=bool).reshape(n, n_faults)
     return arrays
@@ -1388,6 +1441,8 @@ def run_info(path: Path) -> tuple[RunInfo, RunResult]:
             metadata={k: v for k, v in run.items() if k not in (*_IDENTITY_KEYS, *_END_KEYS)},
             fault_labels=tuple(summary["faults"]),
             measured=JOINT_STATES_MEASURED in summary["channels"],
+            signals=tuple(topic[len(SIGNAL_PREFIX):] for topic in summary["channels"]
+                          if topic.startswith(SIGNAL_PREFIX)),
         )
     except KeyError as exc:
         raise UserError(f"the log has no {exc.args[0]}", file=str(path)) from None

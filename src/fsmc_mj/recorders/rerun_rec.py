@@ -38,6 +38,9 @@ path                                when       content
 ``plots/fault/active/{i}``          sim_time   ``Scalars``: lane i, ``i + FAULT_LANE_STEP`` while
                                                ``faults:`` entry i acts, else ``i``
 ``plots/disturbance/{joint}``       sim_time   ``Scalars``: external torque ω, N·m
+``plots/signal/{name}/{joint}``     sim_time   ``Scalars``: the controller's signal NAME
+                                               (``RunResult.signals``; a controller that
+                                               reports signals only)
 ``run/scenario``                    static     ``TextDocument`` (markdown): resolved scenario
                                                YAML in a fenced block
 ``run/scenario_file``               static     ``TextDocument`` (markdown): scenario file as
@@ -163,7 +166,8 @@ class Series:
     path : str
         Entity path.
     source : str
-        `RunResult` array it comes from, or ``"V"`` for ½ sᵀs.
+        `RunResult` array it comes from, ``"V"`` for ½ sᵀs, or ``"signal:NAME"`` for the
+        controller's signal NAME (``RunResult.signals``).
     column : int or None
         Joint column of ``source`` (None for ``V``, which is one value per sample).
     label : str
@@ -182,10 +186,12 @@ class Series:
     width: float | None = None
 
 
-def series(joints: tuple[str, ...], measured: bool = False) -> tuple[Series, ...]:
+def series(joints: tuple[str, ...], measured: bool = False,
+           signals: tuple[str, ...] = ()) -> tuple[Series, ...]:
     """Every plotted series of an arm with ``joints`` (in the order of its columns), in
     the order `RerunRecorder.write` sends them; with ``measured`` (a run with a sensor
-    fault, `RunInfo.measured`) also the measured angle beside the true one."""
+    fault, `RunInfo.measured`) also the measured angle beside the true one, and a series
+    per joint of each of the controller's ``signals`` (`RunInfo.signals`)."""
     rows: list[Series] = []
     for j, joint in enumerate(joints):
         color = _JOINT_COLORS[j % len(_JOINT_COLORS)]
@@ -206,6 +212,8 @@ def series(joints: tuple[str, ...], measured: bool = False) -> tuple[Series, ...
             Series(f"plots/fault/gain/{joint}", "fault_gain", j, f"{joint} ρ", color),
             Series(f"plots/fault/offset/{joint}", "fault_offset", j, f"{joint} T_off", color),
             Series(f"plots/disturbance/{joint}", "disturbance", j, f"{joint} ω", color),
+            *(Series(f"plots/signal/{name}/{joint}", f"signal:{name}", j, f"{joint} {name}",
+                     color) for name in signals),
         ]
     rows.append(Series("plots/lyapunov/V", "V", None, "V = ½ sᵀs", _PURPLE))
     return tuple(rows)
@@ -356,13 +364,14 @@ def _joint_tabs(name: str, joints: tuple[str, ...],
             for group in groups]
 
 
-def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
+def default_blueprint(model: mujoco.MjModel, signals: tuple[str, ...] = ()) -> rrb.Blueprint:
     """The layout every recording is sent with.
 
     Left: the arm in 3D, seen from `arm_eye`, above tabs with the run's documents.
     Right: tabs of time series, at most three rows each: tracking (angles, errors,
     torques; a view per joint in each row), all joints (the tracking errors and the
-    sliding surfaces, a view each with a series per joint, and V), the faults
+    sliding surfaces, a view each with a series per joint, and V; a view per
+    controller signal of ``signals``), the faults
     (windows and events), and a row per joint of the actuator gain and offset written
     and the disturbance. Tracking and actuators take `JOINTS_PER_TAB` joints a tab
     (one tab each for the paper's arm). Rerun's blueprint,
@@ -381,6 +390,8 @@ def default_blueprint(model: mujoco.MjModel) -> rrb.Blueprint:
         _plots(("plots/error", "tracking error e, every joint (rad)")),
         _plots(("plots/sliding_surface", "sliding surface s, every joint")),
         _plots(("plots/lyapunov", "Lyapunov V = ½ sᵀs")),
+        *(_plots((f"plots/signal/{name}", f"controller signal {name}, every joint"))
+          for name in signals),
         name="all joints",
     )
     faults = rrb.Vertical(
@@ -690,7 +701,7 @@ class RerunRecorder:
             self.rrd_path = Path(self._rrd_source())
         self._poses = _FramePoses(info.model)
         self._joints = joint_names(info.model)
-        self._series = series(self._joints, info.measured)
+        self._series = series(self._joints, info.measured, info.signals)
         geometry = _geometry(info.model)
         rec = rr.RecordingStream(
             self.application_id, recording_id=recording_id(info.scenario_name, info.seed)
@@ -703,7 +714,8 @@ class RerunRecorder:
         self._pending, self._faults = Pending(len(info.fault_labels)), info.fault_labels
         self._last_active = np.zeros(len(info.fault_labels), dtype=bool)
         try:
-            rec.set_sinks(*self._sinks(), default_blueprint=default_blueprint(info.model))
+            rec.set_sinks(*self._sinks(), default_blueprint=default_blueprint(info.model,
+                                                                               info.signals))
             rec.send_recording_name(f"{info.scenario_name} (seed {info.seed})")
             rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             for path, archetypes in geometry.items():
@@ -758,7 +770,8 @@ class RerunRecorder:
         # A diverging run may overflow to inf: that is the honest value of V.
         with np.errstate(over="ignore", invalid="ignore"):
             v = 0.5 * (chunk.s * chunk.s).sum(axis=1)
-        sources = {**chunk.arrays(), "V": v}
+        sources = {**chunk.arrays(), "V": v,
+                   **{f"signal:{name}": values for name, values in chunk.signals.items()}}
         for line in self._series:
             values = sources[line.source]
             if line.column is not None:

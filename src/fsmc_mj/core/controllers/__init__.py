@@ -1,5 +1,6 @@
 """Controllers: SMC (eq. 10), FSMC (eq. 11–16), computed-torque PD, the textbook
-template's bound-based laws (`template`), and the interface.
+template's bound-based laws (`template`), the fractional-order PID (`fopid`), SMC with a
+nonlinear disturbance observer (`ndob_smc`), and the interface.
 
 `make_controller` builds one from a scenario's ``controller:`` section; a user's
 own controller subclasses `Controller`.
@@ -11,14 +12,16 @@ from pathlib import Path
 
 from fsmc_mj.core import scenario as sc
 from fsmc_mj.core.controllers.base import Command, Controller
+from fsmc_mj.core.controllers.fopid import FractionalPID
 from fsmc_mj.core.controllers.fsmc import FSMC
+from fsmc_mj.core.controllers.ndob_smc import NdobSMC
 from fsmc_mj.core.controllers.pd import PD
 from fsmc_mj.core.controllers.smc import SMC
 from fsmc_mj.core.controllers.template import TemplateFSMC, TemplateSMC
 from fsmc_mj.core.dynamics import nominal_model
 
-__all__ = ["FSMC", "PD", "SMC", "Command", "Controller", "TemplateFSMC", "TemplateSMC",
-           "make_controller"]
+__all__ = ["FSMC", "PD", "SMC", "Command", "Controller", "FractionalPID", "NdobSMC",
+           "TemplateFSMC", "TemplateSMC", "make_controller"]
 
 
 def make_controller(cfg: sc.ControllerConfig, period: float, mjcf: Path | None = None
@@ -57,4 +60,11 @@ def make_controller(cfg: sc.ControllerConfig, period: float, mjcf: Path | None =
         case sc.TemplateSmcConfig():
             return TemplateSMC(period, C=cfg.C, eta=cfg.eta, nominal_scale=cfg.nominal_scale,
                                model=model, true_model=nominal_model(cfg.true_model))
+        case sc.FopidConfig():
+            return FractionalPID(period, lam=cfg.lambda_, mu=cfg.mu, kp=cfg.kp, ki=cfg.ki,
+                                 kd=cfg.kd, method=cfg.fractional.method,
+                                 options=cfg.fractional.options, model=model)
+        case sc.NdobSmcConfig():
+            return NdobSMC(period, C=cfg.C, K=cfg.K, epsilon=cfg.epsilon, phi=cfg.phi,
+                           observer=cfg.observer, model=model)
     raise TypeError(f"unknown controller config {cfg!r}")

@@ -55,6 +55,9 @@ class Controller(ABC):
     batchable: bool = False
     #: Names of the per-joint gain attributes, shape (n,) or (batch, n).
     gains: ClassVar[tuple[str, ...]] = ()
+    #: Names of the per-joint signals the controller reports each period (`report`),
+    #: which every engine records (``RunResult.signals``) and the recorders write.
+    signals: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, period: float, model: DynamicsModel = PAPER_DYNAMICS) -> None:
         if not period > 0:
@@ -72,6 +75,11 @@ class Controller(ABC):
 
     def reset(self) -> None:  # noqa: B027 - stateless controllers need no reset
         """Forget all memory (start of a new run)."""
+
+    def report(self) -> tuple[np.ndarray, ...]:
+        """The `signals` of the last `compute`, in their order, each of shape `shape`
+        (none unless the controller names some)."""
+        return ()
 
     def torque_for(self, q: np.ndarray, qdot: np.ndarray, accel: np.ndarray) -> np.ndarray:
         """τ = M(q) a + b(q, q̇) − f_p(q, q̇) from the nominal model
