@@ -19,10 +19,12 @@ from fsmc_mj.core.controllers.fopid import FractionalPIDTerms
 from fsmc_mj.core.dynamics import PAPER_DYNAMICS
 from fsmc_mj.core.observers import DisturbanceObserver
 from fsmc_mj.core.references import ReferenceSample
+from fsmc_mj.env import make_env, policy_from
 from fsmc_mj.recorders import mcap_log
 from fsmc_mj.recorders.mcap_log import McapRecorder, convert_log, log_summary, signal_topic
-from fsmc_mj.recorders.rerun_rec import RerunRecorder
+from fsmc_mj.recorders.rerun_rec import RerunRecorder, replay
 from tests.conftest import SCENARIOS
+from tests.test_period import episode
 from tests.test_rerun_rec import Rrd
 
 PAPER = SCENARIOS / "paper" / "hw_offset_300.yaml"
@@ -198,6 +200,25 @@ def test_the_batched_engine_equals_simulate_bit_for_bit_estimate_included() -> N
         assert list(alone.signals) == (["d_hat"] if "ndob" in name else []), name
 
 
+@pytest.mark.parametrize("law", LAWS)
+def test_the_environment_drives_each_law_as_simulate_does(law: str) -> None:
+    sc = load_scenario(PAPER, ["duration=0.3", "metrics.steady_state_from=0.1",
+                               f"controller.kind={law}"])
+    alone = simulate(sc)
+    seen, end = episode(sc)
+    assert end == (alone.status, alone.status_time, alone.status_reason)
+    for name in ("q", "qdot", "tau_cmd", "tau_applied"):
+        np.testing.assert_array_equal(getattr(seen, name), getattr(alone, name), err_msg=name)
+    if law == "ndob_smc":  # the agent's controller reports the estimate the run recorded
+        controller = make_controller(sc.controller, sc.period)
+        env, policy, estimates = make_env(sc), policy_from(controller, sc), []
+        step = env.reset()
+        while not step.last():
+            step = env.step(policy(step))
+            estimates.append(controller.report()[0])
+        np.testing.assert_array_equal(estimates, alone.signals["d_hat"])
+
+
 def test_stacked_controllers_compute_each_row_as_alone() -> None:
     ref = _reference(0.0)
     rng = np.random.default_rng(2)
@@ -229,10 +250,11 @@ def test_the_estimate_is_in_the_result_the_log_and_rerun(tmp_path, ros2: bool,
     assert summary["channels"][signal_topic("d_hat")] == len(result) == summary["sample_count"]
     converted = convert_log(mcap.path, tmp_path / "converted.mcap", ros2=not ros2)
     assert load_log(converted).equal_arrays(result)
-    recording = Rrd(rrd)
-    for j, joint in enumerate(("joint1", "joint2")):
-        _, values = recording.column(f"/plots/signal/d_hat/{joint}", "Scalars:scalars")
-        np.testing.assert_array_equal(values, d_hat[:, j])
+    replay(mcap.path, rrd_path=tmp_path / "replay.rrd")  # the replay draws it from the log
+    for recording in (Rrd(rrd), Rrd(tmp_path / "replay.rrd")):
+        for j, joint in enumerate(("joint1", "joint2")):
+            _, values = recording.column(f"/plots/signal/d_hat/{joint}", "Scalars:scalars")
+            np.testing.assert_array_equal(values, d_hat[:, j])
     # mcap's own decoders read the same numbers.
     monkeypatch.setattr(mcap_log, "channel_payloads", lambda *args: None)
     assert load_log(mcap.path).equal_arrays(result)
