@@ -1,6 +1,7 @@
 """Controllers: SMC (eq. 10), FSMC (eq. 11–16), computed-torque PD, the textbook
 template's bound-based laws (`template`), the sliding-mode baselines (super-twisting,
-nonsingular fast terminal and adaptive-gain SMC), and the interface.
+nonsingular fast terminal and adaptive-gain SMC), the fractional-order PID (`fopid`), SMC
+with a nonlinear disturbance observer (`ndob_smc`), and the interface.
 
 `make_controller` builds one from a scenario's ``controller:`` section; a user's
 own controller subclasses `Controller`.
@@ -13,7 +14,9 @@ from pathlib import Path
 from fsmc_mj.core import scenario as sc
 from fsmc_mj.core.controllers.adaptive_smc import AdaptiveSMC
 from fsmc_mj.core.controllers.base import Command, Controller
+from fsmc_mj.core.controllers.fopid import FractionalPID
 from fsmc_mj.core.controllers.fsmc import FSMC
+from fsmc_mj.core.controllers.ndob_smc import NdobSMC
 from fsmc_mj.core.controllers.pd import PD
 from fsmc_mj.core.controllers.smc import SMC
 from fsmc_mj.core.controllers.super_twisting import SuperTwisting
@@ -21,8 +24,9 @@ from fsmc_mj.core.controllers.template import TemplateFSMC, TemplateSMC
 from fsmc_mj.core.controllers.terminal_smc import TerminalSMC
 from fsmc_mj.core.dynamics import nominal_model
 
-__all__ = ["FSMC", "PD", "SMC", "AdaptiveSMC", "Command", "Controller", "SuperTwisting",
-           "TemplateFSMC", "TemplateSMC", "TerminalSMC", "make_controller"]
+__all__ = ["FSMC", "PD", "SMC", "AdaptiveSMC", "Command", "Controller", "FractionalPID",
+           "NdobSMC", "SuperTwisting", "TemplateFSMC", "TemplateSMC", "TerminalSMC",
+           "make_controller"]
 
 
 def make_controller(cfg: sc.ControllerConfig, period: float, mjcf: Path | None = None
@@ -69,4 +73,11 @@ def make_controller(cfg: sc.ControllerConfig, period: float, mjcf: Path | None =
         case sc.AdaptiveSmcConfig():
             return AdaptiveSMC(period, lam=cfg.lambda_, k0=cfg.k0, k_max=cfg.k_max,
                                gamma=cfg.gamma, epsilon=cfg.epsilon, phi=cfg.phi, model=model)
+        case sc.FopidConfig():
+            return FractionalPID(period, lam=cfg.lambda_, mu=cfg.mu, kp=cfg.kp, ki=cfg.ki,
+                                 kd=cfg.kd, method=cfg.fractional.method,
+                                 options=cfg.fractional.options, model=model)
+        case sc.NdobSmcConfig():
+            return NdobSMC(period, C=cfg.C, K=cfg.K, epsilon=cfg.epsilon, phi=cfg.phi,
+                           observer=cfg.observer, model=model)
     raise TypeError(f"unknown controller config {cfg!r}")
