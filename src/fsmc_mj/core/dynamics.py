@@ -101,7 +101,7 @@ class DynamicsModel(ABC):
             down[..., k] -= step
             width = (up[..., k] - down[..., k])[..., None, None]  # the step as rounded
             slope = (healthy.mass_matrix(up) - healthy.mass_matrix(down)) / width
-            out[..., k] = 0.5 * (qdot * _matvec(slope, qdot)).sum(axis=-1)
+            out[..., k] = 0.5 * (qdot * matvec(slope, qdot)).sum(axis=-1)
         return out * np.asarray(self.actuator_gain)
 
     def computed_torque(self, q: np.ndarray, qdot: np.ndarray, accel: np.ndarray
