@@ -747,7 +747,10 @@ class RerunRecorder:
         if self.connect is not None:
             sinks.append(rr.GrpcSink(self.connect))
         if self.serve:
-            server = rr.GrpcServerSink(port=self.serve_port)
+            # Newer rerun-sdk names the server sink RelayServerSink (GrpcServerSink is its
+            # deprecated alias there, the only name in older releases).
+            server_sink = getattr(rr, "RelayServerSink", None) or rr.GrpcServerSink
+            server = server_sink(port=self.serve_port)
             self.serve_uri = server.uri
             sinks.append(server)
         return sinks
