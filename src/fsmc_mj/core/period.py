@@ -241,7 +241,7 @@ class Controllers:
         size = len(controllers)
         self.tau, self.s = np.empty((size, joints)), np.empty((size, joints))
         #: Per run, the names of its controller's signals (`Controller.signals`).
-        self.names = [tuple(c.signals) for c in controllers]
+        self.names = [signals_of(c) for c in controllers]
         #: The signals of the last call by name, (R, n) each (zeros in the rows of runs
         #: whose controller does not report it).
         self.reported = {name: np.zeros((size, joints))
@@ -272,6 +272,12 @@ class Controllers:
                 for name, value in zip(controller.signals, controller.report(), strict=True):
                     self.reported[name][rows] = value
         return tau, s
+
+
+def signals_of(controller: Controller) -> tuple[str, ...]:
+    """The names of the signals ``controller`` reports (`Controller.signals`); none for a
+    user's object that only has `Controller.compute` and `Controller.reset`."""
+    return tuple(getattr(controller, "signals", ()))
 
 
 def _command(command: object, controller: Controller, joints: int

@@ -23,7 +23,15 @@ from fsmc_mj.core.controllers import Controller, make_controller
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.faults import label as fault_label
 from fsmc_mj.core.faults import with_model_faults
-from fsmc_mj.core.period import Controllers, Lockstep, OneRun, Physics, drive, stepping
+from fsmc_mj.core.period import (
+    Controllers,
+    Lockstep,
+    OneRun,
+    Physics,
+    drive,
+    signals_of,
+    stepping,
+)
 from fsmc_mj.core.plant import build_plant
 from fsmc_mj.core.recording import Recorder, RunInfo
 from fsmc_mj.core.result import RunResult
@@ -102,7 +110,7 @@ def run_info(setup: Setup) -> RunInfo:
         metadata=provenance.metadata(),
         fault_labels=tuple(fault_label(i, f) for i, f in enumerate(sc.faults)),
         measured=sc.measured_apart,
-        signals=setup.controller.signals,
+        signals=signals_of(setup.controller),
     )
 
 
