@@ -455,6 +455,33 @@ def sweep(
 
 
 @app.command()
+def benchmark(
+    suite_file: Annotated[Path, typer.Argument(
+        help="A suite YAML file (docs/benchmark.md), e.g. benchmarks/suites/quick.yaml.")],
+    out: Annotated[Path | None, typer.Option(help="Report directory "
+                                             "(default logs/benchmark-STEM).")] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs "
+                                                "(default: all cores).")] = None,
+    executor: Annotated[str, typer.Option(help="local (process pool) | ray (RAY_ADDRESS "
+                                          "or a local Ray instance).")] = "local",
+    quick: Annotated[bool, typer.Option("--quick", help="Only the suite's first three "
+                                        "seeds (a smoke run).")] = False,
+) -> None:
+    """Run a fault suite: every controller × scenario × seed, statistics and a report."""
+    from fsmc_mj import benchmark as bench_mod
+    from fsmc_mj import sweep as sweep_mod
+
+    sweep_mod.check_options("batch", executor)
+    suite = bench_mod.load_suite(suite_file, quick=quick)  # validate before creating anything
+    bench_mod.check_metrics(suite)
+    out = _output_dir(out, DEFAULT_OUT / f"benchmark-{suite_file.stem}")
+    report = bench_mod.run_benchmark(suite, out, workers=workers, executor=executor,
+                                     progress=_progress("benchmark"))
+    console.print(f"report: {report}")
+    console.print(f"table: {out / 'results.csv'}")
+
+
+@app.command()
 def calibrate(
     trials: Annotated[int, typer.Option(min=1, help="Optuna trials.")] = 60,
     seed: Annotated[int, typer.Option(help="Sampler seed.")] = 0,

@@ -236,7 +236,8 @@ def _override(key: str, value: Any) -> str:
     return f"{key}={json.dumps(value)}"
 
 
-def _digest(value: Any) -> str:
+def digest(value: Any) -> str:
+    """12 hex digits of the SHA-256 of ``value`` as sorted JSON."""
     return hashlib.sha256(json.dumps(value, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -331,22 +332,28 @@ def _same_key(override: str, key: str | None) -> bool:
 
 
 def _point(base: Path, fixed: list[str], values: dict[str, Any], name: str, file: str) -> Point:
-    run_id = _digest(values)
+    run_id = digest(values)
     overrides = [*fixed, *(_override(k, v) for k, v in values.items())]
     try:
         scenario = load_scenario(base, [*overrides, f"name={name}-{run_id}"])
     except UserError as exc:  # each value is valid alone, this combination is not
         raise UserError(f"run {run_id} ({', '.join(overrides)}): {exc}", file=file) from None
+    return point_of(values, [*overrides, f"name={scenario.name}"], scenario)
+
+
+def point_of(values: dict[str, Any], overrides: list[str], scenario: Scenario) -> Point:
+    """The `Point` of a run: its id a hash of ``values``, its scenario hash of the resolved
+    ``scenario`` (name excluded). Studies above the sweep (`fsmc_mj.benchmark`) make their
+    runs with it."""
     resolved = scenario.resolved()
     resolved.pop("name")
-    return Point(run_id, values, [*overrides, f"name={scenario.name}"], _digest(resolved),
-                 scenario)
+    return Point(digest(values), values, overrides, digest(resolved), scenario)
 
 
 # ------------------------------------------------------------------- the table
 
 
-def _cell(value: Any) -> str:
+def cell_text(value: Any) -> str:
     """The CSV text of a value: floats with every digit, so the table round-trips."""
     if value is None:
         return ""
@@ -357,8 +364,8 @@ def _cell(value: Any) -> str:
     return value if isinstance(value, str) else json.dumps(value)
 
 
-def _parse_cell(column: str, text: str) -> Any:
-    """Inverse of `_cell` (outside `TEXT_COLUMNS`, a string that reads as a number comes
+def parse_cell(column: str, text: str) -> Any:
+    """Inverse of `cell_text` (outside `TEXT_COLUMNS`, a string that reads as a number comes
     back as one)."""
     if column in TEXT_COLUMNS:
         return text
@@ -376,7 +383,7 @@ def _parse_cell(column: str, text: str) -> Any:
 
 def _normal(row: dict[str, Any]) -> dict[str, Any]:
     # What a row holds is what reading the table back gives: resumed and fresh rows match.
-    return {c: _parse_cell(c, _cell(v)) for c, v in row.items()}
+    return {c: parse_cell(c, cell_text(v)) for c, v in row.items()}
 
 
 def read_table(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
@@ -408,7 +415,7 @@ def read_table(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
             if len(r) != len(columns):
                 raise UserError(f"a row of {len(r)} cells; the header has {len(columns)}",
                                 file=file, line=reader.line_num)
-            row = {c: _parse_cell(c, t) for c, t in zip(columns, r, strict=True)}
+            row = {c: parse_cell(c, t) for c, t in zip(columns, r, strict=True)}
             _check_row(row, columns, file, reader.line_num)
             rows.append(row)
     except csv.Error as exc:
@@ -433,17 +440,17 @@ def axis_columns(columns: list[str]) -> list[str]:
     return columns[1 : columns.index(STATUS_COLUMNS[0])]
 
 
-def _write_table(out_dir: Path, columns: list[str], rows: list[dict[str, Any]],
-                 parquet: bool) -> None:
-    """Write the table (and its parquet copy) with `write_atomic`: never half a file."""
-    rows = sorted(rows, key=lambda r: r[ID_COLUMN])
+def write_table(path: Path, columns: list[str], rows: list[dict[str, Any]],
+                parquet: bool) -> None:
+    """Write a table as CSV at ``path`` (and its parquet copy beside it, when
+    ``parquet``) with `write_atomic`: never half a file. Rows in their given order."""
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
     writer.writerow(columns)
-    writer.writerows([_cell(r.get(c)) for c in columns] for r in rows)
-    write_atomic(out_dir / TABLE_NAME, text.getvalue())
+    writer.writerows([cell_text(r.get(c)) for c in columns] for r in rows)
+    write_atomic(path, text.getvalue())
     if parquet:
-        _write_parquet(out_dir / "sweep.parquet", columns, rows)
+        _write_parquet(path.with_suffix(".parquet"), columns, rows)
 
 
 def _write_parquet(path: Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
@@ -456,13 +463,14 @@ def _write_parquet(path: Path, columns: list[str], rows: list[dict[str, Any]]) -
         try:
             arrays.append(pa.array(values))
         except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep the CSV text
-            arrays.append(pa.array([None if v is None else _cell(v) for v in values]))
+            arrays.append(pa.array([None if v is None else cell_text(v) for v in values]))
     buffer = pa.BufferOutputStream()
     pq.write_table(pa.Table.from_arrays(arrays, names=columns), buffer)
     write_atomic(path, buffer.getvalue().to_pybytes())
 
 
-def _has_pyarrow() -> bool:
+def has_pyarrow() -> bool:
+    """Whether pyarrow is importable: tables get a parquet copy only then."""
     try:
         import pyarrow.parquet  # noqa: F401
     except ImportError:
@@ -471,6 +479,11 @@ def _has_pyarrow() -> bool:
 
 
 # -------------------------------------------------------------------- running
+
+
+#: More metrics of a run, from its point and its samples: ``{column: number}``, added
+#: after the `fsmc_mj.core.metrics` columns (a module-level callable: jobs are pickled).
+Extra = Callable[[Point, RunResult], dict[str, Any]]
 
 
 @dataclass(frozen=True)
@@ -487,6 +500,7 @@ class Job:
     batched: bool = False
     log_dir: str | None = None
     ros2: bool = False
+    extra: Extra | None = None
 
 
 def _run_job(job: Job) -> list[dict[str, Any]]:
@@ -501,41 +515,42 @@ def _run_job(job: Job) -> list[dict[str, Any]]:
     else:
         results = [simulate(s, recorders=[McapRecorder(Path(job.log_dir), ros2=job.ros2)]
                             if job.log_dir else []) for s in scenarios]
-    return [_row(p, r) for p, r in zip(job.points, results, strict=True)]
+    return [_row(p, r, job.extra) for p, r in zip(job.points, results, strict=True)]
 
 
-def _row(point: Point, result: RunResult) -> dict[str, Any]:
+def _row(point: Point, result: RunResult, extra: Extra | None = None) -> dict[str, Any]:
     from fsmc_mj.core.metrics import flatten_metrics
 
     row = {ID_COLUMN: point.run_id, **point.values, "status": result.status,
            "status_time": result.status_time, "status_reason": result.status_reason,
            # flatten_metrics gives JSON text, which keeps every digit (and nan, inf).
            **{k: json.loads(v) for k, v in flatten_metrics(result.metrics).items()},
+           **(extra(point, result) if extra is not None else {}),
            SCENARIO_COLUMN: point.scenario_sha}
     return _normal(row)
 
 
 def _jobs(points: list[Point], engine: str, workers: int, log_dir: str | None,
-          ros2: bool = False) -> list[Job]:
+          ros2: bool = False, extra: Extra | None = None) -> list[Job]:
     """The jobs of ``points``: lockstep groups (engine ``batch``, no logs) cut into
     batches of at most `batch_size` runs, at least ``workers`` of them when the
     group is large enough; every other run alone."""
     from fsmc_mj.core.batch import physics_key
 
     if engine == "single" or log_dir is not None:
-        return [Job((p,), log_dir=log_dir, ros2=ros2) for p in points]
+        return [Job((p,), log_dir=log_dir, ros2=ros2, extra=extra) for p in points]
     groups: dict[str, list[Point]] = {}
     for point in points:
         groups.setdefault(physics_key(point.scenario), []).append(point)
     jobs = []
     for members in groups.values():
         if len(members) == 1:
-            jobs.append(Job((members[0],)))
+            jobs.append(Job((members[0],), extra=extra))
             continue
         size = batch_size(members[0].scenario.n_samples)
         pieces = max(math.ceil(len(members) / size), min(workers, len(members) // 2))
         for part in np.array_split(np.arange(len(members)), pieces):
-            jobs.append(Job(tuple(members[i] for i in part), batched=True))
+            jobs.append(Job(tuple(members[i] for i in part), batched=True, extra=extra))
     # Largest first: the last job to finish is a short one.
     return sorted(jobs, key=lambda job: -len(job.points))
 
@@ -676,17 +691,18 @@ def _columns(axis_keys: list[str], rows: Iterable[dict[str, Any]]) -> list[str]:
     return [ID_COLUMN, *axis_keys, *STATUS_COLUMNS, *metrics, SCENARIO_COLUMN]
 
 
-def _done_rows(sweep: Sweep, table: Path) -> list[dict[str, Any]]:
-    """The rows of an existing table, checked to belong to this sweep."""
+def _done_rows(axis_keys: list[str], points: list[Point], table: Path
+               ) -> list[dict[str, Any]]:
+    """The rows of an existing table, checked to belong to these points."""
     if not table.is_file():
         return []
     columns, rows = read_table(table)
-    if axis_columns(columns) != sweep.axis_keys:
-        raise UserError(f"not the table of this sweep (axes {sweep.axis_keys}); "
+    if axis_columns(columns) != axis_keys:
+        raise UserError(f"not the table of this sweep (axes {axis_keys}); "
                         "choose another output directory", file=str(table))
-    points = {p.run_id: p for p in sweep.points}
+    by_id = {p.run_id: p for p in points}
     for row in rows:
-        point = points.get(row[ID_COLUMN])
+        point = by_id.get(row[ID_COLUMN])
         if point is None:
             continue
         if point.scenario_sha != row[SCENARIO_COLUMN]:
@@ -694,10 +710,10 @@ def _done_rows(sweep: Sweep, table: Path) -> list[dict[str, Any]]:
                             "(base or overrides changed); choose another output directory",
                             file=str(table))
         values = _normal(point.values)
-        for key in sweep.axis_keys:
+        for key in axis_keys:
             if row[key] != values[key]:
-                raise UserError(f"run {row[ID_COLUMN]}: {key} is {_cell(row[key])!r}, the "
-                                f"sweep's point has {_cell(values[key])!r}", file=str(table))
+                raise UserError(f"run {row[ID_COLUMN]}: {key} is {cell_text(row[key])!r}, the "
+                                f"sweep's point has {cell_text(values[key])!r}", file=str(table))
     return rows
 
 
@@ -754,23 +770,50 @@ def run_sweep(
     check_options(engine, executor, logs, ros2)
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
-    out_dir = Path(out_dir)
-    table = out_dir / TABLE_NAME
-    rows = _done_rows(sweep, table)
+    return run_points(sweep.points, sweep.axis_keys, Path(out_dir) / TABLE_NAME,
+                      workers=workers, logs=logs, progress=progress, engine=engine,
+                      executor=executor, ros2=ros2)
+
+
+def run_points(
+    points: list[Point],
+    axis_keys: list[str],
+    table: Path,
+    *,
+    workers: int | None = None,
+    logs: bool = False,
+    progress: Callable[[Iterable[dict[str, Any]], int], Iterable[dict[str, Any]]] | None = None,
+    engine: str = "batch",
+    executor: str = "local",
+    ros2: bool = False,
+    extra: Extra | None = None,
+    what: str = "the sweep",
+) -> Path:
+    """Run every point not yet in the table ``table``: `run_sweep`'s engine, executors,
+    table and resume for any list of points (a sweep's, a benchmark's).
+
+    ``axis_keys`` are the columns of ``Point.values``; ``extra`` adds metric columns to
+    each row (`Extra`); ``what`` names the study in a write error. The other
+    parameters, the return value and the errors are `run_sweep`'s; the table's
+    directory takes the MCAP logs.
+    """
+    out_dir = table.parent
+    rows = _done_rows(axis_keys, points, table)
     done = {r[ID_COLUMN] for r in rows}
-    pending = [p for p in sweep.points if p.run_id not in done]
+    pending = [p for p in points if p.run_id not in done]
     workers = max(1, min(workers or os.cpu_count() or 1, len(pending) or 1))
     log_dir = str(out_dir / "mcap") if logs else None
-    jobs = _jobs(pending, engine, workers, log_dir, ros2)
+    jobs = _jobs(pending, engine, workers, log_dir, ros2, extra)
     batches = EXECUTORS[executor](jobs, workers)  # connects first: a failure writes nothing
     output_dir(out_dir)
-    parquet = _has_pyarrow()
+    parquet = has_pyarrow()
     interrupted = False
 
     def save() -> None:
-        _write_table(out_dir, _columns(sweep.axis_keys, rows), rows, parquet)
+        write_table(table, _columns(axis_keys, rows), sorted(rows, key=lambda r: r[ID_COLUMN]),
+                    parquet)
 
-    with writing("the sweep", table), contextlib.closing(batches):
+    with writing(what, table), contextlib.closing(batches):
         finished = (row for batch in batches for row in batch)
         last = time.monotonic()
         try:
@@ -799,11 +842,11 @@ def _numbers(values: Iterable[Any]) -> bool:
 def _ordered(values: Iterable[Any]) -> list[Any]:
     """Distinct axis values, numbers in numeric order, anything else by its text."""
     distinct = list(dict.fromkeys(values))
-    return sorted(distinct) if _numbers(distinct) else sorted(distinct, key=_cell)
+    return sorted(distinct) if _numbers(distinct) else sorted(distinct, key=cell_text)
 
 
 def _label(value: Any) -> str:
-    return f"{value:.4g}" if isinstance(value, float) else _cell(value)
+    return f"{value:.4g}" if isinstance(value, float) else cell_text(value)
 
 
 def _positions(axis: Any, ordered: list[Any], values: list[Any]) -> list[float]:

@@ -1,0 +1,173 @@
+"""The benchmark's report: ``report.md`` and a self-contained ``report.html``.
+
+Tables come from `fsmc_mj.benchmark.stats.summarize` (the leaderboard, per tier
+the mean and 95 % interval of every reported metric with Holm-corrected significance
+marks against the reference); the HTML adds a box plot per metric and, per scenario,
+the traces of the first seed (true ‖e‖ and ‖τ_cmd‖ of every controller, simulated
+again: a run is deterministic). Plots are PNG embedded as base64: no file beside
+the page, no network.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fsmc_mj.benchmark.stats import ALPHA, scored
+from fsmc_mj.benchmark.suite import TIERS, Suite
+from fsmc_mj.core.io import write_atomic
+from fsmc_mj.core.metrics import format_value
+
+#: Marks of a controller significantly better / worse than the reference (Holm p < α).
+BETTER, WORSE = "▼", "▲"
+
+
+def _png(fig: Any) -> str:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=90, metadata={"Software": None})
+    return base64.b64encode(buffer.getvalue()).decode()
+
+
+def _cell(cell: dict[str, Any], test: dict[str, Any] | None) -> str:
+    """``mean [low, high]`` with the significance mark and the runs not counted."""
+    if cell["mean"] is None:
+        text = "n/a" if cell["missing"] and not cell["nonfinite"] else "—"
+    elif cell["note"]:
+        text = f"{format_value(cell['mean'])} ({cell['note']})"
+    else:
+        text = (f"{format_value(cell['mean'])} [{format_value(cell['low'])}, "
+                f"{format_value(cell['high'])}]")
+    if test is not None and test["p_holm"] is not None and test["p_holm"] < ALPHA:
+        text += " " + (BETTER if test["direction"] < 0 else WORSE)
+    if cell["nonfinite"]:
+        text += f" ({cell['nonfinite']} never)"
+    return text
+
+
+def _rate(f: dict[str, Any]) -> str:
+    if f["rate"] is None:
+        return "—"
+    return (f"{f['k']}/{f['n']} = {format_value(f['rate'])} "
+            f"[{format_value(f['low'])}, {format_value(f['high'])}]")
+
+
+def tables(suite: Suite, summary: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The report's tables as (title, header, rows): the leaderboard, then one per
+    scenario, grouped by tier."""
+    spec = suite.spec
+    rank = summary["ranking"]
+    board = [[str(i + 1), c, format_value(rank["mean_rank"][c]),
+              _rate(summary["failures_all"][c])] for i, c in enumerate(rank["order"])]
+    friedman = (f"Friedman χ² = {format_value(rank['statistic'])}, p = "
+                f"{format_value(rank['p'])}" if rank["p"] is not None else rank["note"])
+    out = [(f"Leaderboard: mean rank on {spec.primary} over {rank['blocks']} "
+            f"(scenario, seed) blocks, failures ranked worst ({friedman})",
+            ["rank", "controller", "mean rank", "failures [95 % CI]"], board)]
+    for tier in TIERS:
+        for s, entry in spec.scenarios.items():
+            if entry.tier != tier:
+                continue
+            rows = []
+            for c in spec.controllers:
+                tests = summary["tests"][s]
+                name = f"{c} (reference)" if c == spec.reference else c
+                rows.append([name, _rate(summary["failures"][s][c]),
+                             *(_cell(summary["cells"][s][c][m], tests[m].get(c))
+                               for m in spec.reported)])
+            out.append((f"{tier}: {s}", ["controller", "failures", *spec.reported], rows))
+    return out
+
+
+def _markdown(suite: Suite, summary: dict[str, Any]) -> str:
+    lines = [f"# Benchmark: {suite.path.name}", "", suite.spec.description or "", "",
+             f"Seeds: {len(suite.seeds)}; reference: {suite.spec.reference}; primary "
+             f"metric: {suite.spec.primary}; suite sha256 {suite.sha[:12]}. Cells: mean "
+             f"[95 % bootstrap interval]; {BETTER}/{WORSE}: lower/higher than the "
+             f"reference, paired Wilcoxon, Holm p < {ALPHA}.", ""]
+    for title, header, rows in tables(suite, summary):
+        lines += [f"## {title}", "", "| " + " | ".join(header) + " |",
+                  "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _boxes(suite: Suite, rows: list[dict[str, Any]], metric: str) -> str:
+    from matplotlib.figure import Figure
+
+    spec = suite.spec
+    scenarios = list(spec.scenarios)
+    fig = Figure(figsize=(min(3.2 * len(scenarios), 16), 3.2), layout="constrained")
+    axes = fig.subplots(1, len(scenarios), squeeze=False)[0]
+    for ax, s in zip(axes, scenarios, strict=True):
+        data = [[v for r in rows if r["scenario"] == s and r["controller"] == c
+                 and (v := scored(r, metric)) is not None] for c in spec.controllers]
+        ax.boxplot([d if d else [np.nan] for d in data], tick_labels=list(spec.controllers))
+        ax.set_title(s, fontsize=9)
+        ax.tick_params(labelsize=8)
+    axes[0].set_ylabel(metric)
+    return _png(fig)
+
+
+def _traces(suite: Suite, scenario: str) -> str:
+    from matplotlib.figure import Figure
+
+    from fsmc_mj.core.sim import simulate
+
+    fig = Figure(figsize=(10, 3.4), layout="constrained")
+    ax_e, ax_t = fig.subplots(1, 2)
+    seed = suite.seeds[0]
+    for point in suite.points:
+        v = point.values
+        if v["scenario"] != scenario or v["seed"] != seed:
+            continue
+        run = simulate(point.scenario)
+        ax_e.plot(run.t, np.linalg.norm(run.e, axis=1), label=v["controller"], lw=1)
+        ax_t.plot(run.t, np.linalg.norm(run.tau_cmd, axis=1), label=v["controller"], lw=0.8)
+        for onset in {f.start for f in point.scenario.faults}:  # equal for every controller
+            ax_e.axvline(onset, color="0.6", lw=0.6, ls="--")
+    ax_e.set(xlabel="t, s", ylabel="‖e‖ (true), rad", yscale="log",
+             title=f"{scenario}, seed {seed}: tracking error")
+    ax_t.set(xlabel="t, s", ylabel="‖τ_cmd‖, N·m", title="commanded torque")
+    ax_e.legend(fontsize=8)
+    return _png(fig)
+
+
+def _html_table(title: str, header: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
+                   for r in rows)
+    return f"<h2>{html.escape(title)}</h2><table><tr>{head}</tr>{body}</table>"
+
+
+STYLE = """body{font-family:DejaVu Sans,sans-serif;margin:2em;max-width:1400px}
+table{border-collapse:collapse;margin-bottom:1.5em;font-size:13px}
+td,th{border:1px solid #bbb;padding:3px 8px;text-align:left}th{background:#eee}
+img{max-width:100%}h2{font-size:17px;margin-top:1.6em}"""
+
+
+def write_report(suite: Suite, rows: list[dict[str, Any]], summary: dict[str, Any],
+                 out_dir: Path) -> Path:
+    """Write ``report.md`` and ``report.html`` into ``out_dir``; returns the HTML's path."""
+    markdown = _markdown(suite, summary)
+    write_atomic(out_dir / "report.md", markdown + "\n")
+    parts = [f"<h1>Benchmark: {html.escape(suite.path.name)}</h1>",
+             f"<p>{html.escape(markdown.splitlines()[4])}</p>"]
+    parts += [_html_table(*t) for t in tables(suite, summary)]
+    parts.append("<h2>Box plots (runs not failed)</h2>")
+    parts += [f"<h3>{html.escape(m)}</h3><img alt='{html.escape(m)}' "
+              f"src='data:image/png;base64,{_boxes(suite, rows, m)}'>"
+              for m in suite.spec.reported]
+    parts.append(f"<h2>Time traces (seed {suite.seeds[0]})</h2>")
+    parts += [f"<h3>{html.escape(s)}</h3><img alt='{html.escape(s)}' "
+              f"src='data:image/png;base64,{_traces(suite, s)}'>"
+              for s in suite.spec.scenarios]
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Benchmark "
+            f"{html.escape(suite.path.name)}</title><style>{STYLE}</style></head><body>"
+            + "\n".join(parts) + "</body></html>\n")
+    return write_atomic(out_dir / "report.html", page)

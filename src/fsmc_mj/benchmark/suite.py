@@ -1,0 +1,203 @@
+"""The suite file: controllers × scenarios × seeds, validated before any run.
+
+A suite (docs/benchmark.md) names controllers (each a scenario ``controller:``
+section, validated by the scenario's own ``ControllerConfig`` through `load_scenario`),
+scenarios (a scenario file, fixed overrides, a tier and the random draws a seed makes),
+the seeds, the reference controller and how runs are scored. `load_suite` expands it
+into the sweep's `Point`\\ s: one per controller, scenario and seed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.scenario import AtKey, Real, Strict, error_at, load_scenario, validated
+from fsmc_mj.core.yamlfiles import parse_yaml, read_text
+from fsmc_mj.sweep import Axis, Point, point_of
+
+Tier = Literal["easy", "medium", "hard"]
+TIERS: tuple[str, ...] = ("easy", "medium", "hard")
+#: The columns of a run's values in the table, in order.
+AXES: list[str] = ["controller", "scenario", "tier", "seed"]
+#: Seeds `--quick` keeps (the first ones of the suite).
+QUICK_SEEDS = 3
+#: The metrics reported unless the suite lists its own (columns of the run table).
+DEFAULT_METRICS: tuple[str, ...] = (
+    "norm.iae", "norm.ise", "norm.itae", "norm.max_steady_error", "norm.recovery_time",
+    "norm.peak_error", "arm.effort", "arm.tv_per_s", "arm.hf_power_share",
+    "arm.time_at_torque_limit",
+)
+
+
+class SuiteScenario(Strict):
+    """One scenario of a suite: the file (relative to the suite file), fixed overrides,
+    its tier, and ``random``: sweep random axes each seed draws once."""
+
+    file: str = Field(min_length=1)
+    overrides: dict[str, Any] = Field(default_factory=dict)
+    tier: Tier
+    random: list[Axis] = Field(default_factory=list)
+
+    @field_validator("random")
+    @classmethod
+    def _random_only(cls, v: list[Axis]) -> list[Axis]:
+        for axis in v:
+            if not axis.is_random:
+                raise ValueError(f"{axis.key}: a random draw needs a distribution "
+                                 "(uniform, loguniform, normal or choice)")
+        return v
+
+
+class Recovery(Strict):
+    """How recovery after a fault onset is scored: ``band`` (rad), ``dwell`` (s) the
+    error must stay inside it, ``window`` (s) after the onset the peak is taken in."""
+
+    band: Real = Field(default=0.05, gt=0.0)
+    dwell: Real = Field(default=0.5, gt=0.0)
+    window: Real = Field(default=1.0, gt=0.0)
+
+
+class SuiteSpec(Strict):
+    """The validated content of a suite file."""
+
+    description: str = ""
+    controllers: dict[str, dict[str, Any]] = Field(min_length=2)
+    scenarios: dict[str, SuiteScenario] = Field(min_length=1)
+    seeds: list[int] | int = 20
+    reference: str
+    primary: str = "norm.iae"
+    metrics: list[str] = Field(default_factory=lambda: list(DEFAULT_METRICS), min_length=1)
+    #: A run fails when it diverged or its steady-state ‖e‖ exceeds this, rad.
+    failure_bound: Real = Field(default=1.0, gt=0.0)
+    recovery: Recovery = Recovery()
+    #: Resamples of each bootstrap interval, and the seed of their generator.
+    bootstrap_resamples: int = Field(default=2000, ge=100, le=100_000)
+    stats_seed: int = Field(default=0, ge=0)
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds(cls, v: list[int] | int) -> list[int] | int:
+        if isinstance(v, int) and not 1 <= v <= 10_000:
+            raise ValueError(f"a seed count must be from 1 to 10000, got {v}")
+        if isinstance(v, list) and (not v or len(set(v)) != len(v) or min(v) < 0):
+            raise ValueError("seeds must be distinct integers ≥ 0, at least one")
+        return v
+
+    @field_validator("controllers")
+    @classmethod
+    def _sections(cls, v: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        for name, section in v.items():
+            if "kind" not in section:
+                raise ValueError(f"{name}: a controller needs a kind")
+        return v
+
+    @model_validator(mode="after")
+    def _known_reference(self) -> SuiteSpec:
+        if self.reference not in self.controllers:
+            raise AtKey(("reference",), f"{self.reference!r} is not one of the controllers "
+                        f"({', '.join(self.controllers)})")
+        return self
+
+    @property
+    def reported(self) -> list[str]:
+        """The metrics the report gives: the primary one first."""
+        return [self.primary, *(m for m in self.metrics if m != self.primary)]
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A loaded suite: its file, spec, SHA-256 (of the file's bytes) and every run."""
+
+    path: Path
+    spec: SuiteSpec
+    sha: str
+    points: list[Point]
+    seeds: list[int]
+
+    def tier(self, scenario: str) -> str:
+        return self.spec.scenarios[scenario].tier
+
+
+def _override(key: str, value: Any) -> str:
+    return f"{key}={json.dumps(value)}"
+
+
+def _located(exc: UserError, what: str, file: str, index: dict, loc: tuple[Any, ...]
+             ) -> UserError:
+    key = f"{exc.key}: " if exc.key else ""
+    return error_at(f"{what}: {key}{exc.message}", file, index, loc)
+
+
+def load_suite(path: str | Path, quick: bool = False) -> Suite:
+    """Read and validate a suite file and every run it expands to.
+
+    Parameters
+    ----------
+    path : str or Path
+        The suite YAML file; scenario files resolve relative to it.
+    quick : bool
+        Keep only the first `QUICK_SEEDS` seeds (a smoke run of the same suite).
+
+    Returns
+    -------
+    Suite
+
+    Raises
+    ------
+    UserError
+        Naming the file, key and line of the first mistake: in the suite, in a
+        scenario's overrides or draws, or a controller that the scenario's
+        ``controller:`` section refuses.
+    """
+    path = Path(path)
+    file = str(path)
+    raw = read_text(path)
+    data, index = parse_yaml(raw, file)
+    if not isinstance(data, dict):
+        raise UserError("a suite must be a mapping of keys", file=file)
+    spec = validated(SuiteSpec, data, index, file)
+    seeds = spec.seed_list[:QUICK_SEEDS] if quick else spec.seed_list
+    points: list[Point] = []
+    for sname, entry in spec.scenarios.items():
+        base = (path.parent / entry.file).resolve()
+        if not base.is_file():
+            raise error_at(f"no such scenario file {str(base)!r}", file, index,
+                           ("scenarios", sname, "file"))
+        fixed = [_override(k, v) for k, v in entry.overrides.items()]
+        try:
+            model = load_scenario(base, fixed).resolved()["controller"]["model"]
+        except UserError as exc:
+            raise _located(exc, f"scenario {sname}", file, index,
+                           ("scenarios", sname, "overrides")) from None
+        for cname, section in spec.controllers.items():
+            controller = section if "model" in section else {**section, "model": model}
+            for seed in seeds:
+                draws = {a.key: a.sample(1, seed)[0] for a in entry.random}
+                overrides = [*fixed, _override("controller", controller), f"seed={seed}",
+                             *(_override(k, v) for k, v in draws.items()),
+                             f"name={sname}-{cname}-{seed}"]
+                try:
+                    scenario = load_scenario(base, overrides)
+                except UserError as exc:
+                    culprit = next((k for k in draws if exc.key and exc.key.startswith(k)),
+                                   None)
+                    loc = (("scenarios", sname, "random") if culprit
+                           else ("controllers", cname))
+                    raise _located(exc, f"controller {cname} on scenario {sname}, seed {seed}",
+                                   file, index, loc) from None
+                values = {"controller": cname, "scenario": sname, "tier": entry.tier,
+                          "seed": seed}
+                points.append(point_of(values, overrides, scenario))
+    sha = hashlib.sha256(raw.encode()).hexdigest()
+    return Suite(path, spec, sha, points, seeds)
