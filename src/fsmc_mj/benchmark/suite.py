@@ -18,7 +18,15 @@ from typing import Any, Literal
 from pydantic import Field, field_validator, model_validator
 
 from fsmc_mj.core.errors import UserError
-from fsmc_mj.core.scenario import AtKey, Real, Strict, error_at, load_scenario, validated
+from fsmc_mj.core.scenario import (
+    AtKey,
+    OverrideError,
+    Real,
+    Strict,
+    error_at,
+    load_scenario,
+    validated,
+)
 from fsmc_mj.core.yamlfiles import parse_yaml, read_text
 from fsmc_mj.sweep import Axis, Point, point_of
 
@@ -135,7 +143,8 @@ def _override(key: str, value: Any) -> str:
 
 def _located(exc: UserError, what: str, file: str, index: dict, loc: tuple[Any, ...]
              ) -> UserError:
-    key = f"{exc.key}: " if exc.key else ""
+    named = isinstance(exc, OverrideError) and exc.names_key  # its message names the key
+    key = f"{exc.key}: " if exc.key and not named else ""
     return error_at(f"{what}: {key}{exc.message}", file, index, loc)
 
 

@@ -1,0 +1,36 @@
+# The Kinova Jaco (its own torque limits, from its model) under gain, offset and stuck
+# faults of three tiers, 20 seeds: each seed draws the onsets and sizes within the tier's
+# ranges, the same for every law. Every law keeps the scenarios' nominal model
+# (controller.model kind mujoco). Gains: each law's documented defaults (not tuned).
+#   fsmc-mj benchmark benchmarks/suites/jaco.yaml --out logs/bench-jaco
+description: "Kinova Jaco: SMC, FSMC and PD under gain, offset and stuck faults, 3 tiers"
+controllers:
+  smc: {kind: smc}
+  fsmc: {kind: fsmc}
+  pd: {kind: pd}
+scenarios:
+  healthy:
+    file: ../../scenarios/jaco/healthy.yaml
+    tier: easy
+  gain_shoulder:
+    file: ../../scenarios/jaco/gain50_joint2.yaml
+    tier: medium
+    random:
+      - {key: faults.0.start, distribution: uniform, low: 1.0, high: 2.5}
+      - {key: faults.0.value, distribution: uniform, low: 0.4, high: 0.7}
+  offset_elbow:
+    file: ../../scenarios/jaco/offset_joint3.yaml
+    tier: medium
+    random:
+      - {key: faults.0.start, distribution: uniform, low: 1.0, high: 2.5}
+      - {key: faults.0.value, distribution: uniform, low: 5.0, high: 12.0}
+  stuck_wrist:
+    file: ../../scenarios/jaco/stuck_joint5.yaml
+    tier: hard
+    random:
+      - {key: faults.0.start, distribution: uniform, low: 1.0, high: 2.5}
+seeds: 20
+reference: smc
+primary: norm.iae
+failure_bound: 1.0
+recovery: {band: 0.05, dwell: 0.5, window: 1.0}

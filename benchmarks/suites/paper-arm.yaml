@@ -1,0 +1,75 @@
+# The paper's two-link arm under gain and offset faults of three tiers, 20 seeds.
+# Each seed draws the fault onsets and sizes within the tier's ranges and an unknown tip
+# payload (model mismatch), the same for every law. Torques saturate at 2000 N·m per
+# joint (the paper's arm needs about 1400 N·m on its references). Gains: each law's
+# documented defaults (not tuned).
+#   fsmc-mj benchmark benchmarks/suites/paper-arm.yaml --out logs/bench-paper-arm
+description: "The paper's arm: SMC, FSMC and PD under gain and offset faults, 3 tiers"
+controllers:
+  smc: {kind: smc}
+  fsmc: {kind: fsmc}
+  pd: {kind: pd}
+scenarios:
+  healthy:
+    file: ../../scenarios/paper/cgf_20.yaml
+    overrides: &short {duration: 5.0, metrics.steady_state_from: 3.0,
+                       plant.torque_limit: [2000.0, 2000.0], faults: []}
+    tier: easy
+    random:
+      - {key: plant.payload_mass, distribution: uniform, low: 0.0, high: 1.0}
+  gain_mild:
+    file: ../../scenarios/paper/cgf_20.yaml
+    overrides: &faulty {duration: 5.0, metrics.steady_state_from: 3.0,
+                        plant.torque_limit: [2000.0, 2000.0]}
+    tier: easy
+    random:
+      - {key: faults.0.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.1.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.0.value, distribution: uniform, low: 0.7, high: 0.9}
+      - {key: faults.1.value, distribution: uniform, low: 0.7, high: 0.9}
+      - {key: plant.payload_mass, distribution: uniform, low: 0.0, high: 1.0}
+  gain_half:
+    file: ../../scenarios/paper/cgf_40.yaml
+    overrides: *faulty
+    tier: medium
+    random:
+      - {key: faults.0.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.1.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.0.value, distribution: uniform, low: 0.5, high: 0.7}
+      - {key: faults.1.value, distribution: uniform, low: 0.5, high: 0.7}
+      - {key: plant.payload_mass, distribution: uniform, low: 0.0, high: 1.0}
+  offset_medium:
+    file: ../../scenarios/paper/cdf_100.yaml
+    overrides: *faulty
+    tier: medium
+    random:
+      - {key: faults.0.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.1.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.0.value, distribution: uniform, low: 50.0, high: 150.0}
+      - {key: faults.1.value, distribution: uniform, low: 50.0, high: 150.0}
+      - {key: plant.payload_mass, distribution: uniform, low: 0.0, high: 1.0}
+  gain_severe:
+    file: ../../scenarios/paper/cgf_60.yaml
+    overrides: *faulty
+    tier: hard
+    random:
+      - {key: faults.0.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.1.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.0.value, distribution: uniform, low: 0.3, high: 0.5}
+      - {key: faults.1.value, distribution: uniform, low: 0.3, high: 0.5}
+      - {key: plant.payload_mass, distribution: uniform, low: 0.0, high: 1.0}
+  offset_large:
+    file: ../../scenarios/paper/cdf_300.yaml
+    overrides: *faulty
+    tier: hard
+    random:
+      - {key: faults.0.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.1.start, distribution: uniform, low: 0.5, high: 1.5}
+      - {key: faults.0.value, distribution: uniform, low: 250.0, high: 350.0}
+      - {key: faults.1.value, distribution: uniform, low: 250.0, high: 350.0}
+      - {key: plant.payload_mass, distribution: uniform, low: 0.0, high: 1.0}
+seeds: 20
+reference: smc
+primary: norm.iae
+failure_bound: 1.0
+recovery: {band: 0.05, dwell: 0.5, window: 1.0}

@@ -1,0 +1,277 @@
+"""The benchmark: suite loading, common random numbers, metrics, statistics, report, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy import stats as sst
+
+from fsmc_mj import sweep as sweep_mod
+from fsmc_mj.benchmark import load_suite, run_benchmark
+from fsmc_mj.benchmark import stats as bstats
+from fsmc_mj.benchmark.measures import integrals, recovery
+from fsmc_mj.benchmark.study import read_results
+from fsmc_mj.core.metrics import format_value
+from tests.conftest import ROOT, SCENARIOS, cli
+
+CGF = str(SCENARIOS / "paper" / "cgf_60.yaml")
+SHORT = {"duration": 1.0, "metrics.steady_state_from": 0.5,
+         "plant.torque_limit": [2000.0, 2000.0]}
+
+
+def tiny_suite(directory: Path, **changes) -> Path:
+    """Two controllers, a random fault scenario and a deterministic healthy one, 1 s runs."""
+    data = {
+        "controllers": {"smc": {"kind": "smc", "lambda": 5.0, "k": 10.0},
+                        "fsmc": {"kind": "fsmc"}},
+        "scenarios": {
+            "gain": {"file": CGF, "overrides": SHORT, "tier": "hard",
+                     "random": [{"key": "faults.0.start", "distribution": "uniform",
+                                 "low": 0.2, "high": 0.4},
+                                {"key": "faults.0.value", "distribution": "uniform",
+                                 "low": 0.3, "high": 0.7}]},
+            "healthy": {"file": CGF, "overrides": {**SHORT, "faults": []}, "tier": "easy"},
+        },
+        "seeds": [0, 1, 2],
+        "reference": "smc",
+        "failure_bound": 2.0,
+        "recovery": {"band": 0.2, "dwell": 0.1, "window": 0.3},
+        "bootstrap_resamples": 500,
+    }
+    data.update(changes)
+    path = directory / "suite.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory) -> tuple[Path, Path]:
+    base = tmp_path_factory.mktemp("bench")
+    suite = tiny_suite(base)
+    out = base / "out"
+    run_benchmark(load_suite(suite), out, workers=2)
+    return suite, out
+
+
+def test_common_random_numbers(tmp_path):
+    suite = load_suite(tiny_suite(tmp_path))
+    by_draw: dict[tuple[str, int], list] = {}
+    for p in suite.points:
+        resolved = p.scenario.resolved()
+        resolved.pop("controller")
+        resolved.pop("name")
+        by_draw.setdefault((p.values["scenario"], p.values["seed"]), []).append(resolved)
+    for key, scenarios in by_draw.items():
+        assert len(scenarios) == 2 and scenarios[0] == scenarios[1], key  # same draws
+        assert scenarios[0]["seed"] == key[1]  # the noise seed is the suite's seed
+    starts = {by_draw[("gain", s)][0]["faults"][0]["start"] for s in (0, 1, 2)}
+    values = {by_draw[("gain", s)][0]["faults"][0]["value"] for s in (0, 1, 2)}
+    assert len(starts) == 3 and len(values) == 3  # each seed draws anew
+    assert all(0.2 <= s <= 0.4 for s in starts) and all(0.3 <= v <= 0.7 for v in values)
+
+
+def test_controller_model_kept_from_the_scenario(tmp_path):
+    jaco = str(SCENARIOS / "jaco" / "gain50_joint2.yaml")
+    suite = load_suite(tiny_suite(tmp_path, scenarios={
+        "jaco": {"file": jaco, "overrides": {"duration": 0.2, "metrics.steady_state_from": 0.1},
+                 "tier": "medium"}}))
+    assert {p.scenario.controller.model.kind for p in suite.points} == {"mujoco"}
+
+
+def test_report_numbers_equal_a_recomputation_from_results_csv(done):
+    suite_path, out = done
+    spec = load_suite(suite_path).spec
+    rows = read_results(out / "results.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    report = (out / "report.md").read_text()
+    assert len(rows) == 2 * 2 * 3
+    for row in rows:  # the failure flag is the documented rule
+        bound_broken = not row["norm.max_steady_error"] <= spec.failure_bound
+        assert row["failed"] == (row["status"] != "ok" or bound_broken)
+    metric = spec.primary
+    for s in ("gain", "healthy"):
+        values = {}
+        for c in ("smc", "fsmc"):
+            runs = [r for r in rows if r["scenario"] == s and r["controller"] == c]
+            x = [r[metric] for r in runs if not r["failed"] and math.isfinite(r[metric])]
+            values[c] = {r["seed"]: r[metric] for r in runs
+                         if not r["failed"] and math.isfinite(r[metric])}
+            cell = summary["cells"][s][c][metric]
+            assert cell["mean"] == pytest.approx(np.mean(x), rel=1e-12)
+            if np.ptp(x) > 0:
+                ci = sst.bootstrap((np.asarray(x),), np.mean, n_resamples=500,
+                                   method="percentile",
+                                   rng=bstats._rng(spec.stats_seed, s, c, metric))
+                assert cell["low"] == pytest.approx(ci.confidence_interval.low, rel=1e-12)
+                assert cell["high"] == pytest.approx(ci.confidence_interval.high, rel=1e-12)
+                assert f"{format_value(np.mean(x))} [{format_value(cell['low'])}" in report
+            else:
+                assert cell["low"] == cell["high"] == cell["mean"]
+            failures = sum(r["failed"] for r in runs)
+            ci = sst.binomtest(failures, len(runs)).proportion_ci(method="exact")
+            assert summary["failures"][s][c]["high"] == pytest.approx(ci.high)
+        seeds = sorted(set(values["smc"]) & set(values["fsmc"]))
+        test = summary["tests"][s][metric]["fsmc"]
+        a = [values["fsmc"][k] for k in seeds]
+        b = [values["smc"][k] for k in seeds]
+        if a != b and seeds:
+            assert test["p"] == pytest.approx(sst.wilcoxon(a, b).pvalue)
+        assert test["p_holm"] == test["p"]  # one comparison: Holm leaves it
+    # The ranking: mean rank over (scenario, seed) blocks, failures worst.
+    ranks = []
+    for s in ("gain", "healthy"):
+        for seed in (0, 1, 2):
+            block = [next(r for r in rows if r["scenario"] == s and r["seed"] == seed
+                          and r["controller"] == c) for c in ("smc", "fsmc")]
+            ranks.append(sst.rankdata([math.inf if r["failed"] else r[metric]
+                                       for r in block]))
+    mean = np.mean(ranks, axis=0)
+    assert summary["ranking"]["mean_rank"] == {"smc": mean[0], "fsmc": mean[1]}
+
+
+def test_resume_runs_nothing_and_keeps_the_tables(done, tmp_path, monkeypatch):
+    suite_path, out = done
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    before = {n: (copy / n).read_bytes() for n in ("runs.csv", "results.csv")}
+
+    def refuse(job):
+        raise AssertionError("a done run ran again")
+
+    monkeypatch.setattr(sweep_mod, "_run_job", refuse)
+    run_benchmark(load_suite(suite_path), copy, workers=1)
+    assert {n: (copy / n).read_bytes() for n in before} == before
+
+
+def test_resume_runs_only_the_missing_rows(done, tmp_path):
+    suite_path, out = done
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    lines = (copy / "runs.csv").read_text().splitlines(keepends=True)
+    (copy / "runs.csv").write_text("".join(lines[:-3]))  # three runs lost
+    run_benchmark(load_suite(suite_path), copy, workers=1)
+    assert (copy / "runs.csv").read_bytes() == (out / "runs.csv").read_bytes()
+    assert (copy / "results.csv").read_bytes() == (out / "results.csv").read_bytes()
+
+
+@pytest.mark.filterwarnings("error")
+def test_degenerate_data_gives_notes_not_nan(done):
+    _, out = done
+    summary = json.loads((out / "summary.json").read_text())
+    healthy = summary["cells"]["healthy"]
+    for c in ("smc", "fsmc"):  # a deterministic scenario: three equal runs
+        cell = healthy[c]["norm.iae"]
+        assert cell["note"] == "all equal" and cell["low"] == cell["high"] == cell["mean"]
+        assert healthy[c]["norm.recovery_time"]["missing"] == 3  # no fault: nothing to recover
+    assert bstats.interval([2.5], 100, np.random.default_rng(0))["note"] == "one value"
+    assert bstats.paired([1.0, 2.0], [1.0, 2.0]) == {"n": 2, "p": 1.0, "note": "identical"}
+    rows = [{"scenario": "s", "seed": k, "controller": c, "failed": False, "m": 1.0}
+            for k in range(3) for c in ("a", "b", "c")]
+    tied = bstats.ranking(rows, ["a", "b", "c"], "m")
+    assert tied["note"] == "every block tied" and tied["mean_rank"] == dict.fromkeys("abc", 2.0)
+    assert bstats.failure_rate(0, 5)["low"] == 0.0
+
+
+def test_holm_against_its_definition():
+    p = [0.01, 0.04, 0.03, None]
+    # sorted 0.01, 0.03, 0.04 -> 3*0.01, max(0.03, 2*0.03), max(0.06, 1*0.04)
+    assert bstats.holm(p) == pytest.approx([0.03, 0.06, 0.06, None])
+
+
+def test_friedman_is_scipys_on_the_ranks():
+    rng = np.random.default_rng(3)
+    rows = [{"scenario": "s", "seed": k, "controller": c, "failed": c == "c" and k == 0,
+             "m": float(rng.normal())} for k in range(6) for c in ("a", "b", "c")]
+    out = bstats.ranking(rows, ["a", "b", "c"], "m")
+    table = [[math.inf if r["failed"] else r["m"] for r in rows[3 * k: 3 * k + 3]]
+             for k in range(6)]
+    assert out["p"] == pytest.approx(sst.friedmanchisquare(*np.array(table).T).pvalue)
+
+
+def test_recovery_and_integrals_against_their_definitions():
+    dt = 0.01
+    t = np.arange(0, 3, dt)
+    # Error 0 before the onset at 1 s, a jump to 1 decaying as exp(-(t-1)/0.2) after.
+    x = np.where(t >= 1.0, np.exp(-(t - 1.0) / 0.2), 0.0)
+    out = recovery(t, x, [1.0], band=0.1, dwell=0.5, window=0.3)
+    # exp(-τ/0.2) ≤ 0.1 from τ = 0.2 ln 10 = 0.4605, on the sample grid: 0.47.
+    assert out["recovery_time"] == pytest.approx(0.47, abs=1e-9)
+    assert out["peak_error"] == 1.0
+    # A bump back out of the band within the dwell delays the recovery past it.
+    bumped = x.copy()
+    bumped[(t > 1.6) & (t < 1.7)] = 0.5
+    assert recovery(t, bumped, [1.0], 0.1, 0.5, 0.3)["recovery_time"] == pytest.approx(0.7)
+    assert recovery(t, np.ones_like(t), [1.0], 0.1, 0.5, 0.3)["recovery_time"] == math.inf
+    assert math.isnan(recovery(t, x, [], 0.1, 0.5, 0.3)["recovery_time"])
+    i = integrals(t, x, dt, 1.0)
+    assert i["iae"] == pytest.approx(x.sum() * dt)
+    assert i["ise"] == pytest.approx((x**2).sum() * dt)
+    assert i["itae"] == pytest.approx(0.04, rel=0.1)  # ∫ τ e^{-τ/0.2} dτ = 0.2² = 0.04
+
+
+def test_end_effector_error_is_zero_on_the_reference_and_the_chord_off_it(done):
+    suite_path, _ = done
+    point = load_suite(suite_path).points[0]
+    from fsmc_mj.benchmark.measures import end_effector_error
+    from fsmc_mj.core.result import RunResult
+
+    n = 5
+    arrays = {k: np.zeros((n, 2)) for k in ("q", "qdot", "q_ref", "qdot_ref", "qddot_ref",
+                                              "e", "edot", "tau_cmd", "tau_applied", "s",
+                                              "disturbance", "fault_gain", "fault_offset")}
+    arrays["q_ref"][:, 0] = 0.3
+    arrays["q"][:, 0] = 0.3
+    arrays["q"][2:, 0] = 0.3 + 0.2  # joint1 off by 0.2 rad, the tip at radius r: 2 r sin 0.1
+    run = RunResult(t=np.arange(n) * 0.01, **arrays)
+    err = end_effector_error(point.scenario, run)
+    import mujoco
+
+    from fsmc_mj.core.plant import build_model
+
+    model = build_model(point.scenario)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    data.qpos[:] = 0.0
+    data.qpos[model.joint("joint1").qposadr[0]] = 0.3
+    mujoco.mj_kinematics(model, data)
+    arm = data.site("tip").xpos - data.joint("joint1").xanchor
+    axis = data.joint("joint1").xaxis
+    radius = np.linalg.norm(arm - np.dot(arm, axis) * axis)  # off the rotation axis
+    assert err["max_error"] == pytest.approx(2 * radius * math.sin(0.1), rel=1e-6)
+
+
+@pytest.mark.parametrize(("changes", "expected"), [
+    ({"controllers": {"smc": {"kind": "smc", "bogus": 1}, "fsmc": {"kind": "fsmc"}}},
+     "bogus"),
+    ({"scenarios": {"x": {"file": "nowhere.yaml", "tier": "easy"}}}, "no such scenario file"),
+    ({"scenarios": {"x": {"file": CGF, "tier": "extreme"}}}, "tier"),
+    ({"reference": "pd"}, "reference"),
+    ({"primary": "norm.nothing"}, "no metric"),
+])
+def test_bad_suites_are_one_line_and_write_nothing(tmp_path, changes, expected):
+    suite = tiny_suite(tmp_path, **changes)
+    out = tmp_path / "out"
+    code, _, err = cli("benchmark", suite, "--out", out)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and expected in err and "suite.yaml" in err
+    assert not out.exists()
+
+
+def test_cli_end_to_end_on_the_quick_suite(tmp_path):
+    out = tmp_path / "quick"
+    code, stdout, err = cli("benchmark", ROOT / "benchmarks" / "suites" / "quick.yaml",
+                            "--out", out, "--workers", "2", "--quick")
+    assert code == 0, err
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") >= 3 and "http" not in page
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    for column in ("controller", "scenario", "tier", "seed", "status", "failed",
+                   "norm.iae", "ee.max_error", "scenario_sha", "suite_sha", "git_commit"):
+        assert column in header
+    assert (out / "results.parquet").is_file()
