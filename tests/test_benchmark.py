@@ -265,7 +265,7 @@ def test_bad_suites_are_one_line_and_write_nothing(tmp_path, changes, expected):
 
 def test_cli_end_to_end_on_the_quick_suite(tmp_path):
     out = tmp_path / "quick"
-    code, stdout, err = cli("benchmark", ROOT / "benchmarks" / "suites" / "quick.yaml",
+    code, _, err = cli("benchmark", ROOT / "benchmarks" / "suites" / "quick.yaml",
                             "--out", out, "--workers", "2", "--quick")
     assert code == 0, err
     page = (out / "report.html").read_text()

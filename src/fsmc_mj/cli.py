@@ -473,7 +473,6 @@ def benchmark(
 
     sweep_mod.check_options("batch", executor)
     suite = bench_mod.load_suite(suite_file, quick=quick)  # validate before creating anything
-    bench_mod.check_metrics(suite)
     out = _output_dir(out, DEFAULT_OUT / f"benchmark-{suite_file.stem}")
     report = bench_mod.run_benchmark(suite, out, workers=workers, executor=executor,
                                      progress=_progress("benchmark"))

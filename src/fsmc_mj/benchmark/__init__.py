@@ -8,7 +8,7 @@ bootstrap intervals, paired Wilcoxon with Holm, Friedman, Clopper–Pearson) and
 reported (`report`).
 """
 
-from fsmc_mj.benchmark.study import check_metrics, run_benchmark
+from fsmc_mj.benchmark.study import run_benchmark
 from fsmc_mj.benchmark.suite import load_suite
 
-__all__ = ["check_metrics", "load_suite", "run_benchmark"]
+__all__ = ["load_suite", "run_benchmark"]

@@ -21,7 +21,6 @@ from fsmc_mj.benchmark.report import write_report
 from fsmc_mj.benchmark.stats import summarize
 from fsmc_mj.benchmark.suite import AXES, Suite
 from fsmc_mj.core import provenance
-from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.io import write_atomic
 from fsmc_mj.sweep import (
     ID_COLUMN,
@@ -83,30 +82,6 @@ def _extra(suite: Suite) -> BenchMetrics:
     return BenchMetrics(recovery.band, recovery.dwell, recovery.window)
 
 
-def check_metrics(suite: Suite) -> None:
-    """Before any run: a `UserError` (at the suite's ``metrics`` or ``primary``) for a
-    reported metric that a scenario's runs do not have. A run's columns are those of a
-    run of no sample (their names do not depend on the values)."""
-    from fsmc_mj.core.metrics import compute, flatten_metrics
-    from fsmc_mj.core.result import RunResult
-
-    seen: set[str] = set()
-    for point in suite.points:
-        name = point.values["scenario"]
-        if name in seen:
-            continue
-        seen.add(name)
-        scenario = point.scenario
-        empty = RunResult.empty(len(scenario.joint_names), len(scenario.faults))
-        columns = {*flatten_metrics(compute(empty, scenario)), *_extra(suite)(point, empty)}
-        for metric in suite.spec.reported:
-            if metric not in columns:
-                key = "primary" if metric == suite.spec.primary else "metrics"
-                raise UserError(f"no metric {metric!r} for scenario {name} (e.g. "
-                                f"{', '.join(sorted(columns)[:6])}, ...)", file=str(suite.path),
-                                key=key)
-
-
 def run_benchmark(
     suite: Suite,
     out_dir: str | Path,
@@ -136,10 +111,9 @@ def run_benchmark(
     Raises
     ------
     UserError
-        As `fsmc_mj.sweep.run_sweep`, or for a reported metric no run has.
+        As `fsmc_mj.sweep.run_sweep`.
     """
     check_options(engine, executor)
-    check_metrics(suite)
     out_dir = Path(out_dir)
     table = run_points(suite.points, AXES, out_dir / RUNS_NAME, workers=workers,
                        progress=progress, engine=engine, executor=executor,

@@ -9,6 +9,7 @@ into the sweep's `Point`\\ s: one per controller, scenario and seed.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 from dataclasses import dataclass
@@ -17,7 +18,10 @@ from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
+from fsmc_mj.benchmark.measures import BenchMetrics
 from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.metrics import compute, flatten_metrics
+from fsmc_mj.core.result import RunResult
 from fsmc_mj.core.scenario import (
     AtKey,
     OverrideError,
@@ -208,5 +212,30 @@ def load_suite(path: str | Path, quick: bool = False) -> Suite:
                 values = {"controller": cname, "scenario": sname, "tier": entry.tier,
                           "seed": seed}
                 points.append(point_of(values, overrides, scenario))
+    _check_metrics(spec, points, file, index)
     sha = hashlib.sha256(raw.encode()).hexdigest()
     return Suite(path, spec, sha, points, seeds)
+
+
+def _check_metrics(spec: SuiteSpec, points: list[Point], file: str, index: dict) -> None:
+    """A located `UserError` for a reported metric that a scenario's runs do not have.
+    A run's columns are those of a run of no sample (their names do not depend on the
+    values)."""
+    seen: set[str] = set()
+    for point in points:
+        name = point.values["scenario"]
+        if name in seen:
+            continue
+        seen.add(name)
+        scenario = point.scenario
+        empty = RunResult.empty(len(scenario.joint_names), len(scenario.faults))
+        extra = BenchMetrics(spec.recovery.band, spec.recovery.dwell, spec.recovery.window)
+        columns = [*flatten_metrics(compute(empty, scenario)), *extra(point, empty)]
+        for metric in spec.reported:
+            if metric in columns:
+                continue
+            close = difflib.get_close_matches(metric, columns, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            loc = ("primary",) if metric == spec.primary else ("metrics",
+                                                               spec.metrics.index(metric))
+            raise error_at(f"no metric {metric!r} for scenario {name}{hint}", file, index, loc)
