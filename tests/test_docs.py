@@ -87,7 +87,8 @@ def test_every_readme_line_is_run_or_says_why_not():
 
 def test_readme_commands_run_on_a_fresh_clone(tmp_path):
     """Each README line not in `NOT_RUN`, verbatim, in a folder laid out as a fresh clone
-    (the scenarios, the benchmark suites and the empty logs/ the repository holds), in README's order."""
+    (the scenarios, the benchmark suites and the empty logs/ the repository holds), in
+    README's order."""
     shutil.copytree(ROOT / "scenarios", tmp_path / "scenarios")
     shutil.copytree(ROOT / "benchmarks", tmp_path / "benchmarks")  # the shipped suites
     (tmp_path / "logs").mkdir()

@@ -58,7 +58,7 @@ def _rate(f: dict[str, Any]) -> str:
 
 def tables(suite: Suite, summary: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
     """The report's tables as (title, header, rows): the leaderboard, then one per
-    scenario, grouped by tier."""
+    scenario (a row per metric, a column per controller), grouped by tier."""
     spec = suite.spec
     rank = summary["ranking"]
     board = [[str(i + 1), c, format_value(rank["mean_rank"][c]),
@@ -72,14 +72,13 @@ def tables(suite: Suite, summary: dict[str, Any]) -> list[tuple[str, list[str], 
         for s, entry in spec.scenarios.items():
             if entry.tier != tier:
                 continue
-            rows = []
-            for c in spec.controllers:
-                tests = summary["tests"][s]
-                name = f"{c} (reference)" if c == spec.reference else c
-                rows.append([name, _rate(summary["failures"][s][c]),
-                             *(_cell(summary["cells"][s][c][m], tests[m].get(c))
-                               for m in spec.reported)])
-            out.append((f"{tier}: {s}", ["controller", "failures", *spec.reported], rows))
+            tests, cells = summary["tests"][s], summary["cells"][s]
+            names = [f"{c} (reference)" if c == spec.reference else c
+                     for c in spec.controllers]
+            rows = [["failures", *(_rate(summary["failures"][s][c]) for c in spec.controllers)]]
+            rows += [[m, *(_cell(cells[c][m], tests[m].get(c)) for c in spec.controllers)]
+                     for m in spec.reported]
+            out.append((f"{tier}: {s}", ["metric", *names], rows))
     return out
 
 
@@ -107,7 +106,12 @@ def _boxes(suite: Suite, rows: list[dict[str, Any]], metric: str) -> str:
     for ax, s in zip(axes, scenarios, strict=True):
         data = [[v for r in rows if r["scenario"] == s and r["controller"] == c
                  and (v := scored(r, metric)) is not None] for c in spec.controllers]
-        ax.boxplot([d if d else [np.nan] for d in data], tick_labels=list(spec.controllers))
+        if any(data):
+            ax.boxplot([d if d else [np.nan] for d in data], tick_labels=list(spec.controllers))
+        else:
+            ax.text(0.5, 0.5, "no finite value", ha="center", va="center",
+                    transform=ax.transAxes)
+            ax.set_xticks([])
         ax.set_title(s, fontsize=9)
         ax.tick_params(labelsize=8)
     axes[0].set_ylabel(metric)
