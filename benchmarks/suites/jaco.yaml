@@ -30,7 +30,7 @@ scenarios:
     random:
       - {key: faults.0.start, distribution: uniform, low: 1.0, high: 2.5}
 seeds: 20
-reference: smc
+reference: fsmc
 primary: norm.iae
 failure_bound: 1.0
 recovery: {band: 0.05, dwell: 0.5, window: 1.0}

@@ -69,7 +69,7 @@ scenarios:
       - {key: faults.1.value, distribution: uniform, low: 250.0, high: 350.0}
       - {key: plant.payload_mass, distribution: uniform, low: 0.0, high: 1.0}
 seeds: 20
-reference: smc
+reference: fsmc
 primary: norm.iae
 failure_bound: 1.0
 recovery: {band: 0.05, dwell: 0.5, window: 1.0}
