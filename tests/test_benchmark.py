@@ -275,3 +275,31 @@ def test_cli_end_to_end_on_the_quick_suite(tmp_path):
                    "norm.iae", "ee.max_error", "scenario_sha", "suite_sha", "git_commit"):
         assert column in header
     assert (out / "results.parquet").is_file()
+
+
+def test_rows_keep_the_core_metrics_and_add_the_benchmarks(done):
+    """A row's core metrics are `simulate`'s for its scenario alone (the batched engine and
+    the added columns change none), and the added ones follow their definitions."""
+    import json as json_mod
+
+    from fsmc_mj.core.metrics import flatten_metrics
+    from fsmc_mj.core.sim import simulate
+
+    suite_path, out = done
+    suite = load_suite(suite_path)
+    rows = {r["run_id"]: r for r in read_results(out / "results.csv")}
+    point = next(p for p in suite.points if p.values["scenario"] == "gain")
+    run = simulate(point.scenario)
+    row = rows[point.run_id]
+    for key, text in flatten_metrics(run.metrics).items():
+        assert row[key] == json_mod.loads(text) or (math.isnan(row[key])
+                                                    and math.isnan(json_mod.loads(text))), key
+    dt = point.scenario.period
+    norm = np.linalg.norm(run.e, axis=1)
+    assert row["norm.iae"] == pytest.approx(norm.sum() * dt, rel=1e-12)
+    assert row["joint2.ise"] == pytest.approx((run.e[:, 1] ** 2).sum() * dt, rel=1e-12)
+    assert row["arm.effort"] == pytest.approx(row["joint1.control_energy"]
+                                              + row["joint2.control_energy"], rel=1e-9)
+    limit = np.asarray(point.scenario.plant.torque_limit)
+    saturated = (np.abs(run.tau_cmd) >= limit * (1 - 1e-9)).any(axis=1).sum() * dt
+    assert row["arm.time_at_torque_limit"] == pytest.approx(saturated)

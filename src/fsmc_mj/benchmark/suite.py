@@ -137,9 +137,6 @@ class Suite:
     points: list[Point]
     seeds: list[int]
 
-    def tier(self, scenario: str) -> str:
-        return self.spec.scenarios[scenario].tier
-
 
 def _override(key: str, value: Any) -> str:
     return f"{key}={json.dumps(value)}"
