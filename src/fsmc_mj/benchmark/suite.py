@@ -14,7 +14,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from pydantic import Field, field_validator, model_validator
 
@@ -24,6 +24,7 @@ from fsmc_mj.core.metrics import compute, flatten_metrics
 from fsmc_mj.core.result import RunResult
 from fsmc_mj.core.scenario import (
     AtKey,
+    ControllerConfig,
     OverrideError,
     Real,
     Strict,
@@ -138,6 +139,16 @@ class Suite:
     seeds: list[int]
 
 
+def _takes_model(kind: Any) -> bool:
+    """Whether the controller ``kind`` of the scenario's ``ControllerConfig`` union has a
+    ``model`` key (an unknown kind: True, and the scenario's validation names it)."""
+    members = get_args(get_args(ControllerConfig)[0])
+    for config in members:
+        if kind in get_args(config.model_fields["kind"].annotation):
+            return "model" in config.model_fields
+    return True
+
+
 def _override(key: str, value: Any) -> str:
     return f"{key}={json.dumps(value)}"
 
@@ -191,7 +202,8 @@ def load_suite(path: str | Path, quick: bool = False) -> Suite:
             raise _located(exc, f"scenario {sname}", file, index,
                            ("scenarios", sname, "overrides")) from None
         for cname, section in spec.controllers.items():
-            controller = section if "model" in section else {**section, "model": model}
+            keep = "model" not in section and _takes_model(section["kind"])
+            controller = {**section, "model": model} if keep else section
             for seed in seeds:
                 draws = {a.key: a.sample(1, seed)[0] for a in entry.random}
                 overrides = [*fixed, _override("controller", controller), f"seed={seed}",
