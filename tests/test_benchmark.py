@@ -17,6 +17,7 @@ from fsmc_mj.benchmark import load_suite, run_benchmark
 from fsmc_mj.benchmark import stats as bstats
 from fsmc_mj.benchmark.measures import integrals, recovery
 from fsmc_mj.benchmark.study import read_results
+from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.metrics import format_value
 from tests.conftest import ROOT, SCENARIOS, cli
 
@@ -120,8 +121,11 @@ def test_report_numbers_equal_a_recomputation_from_results_csv(done):
         test = summary["tests"][s][metric]["fsmc"]
         a = [values["fsmc"][k] for k in seeds]
         b = [values["smc"][k] for k in seeds]
-        if a != b and seeds:
+        if s == "gain":  # random draws: pairs that differ
+            assert len(seeds) >= 2 and np.ptp(a) > 0
             assert test["p"] == pytest.approx(sst.wilcoxon(a, b).pvalue)
+        else:  # deterministic: one run repeated, no p
+            assert np.ptp(a) == np.ptp(b) == 0 and test["p"] is None
         assert test["p_holm"] == test["p"]  # one comparison: Holm leaves it
     # The ranking: mean rank over (scenario, seed) blocks, failures worst.
     ranks = []
@@ -149,6 +153,15 @@ def test_resume_runs_nothing_and_keeps_the_tables(done, tmp_path, monkeypatch):
     assert {n: (copy / n).read_bytes() for n in before} == before
 
 
+def test_resume_refuses_runs_scored_otherwise(done, tmp_path):
+    _, out = done
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    other = tiny_suite(tmp_path, recovery={"band": 0.1, "dwell": 0.1, "window": 0.3})
+    with pytest.raises(UserError, match="scored with recovery"):
+        run_benchmark(load_suite(other), copy, workers=1)
+
+
 def test_resume_runs_only_the_missing_rows(done, tmp_path):
     suite_path, out = done
     copy = tmp_path / "out"
@@ -171,6 +184,8 @@ def test_degenerate_data_gives_notes_not_nan(done):
         assert healthy[c]["norm.recovery_time"]["missing"] == 3  # no fault: nothing to recover
     assert bstats.interval([2.5], 100, np.random.default_rng(0))["note"] == "one value"
     assert bstats.paired([1.0, 2.0], [1.0, 2.0]) == {"n": 2, "p": 1.0, "note": "identical"}
+    assert bstats.paired([1.0, 1.0], [2.0, 2.0])["note"] == "deterministic"
+    assert summary["tests"]["healthy"]["norm.iae"]["fsmc"]["p"] is None  # no independent pairs
     rows = [{"scenario": "s", "seed": k, "controller": c, "failed": False, "m": 1.0}
             for k in range(3) for c in ("a", "b", "c")]
     tied = bstats.ranking(rows, ["a", "b", "c"], "m")

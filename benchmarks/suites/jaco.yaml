@@ -33,4 +33,4 @@ seeds: 20
 reference: fsmc
 primary: norm.iae
 failure_bound: 1.0
-recovery: {band: 0.05, dwell: 0.5, window: 1.0}
+recovery: {band: 0.01, dwell: 0.5, window: 1.0}

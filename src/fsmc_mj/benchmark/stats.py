@@ -63,12 +63,16 @@ def interval(values: Sequence[float], resamples: int, rng: np.random.Generator
 
 def paired(x: Sequence[float], y: Sequence[float]) -> dict[str, Any]:
     """Two-sided Wilcoxon signed-rank test of paired ``x`` and ``y``
-    (``scipy.stats.wilcoxon``); identical pairs give p = 1 with a note."""
+    (``scipy.stats.wilcoxon``). Identical pairs give p = 1 with a note; two constant
+    samples (a deterministic scenario: the same run repeated, no independent pairs)
+    give no p."""
     a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if len(a) == 0:
         return {"n": 0, "p": None, "note": "no pair"}
     if np.all(a == b):
         return {"n": len(a), "p": 1.0, "note": "identical"}
+    if np.ptp(a) == 0 and np.ptp(b) == 0:  # a deterministic scenario: one run repeated
+        return {"n": len(a), "p": None, "note": "deterministic"}
     return {"n": len(a), "p": float(stats.wilcoxon(a, b).pvalue), "note": ""}
 
 

@@ -21,7 +21,8 @@ from fsmc_mj.benchmark.report import write_report
 from fsmc_mj.benchmark.stats import summarize
 from fsmc_mj.benchmark.suite import AXES, Suite
 from fsmc_mj.core import provenance
-from fsmc_mj.core.io import write_atomic
+from fsmc_mj.core.errors import UserError
+from fsmc_mj.core.io import output_dir, write_atomic
 from fsmc_mj.sweep import (
     ID_COLUMN,
     SCENARIO_COLUMN,
@@ -36,6 +37,8 @@ from fsmc_mj.sweep import (
 
 RUNS_NAME = "runs.csv"
 RESULTS_NAME = "results.csv"
+#: The recovery settings the run table's rows were scored with.
+SCORING_NAME = "scoring.json"
 #: Columns of ``results.csv`` after the metrics: where every row came from.
 PROVENANCE = ("suite_sha", "fsmc_mj_version", "git_commit")
 #: Columns of ``results.csv`` read back as text.
@@ -82,6 +85,20 @@ def _extra(suite: Suite) -> BenchMetrics:
     return BenchMetrics(recovery.band, recovery.dwell, recovery.window)
 
 
+def _scoring(suite: Suite) -> str:
+    return json.dumps(suite.spec.recovery.model_dump()) + "\n"
+
+
+def _check_scoring(suite: Suite, out_dir: Path) -> None:
+    """A `UserError` when ``out_dir``'s runs were scored with other recovery settings:
+    their rows carry the recovery metrics of those (the scenario hashes do not see it)."""
+    written = out_dir / SCORING_NAME
+    if written.is_file() and written.read_text() != _scoring(suite):
+        raise UserError(f"these runs were scored with recovery {written.read_text().strip()}, "
+                        f"the suite sets {_scoring(suite).strip()}; choose another output "
+                        "directory", file=str(written))
+
+
 def run_benchmark(
     suite: Suite,
     out_dir: str | Path,
@@ -111,10 +128,13 @@ def run_benchmark(
     Raises
     ------
     UserError
-        As `fsmc_mj.sweep.run_sweep`.
+        As `fsmc_mj.sweep.run_sweep`, or for an ``out_dir`` whose runs were scored with
+        other ``recovery`` settings.
     """
     check_options(engine, executor)
     out_dir = Path(out_dir)
+    _check_scoring(suite, out_dir)
+    write_atomic(output_dir(out_dir) / SCORING_NAME, _scoring(suite))  # before any row
     table = run_points(suite.points, AXES, out_dir / RUNS_NAME, workers=workers,
                        progress=progress, engine=engine, executor=executor,
                        extra=_extra(suite), what="the benchmark")
