@@ -71,5 +71,8 @@ scenarios:
 seeds: 20
 reference: fsmc
 primary: norm.iae
+metrics: [norm.iae, norm.ise, norm.itae, norm.max_steady_error, norm.recovery_time,
+          norm.peak_error, ee.max_error, ee.rmse, arm.effort, arm.tv_per_s,
+          arm.hf_power_share, arm.time_at_torque_limit]
 failure_bound: 1.0
 recovery: {band: 0.05, dwell: 0.5, window: 1.0}
