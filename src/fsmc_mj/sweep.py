@@ -236,8 +236,7 @@ def _override(key: str, value: Any) -> str:
     return f"{key}={json.dumps(value)}"
 
 
-def digest(value: Any) -> str:
-    """12 hex digits of the SHA-256 of ``value`` as sorted JSON."""
+def _digest(value: Any) -> str:
     return hashlib.sha256(json.dumps(value, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -332,7 +331,7 @@ def _same_key(override: str, key: str | None) -> bool:
 
 
 def _point(base: Path, fixed: list[str], values: dict[str, Any], name: str, file: str) -> Point:
-    run_id = digest(values)
+    run_id = _digest(values)
     overrides = [*fixed, *(_override(k, v) for k, v in values.items())]
     try:
         scenario = load_scenario(base, [*overrides, f"name={name}-{run_id}"])
@@ -347,13 +346,13 @@ def point_of(values: dict[str, Any], overrides: list[str], scenario: Scenario) -
     runs with it."""
     resolved = scenario.resolved()
     resolved.pop("name")
-    return Point(digest(values), values, overrides, digest(resolved), scenario)
+    return Point(_digest(values), values, overrides, _digest(resolved), scenario)
 
 
 # ------------------------------------------------------------------- the table
 
 
-def cell_text(value: Any) -> str:
+def _cell(value: Any) -> str:
     """The CSV text of a value: floats with every digit, so the table round-trips."""
     if value is None:
         return ""
@@ -365,7 +364,7 @@ def cell_text(value: Any) -> str:
 
 
 def parse_cell(column: str, text: str) -> Any:
-    """Inverse of `cell_text` (outside `TEXT_COLUMNS`, a string that reads as a number comes
+    """Inverse of `_cell` (outside `TEXT_COLUMNS`, a string that reads as a number comes
     back as one)."""
     if column in TEXT_COLUMNS:
         return text
@@ -383,7 +382,7 @@ def parse_cell(column: str, text: str) -> Any:
 
 def _normal(row: dict[str, Any]) -> dict[str, Any]:
     # What a row holds is what reading the table back gives: resumed and fresh rows match.
-    return {c: parse_cell(c, cell_text(v)) for c, v in row.items()}
+    return {c: parse_cell(c, _cell(v)) for c, v in row.items()}
 
 
 def read_table(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
@@ -447,7 +446,7 @@ def write_table(path: Path, columns: list[str], rows: list[dict[str, Any]],
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
     writer.writerow(columns)
-    writer.writerows([cell_text(r.get(c)) for c in columns] for r in rows)
+    writer.writerows([_cell(r.get(c)) for c in columns] for r in rows)
     write_atomic(path, text.getvalue())
     if parquet:
         _write_parquet(path.with_suffix(".parquet"), columns, rows)
@@ -463,7 +462,7 @@ def _write_parquet(path: Path, columns: list[str], rows: list[dict[str, Any]]) -
         try:
             arrays.append(pa.array(values))
         except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: keep the CSV text
-            arrays.append(pa.array([None if v is None else cell_text(v) for v in values]))
+            arrays.append(pa.array([None if v is None else _cell(v) for v in values]))
     buffer = pa.BufferOutputStream()
     pq.write_table(pa.Table.from_arrays(arrays, names=columns), buffer)
     write_atomic(path, buffer.getvalue().to_pybytes())
@@ -712,8 +711,8 @@ def _done_rows(axis_keys: list[str], points: list[Point], table: Path
         values = _normal(point.values)
         for key in axis_keys:
             if row[key] != values[key]:
-                raise UserError(f"run {row[ID_COLUMN]}: {key} is {cell_text(row[key])!r}, the "
-                                f"sweep's point has {cell_text(values[key])!r}", file=str(table))
+                raise UserError(f"run {row[ID_COLUMN]}: {key} is {_cell(row[key])!r}, the "
+                                f"sweep's point has {_cell(values[key])!r}", file=str(table))
     return rows
 
 
@@ -842,11 +841,11 @@ def _numbers(values: Iterable[Any]) -> bool:
 def _ordered(values: Iterable[Any]) -> list[Any]:
     """Distinct axis values, numbers in numeric order, anything else by its text."""
     distinct = list(dict.fromkeys(values))
-    return sorted(distinct) if _numbers(distinct) else sorted(distinct, key=cell_text)
+    return sorted(distinct) if _numbers(distinct) else sorted(distinct, key=_cell)
 
 
 def _label(value: Any) -> str:
-    return f"{value:.4g}" if isinstance(value, float) else cell_text(value)
+    return f"{value:.4g}" if isinstance(value, float) else _cell(value)
 
 
 def _positions(axis: Any, ordered: list[Any], values: list[Any]) -> list[float]:
