@@ -318,3 +318,52 @@ def test_rows_keep_the_core_metrics_and_add_the_benchmarks(done):
     limit = np.asarray(point.scenario.plant.torque_limit)
     saturated = (np.abs(run.tau_cmd) >= limit * (1 - 1e-9)).any(axis=1).sum() * dt
     assert row["arm.time_at_torque_limit"] == pytest.approx(saturated)
+
+
+TUNING = {"trials": 2, "seeds": [50], "space": {"smc": {"k": [1.0, 20.0]},
+                                                 "fsmc": {"K": [1.0, 10.0]}}}
+
+
+def test_tuning_gives_every_law_the_same_budget_on_seeds_kept_apart(tmp_path, monkeypatch):
+    from fsmc_mj.benchmark.tune import tune
+
+    suite = load_suite(tiny_suite(tmp_path, tuning=TUNING))
+    out = tmp_path / "out"
+    tuned = tune(suite, out, workers=2)
+    _, rows = sweep_mod.read_table(out / "tuning.csv")
+    for c in ("smc", "fsmc"):  # trials × scenarios × seeds runs each, on the tuning seeds
+        mine = [r for r in rows if r["controller"] == c]
+        assert len(mine) == 2 * 2 * 1 and {r["seed"] for r in mine} == {50}
+        scores = {}
+        for trial in (0, 1):  # J = failures + m/(1+m), recomputed from the table
+            runs = [r for r in mine if r["trial"] == trial]
+            bad = [not (r["status"] == "ok" and r["norm.max_steady_error"] <= 2.0)
+                   for r in runs]
+            ok = [r["norm.iae"] for r, b in zip(runs, bad, strict=True) if not b]
+            m = float(np.mean(ok)) if ok else 0.0
+            scores[trial] = sum(bad) + m / (1 + m)
+        best = min(scores, key=scores.get)
+        record = yaml.safe_load((out / "tuned.yaml").read_text())["controllers"][c]
+        assert record["trial"] == best and record["objective"] == pytest.approx(scores[best])
+        assert tuned[c] == record["section"]
+    key = {"smc": "k", "fsmc": "K"}
+    evaluated = load_suite(suite.path, controllers=tuned)
+    for p in evaluated.points:  # the evaluation runs use the tuned value
+        got = getattr(p.scenario.controller, key[p.values["controller"]])
+        assert got[0] == tuned[p.values["controller"]][key[p.values["controller"]]]
+    before = (out / "tuning.csv").read_bytes()
+    monkeypatch.setattr(sweep_mod, "_run_job", lambda job: pytest.fail("ran again"))
+    assert tune(suite, out, workers=1) == tuned  # a rerun replays the table
+    assert (out / "tuning.csv").read_bytes() == before
+
+
+@pytest.mark.parametrize(("tuning", "expected"), [
+    ({**TUNING, "space": {"smc": {"k": [1.0, 20.0]}}}, "same budget"),
+    ({**TUNING, "seeds": [1, 50]}, "kept apart"),
+    ({**TUNING, "space": {"smc": {"k": [5.0, 1.0]}, "fsmc": {"K": [1.0, 2.0]}}}, "low < high"),
+])
+def test_bad_tuning_is_one_line(tmp_path, tuning, expected):
+    code, _, err = cli("benchmark", tiny_suite(tmp_path, tuning=tuning), "--tune",
+                       "--out", tmp_path / "out")
+    assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()

@@ -76,3 +76,12 @@ metrics: [norm.iae, norm.ise, norm.itae, norm.max_steady_error, norm.recovery_ti
           arm.hf_power_share, arm.time_at_torque_limit]
 failure_bound: 1.0
 recovery: {band: 0.05, dwell: 0.5, window: 1.0}
+# `--tune`: the same budget for every law, ten Optuna trials each on seeds 1000-1001
+# (kept apart from the evaluation seeds 0-19), then the evaluation with the best gains.
+tuning:
+  trials: 10
+  seeds: [1000, 1001]
+  space:
+    smc: {lambda: [0.5, 50.0], k: [0.1, 100.0]}
+    fsmc: {C: [2.0, 80.0], K: [0.5, 50.0]}
+    pd: {kp: [50.0, 5000.0], kd: [5.0, 200.0]}

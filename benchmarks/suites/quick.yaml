@@ -21,3 +21,10 @@ seeds: 3
 reference: smc
 primary: norm.iae
 recovery: {band: 0.05, dwell: 0.3, window: 0.5}
+# `--tune`: three Optuna trials per law on seed 100 (kept apart from seeds 0-2).
+tuning:
+  trials: 3
+  seeds: [100]
+  space:
+    smc: {lambda: [1.0, 20.0], k: [1.0, 50.0]}
+    fsmc: {C: [5.0, 40.0], K: [1.0, 20.0]}

@@ -466,14 +466,24 @@ def benchmark(
                                           "or a local Ray instance).")] = "local",
     quick: Annotated[bool, typer.Option("--quick", help="Only the suite's first three "
                                         "seeds (a smoke run).")] = False,
+    tune: Annotated[bool, typer.Option("--tune", help="Tune every controller first, with "
+                                       "the suite's equal tuning budget.")] = False,
 ) -> None:
     """Run a fault suite: every controller × scenario × seed, statistics and a report."""
     from fsmc_mj import benchmark as bench_mod
     from fsmc_mj import sweep as sweep_mod
+    from fsmc_mj.benchmark import tune as tune_mod
 
     sweep_mod.check_options("batch", executor)
     suite = bench_mod.load_suite(suite_file, quick=quick)  # validate before creating anything
+    if tune and suite.spec.tuning is None:
+        raise UserError("--tune needs a tuning: section in the suite", file=str(suite_file))
     out = _output_dir(out, DEFAULT_OUT / f"benchmark-{suite_file.stem}")
+    if tune:
+        tuned = tune_mod.tune(suite, out, workers=workers, executor=executor,
+                              progress=_progress("tuning"))
+        suite = bench_mod.load_suite(suite_file, quick=quick, controllers=tuned)
+        console.print(f"tuned: {out / 'tuned.yaml'}")
     report = bench_mod.run_benchmark(suite, out, workers=workers, executor=executor,
                                      progress=_progress("benchmark"))
     console.print(f"report: {report}")

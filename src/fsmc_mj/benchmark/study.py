@@ -80,7 +80,8 @@ def read_results(path: str | Path) -> list[dict[str, Any]]:
                 for row in csv.DictReader(f)]
 
 
-def _extra(suite: Suite) -> BenchMetrics:
+def extra_metrics(suite: Suite) -> BenchMetrics:
+    """The benchmark's metric columns of a run, scored with the suite's ``recovery``."""
     recovery = suite.spec.recovery
     return BenchMetrics(recovery.band, recovery.dwell, recovery.window)
 
@@ -89,14 +90,16 @@ def _scoring(suite: Suite) -> str:
     return json.dumps(suite.spec.recovery.model_dump()) + "\n"
 
 
-def _check_scoring(suite: Suite, out_dir: Path) -> None:
+def check_scoring(suite: Suite, out_dir: Path) -> None:
     """A `UserError` when ``out_dir``'s runs were scored with other recovery settings:
-    their rows carry the recovery metrics of those (the scenario hashes do not see it)."""
+    their rows carry the recovery metrics of those (the scenario hashes do not see it).
+    Else records the suite's settings in ``out_dir/scoring.json``, before any row."""
     written = out_dir / SCORING_NAME
     if written.is_file() and written.read_text() != _scoring(suite):
         raise UserError(f"these runs were scored with recovery {written.read_text().strip()}, "
                         f"the suite sets {_scoring(suite).strip()}; choose another output "
                         "directory", file=str(written))
+    write_atomic(output_dir(out_dir) / SCORING_NAME, _scoring(suite))  # before any row
 
 
 def run_benchmark(
@@ -133,11 +136,10 @@ def run_benchmark(
     """
     check_options(engine, executor)
     out_dir = Path(out_dir)
-    _check_scoring(suite, out_dir)
-    write_atomic(output_dir(out_dir) / SCORING_NAME, _scoring(suite))  # before any row
+    check_scoring(suite, out_dir)
     table = run_points(suite.points, AXES, out_dir / RUNS_NAME, workers=workers,
                        progress=progress, engine=engine, executor=executor,
-                       extra=_extra(suite), what="the benchmark")
+                       extra=extra_metrics(suite), what="the benchmark")
     columns, rows = results_rows(suite, table)
     write_table(out_dir / RESULTS_NAME, columns, rows, has_pyarrow())
     rows = read_results(out_dir / RESULTS_NAME)  # the report is a function of the file

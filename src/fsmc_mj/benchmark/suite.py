@@ -9,6 +9,7 @@ into the sweep's `Point`\\ s: one per controller, scenario and seed.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import hashlib
 import json
@@ -77,6 +78,32 @@ class Recovery(Strict):
     window: Real = Field(default=1.0, gt=0.0)
 
 
+class Tuning(Strict):
+    """An equal tuning budget for every controller: ``trials`` Optuna trials each, on
+    ``seeds`` kept apart from the evaluation seeds; ``space`` gives, per controller, the
+    keys of its section searched and their ``[low, high]`` ranges (log-uniform)."""
+
+    trials: int = Field(ge=1, le=1000)
+    seeds: list[int] = Field(min_length=1)
+    sampler_seed: int = Field(default=0, ge=0)
+    space: dict[str, dict[str, list[Real]]]
+
+    @field_validator("space")
+    @classmethod
+    def _ranges(cls, v: dict[str, dict[str, list[float]]]) -> dict[str, dict[str, list[float]]]:
+        for controller, keys in v.items():
+            if not keys:
+                raise ValueError(f"{controller}: give at least one key to search")
+            for key, bounds in keys.items():
+                if len(bounds) != 2:
+                    raise ValueError(f"{controller}.{key}: a range is [low, high]")
+                low, high = bounds
+                if not 0 < low < high:
+                    raise ValueError(f"{controller}.{key}: need 0 < low < high, got "
+                                     f"[{low}, {high}]")
+        return v
+
+
 class SuiteSpec(Strict):
     """The validated content of a suite file."""
 
@@ -93,6 +120,7 @@ class SuiteSpec(Strict):
     #: Resamples of each bootstrap interval, and the seed of their generator.
     bootstrap_resamples: int = Field(default=2000, ge=100, le=100_000)
     stats_seed: int = Field(default=0, ge=0)
+    tuning: Tuning | None = None
 
     @field_validator("seeds")
     @classmethod
@@ -118,6 +146,19 @@ class SuiteSpec(Strict):
                         f"({', '.join(self.controllers)})")
         return self
 
+    @model_validator(mode="after")
+    def _equal_budget(self) -> SuiteSpec:
+        if self.tuning is None:
+            return self
+        if set(self.tuning.space) != set(self.controllers):
+            raise AtKey(("tuning", "space"), "every controller gets the same budget: give "
+                        f"a space for each of {', '.join(self.controllers)}, no other")
+        shared = sorted(set(self.tuning.seeds) & set(self.seed_list))
+        if shared:
+            raise AtKey(("tuning", "seeds"), f"seeds {shared} are evaluation seeds too: "
+                        "tune on seeds kept apart")
+        return self
+
     @property
     def reported(self) -> list[str]:
         """The metrics the report gives: the primary one first."""
@@ -130,13 +171,60 @@ class SuiteSpec(Strict):
 
 @dataclass(frozen=True)
 class Suite:
-    """A loaded suite: its file, spec, SHA-256 (of the file's bytes) and every run."""
+    """A loaded suite: its file, spec, SHA-256 (of the file's bytes), every run, the
+    evaluation seeds and the file's line index (to locate a mistake)."""
 
     path: Path
     spec: SuiteSpec
     sha: str
     points: list[Point]
     seeds: list[int]
+    index: dict = dataclasses.field(repr=False, compare=False, default_factory=dict)
+
+    def expand(self, controllers: dict[str, dict[str, Any]], seeds: list[int],
+               tag: dict[str, Any] | None = None, blame: tuple[Any, ...] | None = None
+               ) -> list[Point]:
+        """The runs of ``controllers`` × the scenarios × ``seeds``, as `Point` objects whose
+        values are ``tag`` (e.g. a tuning trial) and `AXES`. A controller the scenario
+        refuses is blamed on ``blame`` (default: the suite's controller).
+
+        Raises
+        ------
+        UserError
+            Located in the suite file: a scenario's overrides or draws, or a controller
+            the scenario's ``controller:`` section refuses.
+        """
+        file, index = str(self.path), self.index
+        points: list[Point] = []
+        for sname, entry in self.spec.scenarios.items():
+            base = (self.path.parent / entry.file).resolve()
+            fixed = [_override(k, v) for k, v in entry.overrides.items()]
+            try:
+                model = load_scenario(base, fixed).resolved()["controller"]["model"]
+            except UserError as exc:
+                raise _located(exc, f"scenario {sname}", file, index,
+                               ("scenarios", sname, "overrides")) from None
+            for cname, section in controllers.items():
+                keep = "model" not in section and _takes_model(section["kind"])
+                controller = {**section, "model": model} if keep else section
+                for seed in seeds:
+                    draws = {a.key: a.sample(1, seed)[0] for a in entry.random}
+                    overrides = [*fixed, _override("controller", controller), f"seed={seed}",
+                                 *(_override(k, v) for k, v in draws.items()),
+                                 f"name={sname}-{cname}-{seed}"]
+                    try:
+                        scenario = load_scenario(base, overrides)
+                    except UserError as exc:
+                        culprit = next((k for k in draws
+                                        if exc.key and exc.key.startswith(k)), None)
+                        loc = (("scenarios", sname, "random") if culprit
+                               else blame or ("controllers", cname))
+                        raise _located(exc, f"controller {cname} on scenario {sname}, "
+                                       f"seed {seed}", file, index, loc) from None
+                    values = {**(tag or {}), "controller": cname, "scenario": sname,
+                              "tier": entry.tier, "seed": seed}
+                    points.append(point_of(values, overrides, scenario))
+        return points
 
 
 def _takes_model(kind: Any) -> bool:
@@ -160,7 +248,8 @@ def _located(exc: UserError, what: str, file: str, index: dict, loc: tuple[Any, 
     return error_at(f"{what}: {key}{exc.message}", file, index, loc)
 
 
-def load_suite(path: str | Path, quick: bool = False) -> Suite:
+def load_suite(path: str | Path, quick: bool = False,
+               controllers: dict[str, dict[str, Any]] | None = None) -> Suite:
     """Read and validate a suite file and every run it expands to.
 
     Parameters
@@ -169,6 +258,9 @@ def load_suite(path: str | Path, quick: bool = False) -> Suite:
         The suite YAML file; scenario files resolve relative to it.
     quick : bool
         Keep only the first `QUICK_SEEDS` seeds (a smoke run of the same suite).
+    controllers : dict, optional
+        Sections that replace the suite's ``controllers`` (the tuned ones,
+        `fsmc_mj.benchmark.tune`).
 
     Returns
     -------
@@ -189,41 +281,14 @@ def load_suite(path: str | Path, quick: bool = False) -> Suite:
         raise UserError("a suite must be a mapping of keys", file=file)
     spec = validated(SuiteSpec, data, index, file)
     seeds = spec.seed_list[:QUICK_SEEDS] if quick else spec.seed_list
-    points: list[Point] = []
     for sname, entry in spec.scenarios.items():
-        base = (path.parent / entry.file).resolve()
-        if not base.is_file():
-            raise error_at(f"no such scenario file {str(base)!r}", file, index,
-                           ("scenarios", sname, "file"))
-        fixed = [_override(k, v) for k, v in entry.overrides.items()]
-        try:
-            model = load_scenario(base, fixed).resolved()["controller"]["model"]
-        except UserError as exc:
-            raise _located(exc, f"scenario {sname}", file, index,
-                           ("scenarios", sname, "overrides")) from None
-        for cname, section in spec.controllers.items():
-            keep = "model" not in section and _takes_model(section["kind"])
-            controller = {**section, "model": model} if keep else section
-            for seed in seeds:
-                draws = {a.key: a.sample(1, seed)[0] for a in entry.random}
-                overrides = [*fixed, _override("controller", controller), f"seed={seed}",
-                             *(_override(k, v) for k, v in draws.items()),
-                             f"name={sname}-{cname}-{seed}"]
-                try:
-                    scenario = load_scenario(base, overrides)
-                except UserError as exc:
-                    culprit = next((k for k in draws if exc.key and exc.key.startswith(k)),
-                                   None)
-                    loc = (("scenarios", sname, "random") if culprit
-                           else ("controllers", cname))
-                    raise _located(exc, f"controller {cname} on scenario {sname}, seed {seed}",
-                                   file, index, loc) from None
-                values = {"controller": cname, "scenario": sname, "tier": entry.tier,
-                          "seed": seed}
-                points.append(point_of(values, overrides, scenario))
+        if not (path.parent / entry.file).resolve().is_file():
+            raise error_at(f"no such scenario file {str((path.parent / entry.file).resolve())!r}",
+                           file, index, ("scenarios", sname, "file"))
+    suite = Suite(path, spec, hashlib.sha256(raw.encode()).hexdigest(), [], seeds, index)
+    points = suite.expand(spec.controllers if controllers is None else controllers, seeds)
     _check_metrics(spec, points, file, index)
-    sha = hashlib.sha256(raw.encode()).hexdigest()
-    return Suite(path, spec, sha, points, seeds)
+    return dataclasses.replace(suite, points=points)
 
 
 def _check_metrics(spec: SuiteSpec, points: list[Point], file: str, index: dict) -> None:
