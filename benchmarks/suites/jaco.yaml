@@ -1,7 +1,8 @@
 # The Kinova Jaco (its own torque limits, from its model) under gain, offset and stuck
 # faults of three tiers, 20 seeds: each seed draws the onsets and sizes within the tier's
 # ranges, the same for every law. Every law keeps the scenarios' nominal model
-# (controller.model kind mujoco). Gains: each law's documented defaults (not tuned).
+# (controller.model kind mujoco). Gains: each law's documented defaults,
+# not tuned (--tune tunes them first: the tuning section below).
 #   fsmc-mj benchmark benchmarks/suites/jaco.yaml --out logs/bench-jaco
 description: "Kinova Jaco: SMC, FSMC and PD under gain, offset and stuck faults, 3 tiers"
 controllers:

@@ -2,7 +2,7 @@
 # Each seed draws the fault onsets and sizes within the tier's ranges and an unknown tip
 # payload (model mismatch), the same for every law. Torques saturate at 2000 N·m per
 # joint (the paper's arm needs about 1400 N·m on its references). Gains: each law's
-# documented defaults (not tuned).
+# documented defaults, not tuned (--tune tunes them first: the tuning section below).
 #   fsmc-mj benchmark benchmarks/suites/paper-arm.yaml --out logs/bench-paper-arm
 description: "The paper's arm: SMC, FSMC and PD under gain and offset faults, 3 tiers"
 controllers:

@@ -5,7 +5,7 @@ every controller runs every scenario under every seed, with the same draws for e
 controller (common random numbers), through the sweep's engine and table
 (`fsmc_mj.sweep.run_points`). The runs are scored (`measures`), compared (`stats`:
 bootstrap intervals, paired Wilcoxon with Holm, Friedman, Clopper–Pearson) and
-reported (`report`).
+reported (`report`); `tune` tunes every controller first with the same Optuna budget.
 """
 
 from fsmc_mj.benchmark.study import run_benchmark
