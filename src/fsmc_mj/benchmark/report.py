@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import json
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +57,21 @@ def _rate(f: dict[str, Any]) -> str:
             f"[{format_value(f['low'])}, {format_value(f['high'])}]")
 
 
+def _sections(suite: Suite) -> dict[str, dict[str, Any]]:
+    """Each controller's section as its runs got it (tuned ones included), from the
+    ``controller=`` override of its first run."""
+    out: dict[str, dict[str, Any]] = {}
+    for point in suite.points:
+        name = point.values["controller"]
+        if name not in out:
+            text = next(o for o in point.overrides if o.startswith("controller="))
+            section = json.loads(text.partition("=")[2])
+            if "model" not in suite.spec.controllers[name]:
+                section.pop("model", None)  # the scenario's own, not the suite's
+            out[name] = section
+    return out
+
+
 def tables(suite: Suite, summary: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
     """The report's tables as (title, header, rows): the leaderboard, then one per
     scenario (a row per metric, a column per controller), grouped by tier."""
@@ -67,7 +83,9 @@ def tables(suite: Suite, summary: dict[str, Any]) -> list[tuple[str, list[str], 
                 f"{format_value(rank['p'])}" if rank["p"] is not None else rank["note"])
     out = [(f"Leaderboard: mean rank on {spec.primary} over {rank['blocks']} "
             f"(scenario, seed) blocks, failures ranked worst ({friedman})",
-            ["rank", "controller", "mean rank", "failures [95 % CI]"], board)]
+            ["rank", "controller", "mean rank", "failures [95 % CI]"], board),
+           ("Controllers as run (without the scenario's nominal model)", ["controller", "section"],
+            [[c, json.dumps(section)] for c, section in _sections(suite).items()])]
     for tier in TIERS:
         for s, entry in spec.scenarios.items():
             if entry.tier != tier:
