@@ -361,6 +361,10 @@ def test_tuning_gives_every_law_the_same_budget_on_seeds_kept_apart(tmp_path, mo
     ({**TUNING, "space": {"smc": {"k": [1.0, 20.0]}}}, "same budget"),
     ({**TUNING, "seeds": [1, 50]}, "kept apart"),
     ({**TUNING, "space": {"smc": {"k": [5.0, 1.0]}, "fsmc": {"K": [1.0, 2.0]}}}, "low < high"),
+    ({**TUNING, "space": {"smc": {"kk": [1.0, 2.0]}, "fsmc": {"K": [1.0, 2.0]}}},
+     "tuning.space.smc"),
+    ({**TUNING, "space": {"smc": {"k": [1.0, 2.0]}, "fsmc": {"alpha": [0.5, 2.0]}}},
+     "alpha"),
 ])
 def test_bad_tuning_is_one_line(tmp_path, tuning, expected):
     code, _, err = cli("benchmark", tiny_suite(tmp_path, tuning=tuning), "--tune",

@@ -288,6 +288,12 @@ def load_suite(path: str | Path, quick: bool = False,
     suite = Suite(path, spec, hashlib.sha256(raw.encode()).hexdigest(), [], seeds, index)
     points = suite.expand(spec.controllers if controllers is None else controllers, seeds)
     _check_metrics(spec, points, file, index)
+    if spec.tuning is not None:  # both ends of every range, before any run
+        for name, keys in spec.tuning.space.items():
+            for end in (0, 1):
+                section = {**spec.controllers[name], **{k: b[end] for k, b in keys.items()}}
+                suite.expand({name: section}, spec.tuning.seeds[:1],
+                             blame=("tuning", "space", name))
     return dataclasses.replace(suite, points=points)
 
 
