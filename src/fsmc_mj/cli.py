@@ -456,6 +456,42 @@ def sweep(
 
 
 @app.command()
+def benchmark(
+    suite_file: Annotated[Path, typer.Argument(
+        help="A suite YAML file (docs/benchmark.md), e.g. benchmarks/suites/quick.yaml.")],
+    out: Annotated[Path | None, typer.Option(help="Report directory "
+                                             "(default logs/benchmark-STEM).")] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="Parallel runs "
+                                                "(default: all cores).")] = None,
+    executor: Annotated[str, typer.Option(help="local (process pool) | ray (RAY_ADDRESS "
+                                          "or a local Ray instance).")] = "local",
+    quick: Annotated[bool, typer.Option("--quick", help="Only the suite's first three "
+                                        "seeds (a smoke run).")] = False,
+    tune: Annotated[bool, typer.Option("--tune", help="Tune every controller first, with "
+                                       "the suite's equal tuning budget.")] = False,
+) -> None:
+    """Run a fault suite: every controller × scenario × seed, statistics and a report."""
+    from fsmc_mj import benchmark as bench_mod
+    from fsmc_mj import sweep as sweep_mod
+    from fsmc_mj.benchmark import tune as tune_mod
+
+    sweep_mod.check_options("batch", executor)
+    suite = bench_mod.load_suite(suite_file, quick=quick)  # validate before creating anything
+    if tune and suite.spec.tuning is None:
+        raise UserError("--tune needs a tuning: section in the suite", file=str(suite_file))
+    out = _output_dir(out, DEFAULT_OUT / f"benchmark-{suite_file.stem}")
+    if tune:
+        tuned = tune_mod.tune(suite, out, workers=workers, executor=executor,
+                              progress=_progress("tuning"))
+        suite = bench_mod.load_suite(suite_file, quick=quick, controllers=tuned)
+        console.print(f"tuned: {out / 'tuned.yaml'}")
+    report = bench_mod.run_benchmark(suite, out, workers=workers, executor=executor,
+                                     progress=_progress("benchmark"))
+    console.print(f"report: {report}")
+    console.print(f"table: {out / 'results.csv'}")
+
+
+@app.command()
 def calibrate(
     trials: Annotated[int, typer.Option(min=1, help="Optuna trials.")] = 60,
     seed: Annotated[int, typer.Option(help="Sampler seed.")] = 0,
