@@ -4,11 +4,16 @@
 # joint (the paper's arm needs about 1400 N·m on its references). Gains: each law's
 # documented defaults, not tuned (--tune tunes them first: the tuning section below).
 #   fsmc-mj benchmark benchmarks/suites/paper-arm.yaml --out logs/bench-paper-arm
-description: "The paper's arm: SMC, FSMC and PD under gain and offset faults, 3 tiers"
+description: "The paper's arm: eight laws under gain and offset faults, 3 tiers"
 controllers:
   smc: {kind: smc}
   fsmc: {kind: fsmc}
   pd: {kind: pd}
+  super_twisting: {kind: super_twisting}
+  terminal_smc: {kind: terminal_smc}
+  adaptive_smc: {kind: adaptive_smc}
+  fopid: {kind: fopid}
+  ndob_smc: {kind: ndob_smc}
 scenarios:
   healthy:
     file: ../../scenarios/paper/cgf_20.yaml
@@ -85,3 +90,8 @@ tuning:
     smc: {lambda: [0.5, 50.0], k: [0.1, 100.0]}
     fsmc: {C: [2.0, 80.0], K: [0.5, 50.0]}
     pd: {kp: [50.0, 5000.0], kd: [5.0, 200.0]}
+    super_twisting: {lambda: [2.0, 80.0], k1: [1.0, 300.0], k2: [10.0, 3000.0]}
+    terminal_smc: {k2: [0.005, 0.5], kappa: [10.0, 3000.0]}
+    adaptive_smc: {lambda: [2.0, 80.0], gamma: [10.0, 2000.0]}
+    fopid: {kp: [50.0, 5000.0], ki: [10.0, 5000.0], kd: [5.0, 200.0]}
+    ndob_smc: {C: [2.0, 80.0], observer: [10.0, 5000.0]}

@@ -19,6 +19,17 @@ import numpy as np
 from fsmc_mj.core.dynamics import DynamicsModel, matvec
 
 
+def _joint_gains(model: DynamicsModel, period: float, gain) -> np.ndarray:
+    """``gain`` as an array of one value per joint, (n,) or (batch, n), for a period > 0."""
+    if not period > 0:
+        raise ValueError(f"period must be > 0, got {period}")
+    gain = np.asarray(gain, dtype=float)
+    if gain.ndim not in (1, 2) or gain.shape[-1] != model.n:
+        raise ValueError(f"gain must have shape ({model.n},) or (batch, {model.n}), "
+                         f"got {gain.shape}")
+    return gain
+
+
 class DisturbanceObserver:
     """The nonlinear disturbance observer of Chen, Ballance, Gawthrop & O'Reilly (2000)
     in the n-joint form of Mohammadi, Tavakoli, Marquez & Hashemzadeh (2013).
@@ -75,12 +86,7 @@ class DisturbanceObserver:
     """
 
     def __init__(self, model: DynamicsModel, period: float, gain) -> None:
-        if not period > 0:
-            raise ValueError(f"period must be > 0, got {period}")
-        gain = np.asarray(gain, dtype=float)
-        if gain.ndim not in (1, 2) or gain.shape[-1] != model.n:
-            raise ValueError(f"gain must have shape ({model.n},) or (batch, {model.n}), "
-                             f"got {gain.shape}")
+        gain = _joint_gains(model, period, gain)
         if not (gain > 0).all():
             raise ValueError(f"gain must be > 0 for each joint, got {gain.tolist()}")
         self.model, self.period, self.gain = model, float(period), gain
@@ -175,12 +181,7 @@ class MomentumObserver:
     """
 
     def __init__(self, model: DynamicsModel, period: float, gain) -> None:
-        if not period > 0:
-            raise ValueError(f"period must be > 0, got {period}")
-        gain = np.asarray(gain, dtype=float)
-        if gain.ndim not in (1, 2) or gain.shape[-1] != model.n:
-            raise ValueError(f"gain must have shape ({model.n},) or (batch, {model.n}), "
-                             f"got {gain.shape}")
+        gain = _joint_gains(model, period, gain)
         if not ((gain > 0) & (gain * period < 2.0)).all():
             raise ValueError(f"gain must be in (0, 2/T) = (0, {2.0 / period:g}) 1/s for each "
                              f"joint, got {gain.tolist()}")
