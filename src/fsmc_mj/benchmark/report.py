@@ -119,7 +119,7 @@ def _boxes(suite: Suite, rows: list[dict[str, Any]], metric: str) -> str:
 
     spec = suite.spec
     scenarios = list(spec.scenarios)
-    fig = Figure(figsize=(min(3.2 * len(scenarios), 16), 3.2), layout="constrained")
+    fig = Figure(figsize=(min(3.2 * len(scenarios), 16), 3.8), layout="constrained")
     axes = fig.subplots(1, len(scenarios), squeeze=False)[0]
     for ax, s in zip(axes, scenarios, strict=True):
         data = [[v for r in rows if r["scenario"] == s and r["controller"] == c
@@ -132,6 +132,7 @@ def _boxes(suite: Suite, rows: list[dict[str, Any]], metric: str) -> str:
             ax.set_xticks([])
         ax.set_title(s, fontsize=9)
         ax.tick_params(labelsize=8)
+        ax.tick_params(axis="x", labelrotation=60)  # several names side by side
     axes[0].set_ylabel(metric)
     return _png(fig)
 
