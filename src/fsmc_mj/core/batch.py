@@ -35,7 +35,7 @@ __all__ = ["physics_key", "simulate_batch"]
 
 #: Scenario sections that may differ between the runs of one group.
 _PER_RUN = ("name", "description", "seed", "initial", "controller", "faults", "metrics",
-            "divergence", "sensing")
+            "divergence", "sensing", "diagnosis")
 def physics_key(scenario: Scenario) -> str:
     """What runs of one lockstep group share: everything but the per-run sections.
 

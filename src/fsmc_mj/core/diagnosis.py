@@ -220,7 +220,20 @@ class EffectivenessEstimator:
 
     def update(self, residual: np.ndarray, command: np.ndarray) -> Estimate:
         """Fold in one period: the residual :math:`r_k` and the command :math:`u_k` of
-        that period (the filter steps after, for the next period)."""
+        that period (the filter steps after, for the next period): `fold`, then
+        `advance`."""
+        estimate = self.fold(residual)
+        self.advance(command)
+        return estimate
+
+    def advance(self, command: np.ndarray) -> None:
+        """Step the command's filter with the command :math:`u_k` of this period, once
+        its residual was folded in (a controller that compensates the estimate issues
+        :math:`u_k` after `fold`)."""
+        self.filtered = self.filtered + self.rate * (command - self.filtered)
+
+    def fold(self, residual: np.ndarray) -> Estimate:
+        """Fold in the residual :math:`r_k` of this period, against :math:`\\bar u_k`."""
         lam, u_bar = self.forgetting, self.filtered
         phi = np.stack([u_bar, np.ones(self.shape)], axis=-1)
         y = u_bar + residual
@@ -234,9 +247,7 @@ class EffectivenessEstimator:
                               (self._error, error * error)):
             moment *= lam
             moment += value
-        estimate = self._estimate(u_bar)
-        self.filtered = u_bar + self.rate * (command - u_bar)
-        return estimate
+        return self._estimate(u_bar)
 
     def _estimate(self, u_bar: np.ndarray) -> Estimate:
         weight = self._weight

@@ -35,6 +35,11 @@ For the run (``metrics["run"]``):
 - ``complete``: False when the run diverged or was interrupted (the metrics then
   cover only its first ``samples`` samples).
 
+For a scenario with ``diagnosis:`` (``metrics["diagnosis"]``, `Scores`; docs/metrics.md
+and docs/diagnosis.md "Scores"): per actuator fault entry i, ``fault{i}`` with
+``detected``, ``delay``, ``isolated``, ``observable``, ``missed``, ``rho_error`` and
+``offset_error``; for the run, ``false_alarms`` and ``false_alarms_per_s``.
+
 Every metric is computed online by an `Accumulator` fed the run's samples block by
 block; `compute` is that accumulator fed a whole run.
 """
@@ -48,8 +53,12 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from scipy.signal import lfilter
 
 from fsmc_mj.core import scenario as sc
+from fsmc_mj.core.diagnosed import make_detector, residual_rate
+from fsmc_mj.core.diagnosis import Threshold
+from fsmc_mj.core.dynamics import nominal_model
 from fsmc_mj.core.result import RunResult
 
 #: Samples per internal block. The accumulator cuts the samples it is fed into blocks
@@ -71,10 +80,14 @@ def hf_power_share(x: np.ndarray, dt: float, cutoff: float) -> float:
     return float(power[freq > cutoff].sum() / total) if total > 0 else 0.0
 
 
+#: The metrics' sections that are not a joint's.
+SECTIONS = ("run", "diagnosis")
+
+
 def joints_of(metrics: Mapping[str, Any]) -> list[str]:
     """The joints a metrics dict (`compute`) measures, in the plant's order: every key
-    but ``"run"``."""
-    return [key for key in metrics if key != "run"]
+    but `SECTIONS`."""
+    return [key for key in metrics if key not in SECTIONS]
 
 
 def flatten_metrics(tree: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
@@ -155,6 +168,174 @@ class _Totals:
         self.last_outside = False
         self.outside = 0
         self.violations = 0
+        #: The diagnosis scores of a ``diagnosis:`` run (`Scores`), else None.
+        self.diagnosis: Scores | None = None
+
+#: Time constants of the residual's filter after t = 0 (the observer's start-up) and
+#: after each fault's end (its decay) in which a rising alarm is no false alarm:
+#: five leave e⁻⁵ < 1 % of a step.
+QUIET_TIME_CONSTANTS = 5.0
+# Sample times k·T are compared with window bounds; this absorbs the rounding of k·T.
+_TIME_EPS = 1e-9
+
+
+#: The signals of a diagnosis run `Scores` reads, and the other per-joint arrays.
+_SIGNALS = ("alarm", "rho_hat", "offset_hat")
+_SCORED = (*_SIGNALS, "tau_applied", "fault_gain", "fault_offset")
+
+
+class Scores:
+    """The diagnosis scores of one run, folded block by block (a ``diagnosis:`` run's
+    ``alarm``, ``rho_hat`` and ``offset_hat`` signals against the injected truth).
+
+    For actuator fault entry i on joint j, with onset :math:`t_i` its first active
+    sample and the detection window :math:`[t_i, t_i + W)` (``diagnosis.window``):
+
+    - ``detected``, ``delay``: the first sample of the window at which joint j's alarm
+      is on (its rising edge, unless it was on at the onset), and its time after
+      :math:`t_i`;
+    - ``isolated``: the joint of the first alarm on any joint in the window;
+    - ``observable``: the detector, applied to the true unexplained torque
+      :math:`d = T_a - u` (``tau_applied − tau_cmd``) through the residual's filter,
+
+      .. math::
+
+          \\bar d_{k+1} = \\bar d_k + K T\\,(d_k - \\bar d_k), \\qquad \\bar d_0 = 0,
+
+      (K from `fsmc_mj.core.diagnosed.residual_rate`), alarms on joint j in the window:
+      a fault that is not observable is not ``missed`` (``missed``: observable and not
+      detected);
+    - ``rho_error``, ``offset_error``: the mean of :math:`|\\hat\\rho - g|` and
+      :math:`|\\hat T_{off} - b|` over the samples where the fault is active, at least
+      ``diagnosis.settle`` after :math:`t_i`, and the estimate identifiable, with g, b the
+      gain and bias the fault layer wrote (``fault_gain``, ``fault_offset``: ρ and
+      T_off for the paper's kinds); NaN without such samples.
+
+    False alarms: rising edges (alarm on, off at the sample before; per joint) at
+    samples where no fault entry (actuator or sensor) is active, at least
+    `QUIET_TIME_CONSTANTS` / min K after t = 0 and after the end of the last active
+    window; ``false_alarms_per_s`` divides their count by the time of those samples
+    (NaN when there is none).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with ``diagnosis:``.
+    """
+
+    def __init__(self, scenario: sc.Scenario) -> None:
+        cfg = scenario.diagnosis
+        if cfg is None:
+            raise ValueError("the scenario has no diagnosis: section")
+        self.names = scenario.joint_names
+        n = len(self.names)
+        self.dt = scenario.period
+        model = None if cfg.observer == "momentum" else nominal_model(
+            scenario.controller.model, scenario.nominal_mjcf)
+        rate = residual_rate(cfg.observer, np.asarray(cfg.gain), model)
+        self.rate = rate * self.dt
+        self.detector = make_detector(cfg, (n,), self.dt)
+        self.window, self.settle = cfg.window, cfg.settle
+        self.quiet = QUIET_TIME_CONSTANTS / float(rate.min())
+        #: (column in ``fault_active``, joint index, kind) of each actuator fault entry.
+        self.entries = [(i, f.joint_index, f.kind) for i, f in enumerate(scenario.faults)
+                        if not isinstance(f, sc.SensorFault)]
+        size = len(self.entries)
+        self.truth = np.zeros(n)  # d̄_k
+        self.command = np.zeros(n)  # ū_k
+        self.last_alarm = np.zeros(n, dtype=bool)
+        self.last_active = False
+        self.last_end = -np.inf
+        self.onset = np.full(size, np.nan)
+        self.first_own = np.full(size, np.nan)
+        self.first_any = np.full(size, np.nan)
+        self.isolated = [-1] * size
+        self.observable = np.zeros(size, dtype=bool)
+        self.errors = np.zeros((size, 2))
+        self.counts = np.zeros(size, dtype=np.int64)
+        self.false_alarms = 0
+        self.quiet_samples = 0
+
+    def _filtered(self, x: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """x (m, n) through the residual's filter: the values before each sample (the
+        first is ``state``); ``state`` becomes the value after the last."""
+        out = np.empty_like(x)
+        for j, a in enumerate(self.rate):
+            after, _ = lfilter([a], [1.0, a - 1.0], x[:, j], zi=[(1.0 - a) * state[j]])
+            out[0, j], out[1:, j] = state[j], after[:-1]
+            state[j] = after[-1]
+        return out
+
+    def fold(self, t: np.ndarray, alarm: np.ndarray, rho: np.ndarray, offset: np.ndarray,
+             applied: np.ndarray, command: np.ndarray, active: np.ndarray,
+             gain: np.ndarray, bias: np.ndarray) -> None:
+        """Fold consecutive samples: times (m,), the alarm, estimates, applied and
+        commanded torques, fault gain and bias (m, n), the active entries (m, F)."""
+        if len(t) == 0:
+            return
+        truth = self._filtered(applied - command, self.truth)
+        filtered_command = self._filtered(command, self.command)
+        if isinstance(self.detector, Threshold):  # vectorised; a CUSUM sums sample by sample
+            ideal = self.detector(truth, filtered_command)
+        else:
+            ideal = np.array([self.detector(d, u) for d, u in
+                              zip(truth, filtered_command, strict=True)])
+        for e, (column, j, _) in enumerate(self.entries):
+            on = active[:, column]
+            if np.isnan(self.onset[e]) and on.any():
+                self.onset[e] = t[np.argmax(on)]
+            onset = self.onset[e]
+            if np.isnan(onset):
+                continue
+            inside = (t + _TIME_EPS >= onset) & (t + _TIME_EPS < onset + self.window)
+            own = inside & alarm[:, j]
+            if np.isnan(self.first_own[e]) and own.any():
+                self.first_own[e] = t[np.argmax(own)]
+            anyone = inside & alarm.any(axis=1)
+            if np.isnan(self.first_any[e]) and anyone.any():
+                k = int(np.argmax(anyone))
+                self.first_any[e], self.isolated[e] = t[k], int(np.argmax(alarm[k]))
+            self.observable[e] |= bool((inside & ideal[:, j]).any())
+            scored = on & (t + _TIME_EPS >= onset + self.settle) & np.isfinite(rho[:, j])
+            if scored.any():
+                self.errors[e] += (np.abs(rho[scored, j] - gain[scored, j]).sum(),
+                                   np.abs(offset[scored, j] - bias[scored, j]).sum())
+                self.counts[e] += int(scored.sum())
+        rising = alarm & ~np.vstack([self.last_alarm, alarm[:-1]])
+        self.last_alarm = alarm[-1].copy()
+        any_active = active.any(axis=1)
+        before = np.concatenate([[self.last_active], any_active[:-1]])
+        ends = np.where(before & ~any_active, t, -np.inf)
+        since = np.maximum.accumulate(np.concatenate([[self.last_end], ends]))[1:]
+        self.last_end, self.last_active = float(since[-1]), bool(any_active[-1])
+        quiet = (~any_active & (t + _TIME_EPS >= self.quiet)
+                 & (t + _TIME_EPS >= since + self.quiet))
+        self.false_alarms += int(rising[quiet].sum())
+        self.quiet_samples += int(quiet.sum())
+
+    def metrics(self) -> dict[str, Any]:
+        """The scores of the samples folded so far."""
+        out: dict[str, Any] = {}
+        for e, (column, j, kind) in enumerate(self.entries):
+            detected = not np.isnan(self.first_own[e])
+            errors = (self.errors[e] / self.counts[e] if self.counts[e]
+                      else np.full(2, np.nan))
+            out[f"fault{column}"] = {
+                "kind": kind,
+                "joint": self.names[j],
+                "onset": float(self.onset[e]),
+                "observable": bool(self.observable[e]),
+                "detected": detected,
+                "missed": bool(self.observable[e]) and not detected,
+                "delay": float(self.first_own[e] - self.onset[e]),
+                "isolated": self.names[self.isolated[e]] if self.isolated[e] >= 0 else None,
+                "rho_error": float(errors[0]),
+                "offset_error": float(errors[1]),
+            }
+        time = self.quiet_samples * self.dt
+        out["false_alarms"] = self.false_alarms
+        out["false_alarms_per_s"] = self.false_alarms / time if time > 0 else math.nan
+        return out
 
 
 class Accumulator:
@@ -208,6 +389,13 @@ class Accumulator:
         self._fill = 0
         self._totals = _Totals(n)
         self._steady: list[np.ndarray] = []
+        # A diagnosis run's scores read these too (`Scores.fold`), per sample rows.
+        self._scored = scenario.diagnosis is not None
+        if self._scored:
+            self._totals.diagnosis = Scores(scenario)
+            faults = len(scenario.faults)
+            self._diag = {name: np.empty((BLOCK, n)) for name in _SCORED}
+            self._diag["fault_active"] = np.empty((BLOCK, faults), dtype=bool)
 
     def add(self, block: RunResult) -> None:
         """Fold the next consecutive samples of the run (any number, 0 included)."""
@@ -224,6 +412,11 @@ class Accumulator:
             self._q[:, cols] = block.q[rows].T
             if self.measured:
                 self._em[:, cols] = (block.q_ref[rows] - block.q_measured[rows]).T
+            if self._scored:
+                for name, buffer in self._diag.items():
+                    source = block.signals.get(name) if name in _SIGNALS else None
+                    buffer[cols] = (source if source is not None
+                                    else getattr(block, name))[rows]
             self._fill += k
             start += k
             if self._fill == BLOCK:
@@ -284,6 +477,8 @@ class Accumulator:
             "complete": status == "ok",
             "samples": n,
         }
+        if totals.diagnosis is not None:
+            out["diagnosis"] = totals.diagnosis.metrics()
         return out
 
     def _band_times(self, totals: _Totals, j: int) -> tuple[float, float]:
@@ -334,6 +529,11 @@ class Accumulator:
             if self.step is not None:
                 self._fold_band(totals, t, err, *self.step)
             self._fold_lyapunov(totals, s)
+            if totals.diagnosis is not None:
+                d = {name: buffer[:m] for name, buffer in self._diag.items()}
+                totals.diagnosis.fold(t, d["alarm"] > 0.5, d["rho_hat"], d["offset_hat"],
+                                      d["tau_applied"], self._tau[:, :m].T, d["fault_active"],
+                                      d["fault_gain"], d["fault_offset"])
 
     @staticmethod
     def _fold_measured(totals: _Totals, err: np.ndarray, in_steady: np.ndarray) -> None:

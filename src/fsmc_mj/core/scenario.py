@@ -1280,6 +1280,80 @@ class Sensing(Strict):
         return self
 
 
+#: The observer gain of a ``diagnosis:`` section that gives none: the momentum
+#: observer's k (1/s: a residual filter of 20 ms), the NDOB's c (N·m·s/rad: joint i's
+#: time constant about M_ii/c, 5–40 ms on the paper's arm).
+DIAGNOSIS_GAIN = {"momentum": 50.0, "ndob": 1000.0}
+#: Each detector's parameters and their defaults when not given: the threshold's level
+#: h0 (N·m) and slope c; the CUSUM's drift ν (N·m) and level h (N·m·s).
+DETECTOR_KEYS = {"threshold": {"threshold": 5.0, "slope": 0.0},
+                 "cusum": {"drift": 2.0, "level": 0.05}}
+
+
+class EstimatorConfig(Strict):
+    """The RLS estimate of ρ and T_off (`fsmc_mj.core.diagnosis.EffectivenessEstimator`):
+    ``forgetting`` λ in (0, 1] (a window of about T/(1 − λ) seconds), ``excitation`` the
+    least forgetting-weighted variance of the filtered command, (N·m)², that separates ρ
+    from T_off."""
+
+    forgetting: Real = Field(default=0.999, gt=0.0, le=1.0)
+    excitation: Real = Field(default=1.0, ge=0.0)
+
+
+class DiagnosisConfig(Strict):
+    """Fault diagnosis around the controller (`fsmc_mj.core.diagnosed.Diagnosed`,
+    docs/diagnosis.md).
+
+    ``observer``: the residual generator, ``momentum`` or ``ndob`` (required); ``gain``
+    its gain per joint (default `DIAGNOSIS_GAIN`); ``detector``: ``threshold`` (keys
+    ``threshold``, ``slope``) or ``cusum`` (keys ``drift``, ``level``), each key per joint
+    with the defaults of `DETECTOR_KEYS`; ``estimator``: `EstimatorConfig`; ``active``:
+    compensate the estimated fault (active FTC). ``window`` (s): the time after a fault's
+    onset in which its alarm counts as a detection; ``settle`` (s): the time after the
+    onset from which its estimates are scored (docs/diagnosis.md "Scores").
+    """
+
+    observer: Literal["momentum", "ndob"]
+    gain: JointValues  # filled from `DIAGNOSIS_GAIN` when not given (`_defaults`)
+    detector: Literal["threshold", "cusum"] = "threshold"
+    # Only the chosen detector's keys are set (`_detector_keys`); the others are left out.
+    threshold: JointValues | None = Field(default=None, exclude_if=lambda v: v is None)
+    slope: JointValues | None = Field(default=None, exclude_if=lambda v: v is None)
+    drift: JointValues | None = Field(default=None, exclude_if=lambda v: v is None)
+    level: JointValues | None = Field(default=None, exclude_if=lambda v: v is None)
+    estimator: EstimatorConfig = EstimatorConfig()
+    active: bool = False
+    window: Real = Field(default=1.0, gt=0.0)
+    settle: Real = Field(default=2.0, ge=0.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _defaults(cls, data: Any) -> Any:
+        # The gain's and the detector's defaults depend on the observer and detector.
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        observer, detector = data.get("observer"), data.get("detector", "threshold")
+        if "gain" not in data and observer in DIAGNOSIS_GAIN:
+            data["gain"] = DIAGNOSIS_GAIN[observer]
+        if detector in DETECTOR_KEYS:
+            for other, keys in DETECTOR_KEYS.items():
+                for key in keys:
+                    if other != detector and key in data:
+                        raise AtKey((key,), f"belongs to detector: {other}, and the detector "
+                                    f"is {detector!r}")
+            for key, default in DETECTOR_KEYS[detector].items():
+                data.setdefault(key, default)
+        return data
+
+    _positive = field_validator("gain")(_positive_each)
+
+    @field_validator("threshold", "slope", "drift", "level")
+    @classmethod
+    def _nonneg(cls, v: tuple[float, ...] | None) -> tuple[float, ...] | None:
+        return v if v is None else _nonneg_each(v)
+
+
 #: A scenario name: it becomes part of log file names. At most 200 characters: the log
 #: file adds 46 and a file name holds 255.
 NAME_PATTERN = r"^[A-Za-z0-9_.\-]+$"
@@ -1315,6 +1389,9 @@ class ScenarioSpec(Strict):
     # Left out of `Scenario.resolved` at its default: a scenario without the section
     # resolves (and hashes, `fsmc_mj.sweep`) as one that states the exact rate sensor.
     sensing: Sensing = Field(default=Sensing(), exclude_if=lambda v: v == Sensing())
+    # Left out of `Scenario.resolved` when absent: a scenario without it resolves (and
+    # hashes, and logs) as before the key existed.
+    diagnosis: DiagnosisConfig | None = Field(default=None, exclude_if=lambda v: v is None)
 
     @model_validator(mode="before")
     @classmethod
@@ -1390,6 +1467,15 @@ class ScenarioSpec(Strict):
                             f"sensing.velocity: sensor, and it is {self.sensing.velocity!r}: "
                             f"the rates are estimated from the angles, which the position "
                             f"faults corrupt")
+        return self
+
+    @model_validator(mode="after")
+    def _stable_observer(self) -> ScenarioSpec:
+        # The momentum observer's discrete filter is stable for k T < 2 only.
+        cfg = self.diagnosis
+        if cfg is not None and cfg.observer == "momentum" and max(cfg.gain) * self.period >= 2:
+            raise AtKey(("diagnosis", "gain"), f"must be below 2 / control period = "
+                        f"{2 / self.period:g} 1/s for the momentum observer, got {list(cfg.gain)}")
         return self
 
     @model_validator(mode="after")

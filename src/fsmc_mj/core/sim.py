@@ -20,6 +20,7 @@ import mujoco
 from fsmc_mj.core import interrupts, provenance
 from fsmc_mj.core import metrics as metrics_mod
 from fsmc_mj.core.controllers import Controller, make_controller
+from fsmc_mj.core.diagnosed import with_diagnosis
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.faults import label as fault_label
 from fsmc_mj.core.faults import with_model_faults
@@ -69,8 +70,11 @@ def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
             raise UserError(
                 f"the controller cannot be built for a control period of {scenario.period:g} s "
                 f"({exc})", file=_where(scenario), key=_period_key(scenario)) from None
-    # Faults read `rho_on: model` / `both` act on the controller's nominal model.
-    return Setup(scenario, model, with_model_faults(controller, scenario.faults), mjcf_xml)
+    # Faults read `rho_on: model` / `both` act on the controller's nominal model; the
+    # diagnosis sees the command the controller issues, around both.
+    controller = with_diagnosis(with_model_faults(controller, scenario.faults),
+                                scenario.diagnosis)
+    return Setup(scenario, model, controller, mjcf_xml)
 
 
 def check_controller(scenario: Scenario, controller: Controller) -> None:

@@ -110,6 +110,11 @@ class Controller(ABC):
     def _allocate(self) -> None:  # noqa: B027 - stateless controllers hold no state
         """Size the state that persists between periods for `shape`."""
 
+    def _stack_parts(self, controllers: Sequence[Controller]) -> None:  # noqa: B027
+        """Stack what the controllers hold besides their `gains` (a wrapper: its inner
+        controllers), on the copy of the first that `stack` returns, before its gains
+        are set; plain laws hold nothing else."""
+
     def _structure(self) -> tuple[Hashable, ...]:
         """What, besides `gains`, must be equal for controllers to be stacked."""
         return ()
@@ -146,6 +151,7 @@ class Controller(ABC):
             raise ValueError("only single controllers of one batchable kind and structure "
                              "can be stacked")
         stacked = copy.copy(first)
+        stacked._stack_parts(controllers)
         stacked._set_gains(**{name: np.stack([getattr(c, name) for c in controllers])
                               for name in first.gains})
         stacked.reset()
