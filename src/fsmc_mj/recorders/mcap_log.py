@@ -11,7 +11,9 @@ One file per run, profile ``""``, zstd chunks, two message encodings:
   (`FLAT_TOPICS`, package ``fsmc_mj``), a field per joint of the plant
   (`flat_messages`); in the log of a controller that reports signals
   (`RunInfo.signals`, e.g. an observer's estimate) also one ``JointPair`` channel per
-  signal, ``/controller/NAME`` (`signal_topic`).
+  signal, ``/controller/NAME`` (`signal_topic`), and for a run with ``diagnosis:`` the
+  channels ``/diagnosis/residual``, ``/diagnosis/alarm``, ``/diagnosis/rho_hat`` and
+  ``/diagnosis/offset_hat`` in the same message.
 
 Every message is stamped with the simulation time (``log_time = publish_time =
 round(t * 1e9)``) and no payload holds wall-clock time, so one scenario run twice
@@ -84,6 +86,7 @@ from mcap_protobuf.schema import register_schema as register_protobuf_schema
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from fsmc_mj.core.arm import joint_names
+from fsmc_mj.core.diagnosed import DIAGNOSIS_SIGNALS
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.io import PART, commit, create_part, discard, open_for_reading, open_for_writing
 from fsmc_mj.core.metrics import flatten_metrics
@@ -133,6 +136,7 @@ __all__ = [
     "mjcf_attachment",
     "recover",
     "run_info",
+    "signal_name",
     "signal_topic",
 ]
 
@@ -195,13 +199,25 @@ SAMPLE_TOPICS: tuple[str, ...] = (JOINT_STATES, TF, *FLAT_TOPICS)
 #: a ``JointPair``, one message per sample after the others: only in the log of a
 #: controller that reports it (`RunInfo.signals`), so that other logs keep their channels.
 SIGNAL_PREFIX = "/controller/"
+#: The signals of a ``diagnosis:`` run (`fsmc_mj.core.diagnosed.DIAGNOSIS_SIGNALS`) are
+#: logged on ``/diagnosis/NAME`` instead, in the same message.
+DIAGNOSIS_PREFIX = "/diagnosis/"
 #: The flat message of a signal's channel.
 SIGNAL_MESSAGE = "JointPair"
 
 
 def signal_topic(name: str) -> str:
-    """The channel of the controller's signal ``name``."""
-    return SIGNAL_PREFIX + name
+    """The channel of the controller's signal ``name``: ``/diagnosis/NAME`` for a
+    diagnosis signal, else ``/controller/NAME``."""
+    return (DIAGNOSIS_PREFIX if name in DIAGNOSIS_SIGNALS else SIGNAL_PREFIX) + name
+
+
+def signal_name(topic: str) -> str | None:
+    """The signal a channel carries (`signal_topic`'s inverse), None for another channel."""
+    for prefix in (SIGNAL_PREFIX, DIAGNOSIS_PREFIX):
+        if topic.startswith(prefix) and signal_topic(topic[len(prefix):]) == topic:
+            return topic[len(prefix):]
+    return None
 
 
 def sample_topics(topics: Iterable[str]) -> tuple[str, ...]:
@@ -211,7 +227,7 @@ def sample_topics(topics: Iterable[str]) -> tuple[str, ...]:
     topics = list(topics)
     return (*SAMPLE_TOPICS, *((JOINT_STATES_MEASURED,) if JOINT_STATES_MEASURED in topics
                               else ()),
-            *(topic for topic in topics if topic.startswith(SIGNAL_PREFIX)))
+            *(topic for topic in topics if signal_name(topic) is not None))
 
 
 def _message(topic: str) -> str:
@@ -894,8 +910,8 @@ class McapRecorder:
             payloads.append(_joint_states(stamps, self._flavour.joints, block.q_measured,
                                           block.qdot_measured, np.zeros((n, 0))))
         for topic in sample_topics(self._channels):
-            if topic.startswith(SIGNAL_PREFIX):
-                values = np.column_stack([block.t, block.signals[topic[len(SIGNAL_PREFIX):]]])
+            if (name := signal_name(topic)) is not None:
+                values = np.column_stack([block.t, block.signals[name]])
                 payloads.append(self._flavour.signal(topic, stamps, values, None))
         sequence = (self._written + np.arange(n)) & 0xFFFFFFFF
         channels = [self._channels[topic] for topic in sample_topics(self._channels)]
@@ -1034,8 +1050,8 @@ def load_log(path: Path) -> RunResult:
         fault_active=arrays["fault_active"],
         q_measured=arrays.get("q_measured"),
         qdot_measured=arrays.get("qdot_measured"),
-        signals={topic[len(SIGNAL_PREFIX):]: arrays[topic] for topic in topics
-                 if topic.startswith(SIGNAL_PREFIX)},
+        signals={name: arrays[topic] for topic in topics
+                 if (name := signal_name(topic)) is not None},
         status=status,
         status_time=status_time,
         status_reason=reason,
@@ -1106,7 +1122,7 @@ def _arrays_from_payloads(payloads: dict[str, tuple[np.ndarray, np.ndarray]] | N
             arrays["fault_active"] = active
         _split_flat(arrays, topic, values, len(joints))
     for topic in payloads:
-        if topic.startswith(SIGNAL_PREFIX):
+        if signal_name(topic) is not None:
             times, matrix = payloads[topic]
             read = flavour.read_signal(topic, times[:n].astype(np.int64), matrix[:n], n_faults)
             if read is None:
@@ -1135,7 +1151,7 @@ def _arrays_from_messages(reader: McapReader, topics: list[str], n_faults: int,
         _split_flat(arrays, topic, values.reshape(n, len(fields)), joints)
     fields = flavour.fields(SIGNAL_MESSAGE)[1:]
     for topic in rows:
-        if topic.startswith(SIGNAL_PREFIX):
+        if signal_name(topic) is not None:
             values = np.array([[getattr(m, f) for f in fields] for m in rows[topic][:n]], float)
             arrays[topic] = values.reshape(n, joints)
     active = [list(getattr(m, FAULT_ACTIVE_FIELD)) for m in rows[FAULT_TOPIC][:n]]
@@ -1441,8 +1457,8 @@ def run_info(path: Path) -> tuple[RunInfo, RunResult]:
             metadata={k: v for k, v in run.items() if k not in (*_IDENTITY_KEYS, *_END_KEYS)},
             fault_labels=tuple(summary["faults"]),
             measured=JOINT_STATES_MEASURED in summary["channels"],
-            signals=tuple(topic[len(SIGNAL_PREFIX):] for topic in summary["channels"]
-                          if topic.startswith(SIGNAL_PREFIX)),
+            signals=tuple(name for topic in summary["channels"]
+                          if (name := signal_name(topic)) is not None),
         )
     except KeyError as exc:
         raise UserError(f"the log has no {exc.args[0]}", file=str(path)) from None

@@ -85,6 +85,7 @@ import rerun.blueprint as rrb
 import rerun_bindings
 
 from fsmc_mj.core.arm import joint_names
+from fsmc_mj.core.diagnosed import DIAGNOSIS_SIGNALS
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.io import PART, commit_path, start_part
 from fsmc_mj.core.metrics import format_value
@@ -371,7 +372,8 @@ def default_blueprint(model: mujoco.MjModel, signals: tuple[str, ...] = ()) -> r
     Right: tabs of time series, at most three rows each: tracking (angles, errors,
     torques; a view per joint in each row), all joints (the tracking errors and the
     sliding surfaces, a view each with a series per joint, and V; a view per
-    controller signal of ``signals``), the faults
+    controller signal of ``signals``), with ``diagnosis:`` the diagnosis (residuals and
+    alarms, ρ̂ and T̂_off, a series per joint each), the faults
     (windows and events), and a row per joint of the actuator gain and offset written
     and the disturbance. Tracking and actuators take `JOINTS_PER_TAB` joints a tab
     (one tab each for the paper's arm). Rerun's blueprint,
@@ -391,9 +393,17 @@ def default_blueprint(model: mujoco.MjModel, signals: tuple[str, ...] = ()) -> r
         _plots(("plots/sliding_surface", "sliding surface s, every joint")),
         _plots(("plots/lyapunov", "Lyapunov V = ½ sᵀs")),
         *(_plots((f"plots/signal/{name}", f"controller signal {name}, every joint"))
-          for name in signals),
+          for name in signals if name not in DIAGNOSIS_SIGNALS),
         name="all joints",
     )
+    # A run with ``diagnosis:``: its residuals, alarms and estimates, a series per joint.
+    diagnosis = [rrb.Vertical(
+        _plots(("plots/signal/residual", "residual r, every joint (N·m)"),
+               ("plots/signal/alarm", "alarm (0/1), every joint")),
+        _plots(("plots/signal/rho_hat", "estimate ρ̂, every joint"),
+               ("plots/signal/offset_hat", "estimate T̂_off, every joint (N·m)")),
+        name="diagnosis",
+    )] if set(DIAGNOSIS_SIGNALS) <= set(signals) else []
     faults = rrb.Vertical(
         _plots((FAULT_ACTIVE, "fault windows (lane i: entry i)")),
         rrb.TextLogView(origin="run/events", name="events"),
@@ -416,7 +426,7 @@ def default_blueprint(model: mujoco.MjModel, signals: tuple[str, ...] = ()) -> r
     arm = rrb.Spatial3DView(origin="world", name="arm", eye_controls=arm_eye(model).controls())
     left = rrb.Vertical(arm, documents, row_shares=[3, 2])
     return rrb.Blueprint(
-        rrb.Horizontal(left, rrb.Tabs(*tracking, every_joint, faults, *actuators),
+        rrb.Horizontal(left, rrb.Tabs(*tracking, every_joint, *diagnosis, faults, *actuators),
                        column_shares=[2, 3]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
@@ -603,8 +613,16 @@ def _metrics_markdown(metrics: Mapping[str, Any], joints: tuple[str, ...]) -> rr
     )]
     for group, values in metrics.items():
         if group not in joints and isinstance(values, Mapping):
-            rows = [(k, METRIC_UNITS.get(k, ""), format_value(v)) for k, v in values.items()]
+            rows = [(k, METRIC_UNITS.get(k, ""), format_value(v)) for k, v in values.items()
+                    if not isinstance(v, Mapping)]
             parts.append(f"## {group}\n\n" + _markdown_table(("metric", "unit", "value"), rows))
+            # A group's entries (the diagnosis' faults): a row each, a column per score.
+            entries = {k: v for k, v in values.items() if isinstance(v, Mapping)}
+            columns = dict.fromkeys(c for v in entries.values() for c in v)
+            if entries:
+                parts.append(_markdown_table(
+                    ("entry", *columns),
+                    [(k, *(format_value(v.get(c)) for c in columns)) for k, v in entries.items()]))
     return _markdown("\n".join(parts))
 
 
