@@ -28,6 +28,7 @@ from dm_env import specs
 from gymnasium import spaces
 
 from fsmc_mj.core.controllers import Controller
+from fsmc_mj.core.diagnosed import with_diagnosis
 from fsmc_mj.core.faults import MODEL_FIELDS
 from fsmc_mj.core.period import Lockstep, OneRun, stepping
 from fsmc_mj.core.plant import build_model
@@ -245,7 +246,10 @@ def policy_from(controller: Controller, scenario: Scenario | None = None
     """A dm_env policy (time step → action) calling ``controller`` once per step.
 
     The controller is reset on the first step of each episode and sees the
-    observation's t, q, q̇ and reference, as in `fsmc_mj.simulate`.
+    observation's t, q, q̇ and reference, as in `fsmc_mj.simulate`. With a ``scenario``
+    that has ``diagnosis:``, the controller is wrapped as `fsmc_mj.simulate` wraps it
+    (`fsmc_mj.core.diagnosed.Diagnosed`: the actions are its commands, active FTC
+    included).
 
     Raises
     ------
@@ -255,6 +259,7 @@ def policy_from(controller: Controller, scenario: Scenario | None = None
     """
     if scenario is not None:
         check_controller(scenario, controller)
+        controller = with_diagnosis(controller, scenario.diagnosis)
 
     def policy(time_step: dm_env.TimeStep) -> np.ndarray:
         if time_step.first():

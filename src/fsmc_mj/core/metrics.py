@@ -179,6 +179,12 @@ QUIET_TIME_CONSTANTS = 5.0
 _TIME_EPS = 1e-9
 
 
+def _real(x: float) -> float:
+    """``x`` as a float, ``math.nan`` itself for a NaN (metrics compare equal with ``==``,
+    as `compute` gives them elsewhere)."""
+    return math.nan if math.isnan(x) else float(x)
+
+
 #: The signals of a diagnosis run `Scores` reads, and the other per-joint arrays.
 _SIGNALS = ("alarm", "rho_hat", "offset_hat")
 _SCORED = (*_SIGNALS, "tau_applied", "fault_gain", "fault_offset")
@@ -323,14 +329,14 @@ class Scores:
             out[f"fault{column}"] = {
                 "kind": kind,
                 "joint": self.names[j],
-                "onset": float(self.onset[e]),
+                "onset": _real(self.onset[e]),
                 "observable": bool(self.observable[e]),
                 "detected": detected,
                 "missed": bool(self.observable[e]) and not detected,
-                "delay": float(self.first_own[e] - self.onset[e]),
+                "delay": _real(self.first_own[e] - self.onset[e]),
                 "isolated": self.names[self.isolated[e]] if self.isolated[e] >= 0 else None,
-                "rho_error": float(errors[0]),
-                "offset_error": float(errors[1]),
+                "rho_error": _real(errors[0]),
+                "offset_error": _real(errors[1]),
             }
         time = self.quiet_samples * self.dt
         out["false_alarms"] = self.false_alarms

@@ -198,10 +198,11 @@ class RunResult:
 
     def equal_arrays(self, other: RunResult) -> bool:
         """True when every sampled array of ``other`` (its signals too) is bit-identical
-        to ours."""
+        to ours (NaN equal to NaN: a signal is NaN where it is not known)."""
         return all(
-            np.array_equal(getattr(self, f.name), getattr(other, f.name))
+            np.array_equal(getattr(self, f.name), getattr(other, f.name), equal_nan=True)
             for f in fields(self)
             if isinstance(getattr(self, f.name), np.ndarray)
         ) and self.signals.keys() == other.signals.keys() and all(
-            np.array_equal(array, other.signals[name]) for name, array in self.signals.items())
+            np.array_equal(array, other.signals[name], equal_nan=True)
+            for name, array in self.signals.items())

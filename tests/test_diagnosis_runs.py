@@ -1,0 +1,216 @@
+"""Fault diagnosis in runs (``diagnosis:``): the wrapper against the filter equation and
+the injected truth, active FTC, every engine alike, the log's /diagnosis channels, the
+scores and their errors."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fsmc_mj import UserError, load_log, load_scenario, simulate
+from fsmc_mj.cli import main
+from fsmc_mj.core.batch import simulate_batch
+from fsmc_mj.core.controllers import Controller
+from fsmc_mj.core.diagnosed import DIAGNOSIS_SIGNALS, Diagnosed
+from fsmc_mj.core.period import Controllers
+from fsmc_mj.core.sim import prepare
+from fsmc_mj.recorders.mcap_log import McapRecorder, log_summary
+from fsmc_mj.recorders.rerun_rec import RerunRecorder
+from tests.conftest import SCENARIOS
+from tests.test_period import episode
+from tests.test_rerun_rec import Rrd
+
+CDF = SCENARIOS / "paper" / "cdf_100.yaml"
+CGF = SCENARIOS / "paper" / "cgf_20.yaml"
+DIAGNOSED = ["diagnosis.observer=momentum"]
+T, K, H = 1e-3, 50.0, 5.0  # the control period and the defaults: gain 50 /s, threshold 5 N·m
+
+
+def offset_run(value: float, joint: str = "joint2", *extra: str):
+    sc = load_scenario(CDF, ["duration=3.0", "metrics.steady_state_from=2.5", *DIAGNOSED,
+                             f"faults=[{{joint: {joint}, kind: offset, value: {value}, "
+                             f"start: 2.0}}]", *extra])
+    return sc, simulate(sc)
+
+
+def gain_scenario(value: float, *extra: str):
+    faults = ", ".join(f"{{joint: {j}, kind: gain, value: {value}, start: 2.0}}"
+                       for j in ("joint1", "joint2"))
+    return load_scenario(CGF, ["duration=6.0", "metrics.steady_state_from=4.0",
+                               f"faults=[{faults}]", *DIAGNOSED, *extra])
+
+
+def test_the_default_detects_an_offset_on_its_joint_after_the_filter_s_delay() -> None:
+    delta = 30.0
+    sc, result = offset_run(delta)
+    assert sc.diagnosis.gain == (K, K) and sc.diagnosis.threshold == (H, H)
+    score = result.metrics["diagnosis"]["fault0"]
+    # r_m = Δ (1 − (1 − kT)^m) m periods after the onset: the alarm at the first m with r > h.
+    m = math.ceil(math.log(1 - H / delta) / math.log(1 - K * T))
+    assert m == 4
+    assert score["detected"] and score["observable"] and not score["missed"]
+    assert score["delay"] == pytest.approx(m * T, abs=1e-9)
+    assert score["isolated"] == "joint2"
+    onset = round(2.0 / T)
+    r = result.signals["residual"]
+    expected = delta * (1 - (1 - K * T) ** np.arange(1, 30))
+    np.testing.assert_allclose(r[onset + 1:onset + 30, 1], expected, atol=2e-3)
+    assert np.abs(r[:, 0]).max() < 2e-3 and not result.signals["alarm"][:, 0].any()
+    assert result.metrics["diagnosis"]["false_alarms"] == 0
+
+
+def test_a_fault_below_the_threshold_is_not_observable_rather_than_missed() -> None:
+    _, result = offset_run(3.0)
+    score = result.metrics["diagnosis"]["fault0"]
+    assert not score["observable"] and not score["detected"] and not score["missed"]
+    assert math.isnan(score["delay"]) and score["isolated"] is None
+
+
+def test_a_gain_fault_under_a_moving_command_is_estimated() -> None:
+    result = simulate(gain_scenario(0.5))
+    scores = result.metrics["diagnosis"]
+    t, rho = result.t, result.signals["rho_hat"]
+    for j, key in enumerate(("fault0", "fault1")):
+        assert scores[key]["detected"] and scores[key]["delay"] <= 0.005
+        # Scored from onset + settle = 4 s: the RLS has forgotten the healthy prior.
+        assert scores[key]["rho_error"] < 0.01
+        assert abs(np.nanmean(rho[t >= 4.0, j]) - 0.5) < 0.01
+        assert np.isfinite(rho[t >= 4.0, j]).all()  # the sinusoid's command excites it
+    assert abs(rho[round(1.9 / T), 0] - 1.0) < 1e-3  # healthy before the onset
+
+
+def test_a_healthy_run_raises_no_alarm_and_a_threshold_below_its_residual_does() -> None:
+    healthy = ["faults=[]", "duration=4.0", "metrics.steady_state_from=2.0"]
+    result = simulate(load_scenario(CGF, [*healthy, *DIAGNOSED]))
+    scores = result.metrics["diagnosis"]
+    assert scores == {"false_alarms": 0, "false_alarms_per_s": 0.0}
+    assert not result.signals["alarm"].any()
+    assert np.abs(result.signals["residual"]).max() < 1e-3
+    # 1e-5 N·m is below the healthy residual (a few 1e-4 N·m): rising edges are counted
+    # per second of the run after the start-up of 5 / k = 0.1 s.
+    low = simulate(load_scenario(CGF, [*healthy, *DIAGNOSED, "diagnosis.threshold=1e-5"]))
+    scores = low.metrics["diagnosis"]
+    alarm = low.signals["alarm"] > 0.5
+    rising = alarm[1:] & ~alarm[:-1]
+    counted = rising[low.t[1:] >= 5 / K - 1e-9].sum()
+    assert scores["false_alarms"] == counted > 0
+    assert scores["false_alarms_per_s"] == pytest.approx(counted / (4.0 - 5 / K), rel=1e-3)
+
+
+def test_an_alarm_inside_a_fault_s_window_or_its_grace_is_no_false_alarm() -> None:
+    sc, result = offset_run(30.0, "joint2", "faults.0.end=2.5")
+    alarm = result.signals["alarm"][:, 1] > 0.5
+    assert alarm[round(2.1 / T)] and not alarm[-1]  # on in the window, off after its end
+    assert result.metrics["diagnosis"]["false_alarms"] == 0
+
+
+def test_active_ftc_reduces_the_steady_error_under_a_gain_fault() -> None:
+    passive = simulate(gain_scenario(0.5))
+    active = simulate(gain_scenario(0.5, "diagnosis.active=true"))
+    for joint in ("joint1", "joint2"):
+        assert active.metrics[joint]["max_steady_error"] < 0.1 * passive.metrics[joint][
+            "max_steady_error"]
+    # Before the first alarm the command is the inner controller's, bit for bit.
+    before = passive.t < 2.0
+    np.testing.assert_array_equal(active.tau_cmd[before], passive.tau_cmd[before])
+    assert active.metrics["diagnosis"]["fault0"]["rho_error"] < 0.01
+
+
+def test_batch_and_environment_run_the_wrapper_as_simulate_does() -> None:
+    short = ["duration=3.0", "metrics.steady_state_from=2.0", "faults.0.start=1.0",
+             "faults.1.start=1.0"]
+    scenarios = [load_scenario(CGF, [*short, *o]) for o in (
+        DIAGNOSED, [*DIAGNOSED, "diagnosis.gain=[80, 40]", "diagnosis.active=true"],
+        [*DIAGNOSED, "diagnosis.active=true", "faults.0.value=0.5"], [],
+        ["diagnosis.observer=ndob", "diagnosis.detector=cusum"],
+        ["diagnosis.observer=ndob", "diagnosis.detector=cusum", "diagnosis.level=0.1"])]
+    # Runs of one structure are one stacked wrapper around one stacked controller.
+    controllers = [prepare(s).controller for s in scenarios[1:3]]
+    assert all(isinstance(c, Diagnosed) and c.batchable for c in controllers)
+    stacked = Controller.stack(controllers)
+    assert stacked.shape == (2, 2) and stacked.inner.shape == (2, 2)
+    # Passive, active (two runs), bare, NDOB with CUSUM (two runs): four groups.
+    groups = Controllers([prepare(s).controller for s in scenarios], 2)._groups
+    assert [len(rows) for rows, _ in groups] == [1, 2, 1, 2]
+    for batched, sc in zip(simulate_batch(scenarios), scenarios, strict=True):
+        alone = simulate(sc)
+        assert batched.equal_arrays(alone) and batched.metrics == alone.metrics, sc.diagnosis
+        assert list(alone.signals) == (list(DIAGNOSIS_SIGNALS) if sc.diagnosis else [])
+    sc = scenarios[2]
+    seen, _ = episode(sc)  # the environment's policy is wrapped as the run's controller
+    alone = simulate(sc)
+    for name in ("q", "tau_cmd", "tau_applied"):
+        np.testing.assert_array_equal(getattr(seen, name), getattr(alone, name), err_msg=name)
+    passive = simulate(load_scenario(CGF, [*short, *DIAGNOSED, "faults.0.value=0.5"]))
+    assert not np.array_equal(alone.tau_cmd, passive.tau_cmd)  # FTC acted
+
+
+def test_the_online_scores_equal_those_of_the_whole_run() -> None:
+    sc = gain_scenario(0.5, "diagnosis.detector=cusum")
+    assert simulate(sc, keep=False).metrics == simulate(sc).metrics
+
+
+def test_the_log_has_diagnosis_channels_that_match_the_run(tmp_path, capsys) -> None:
+    sc = load_scenario(CDF, ["duration=2.5", "metrics.steady_state_from=2.2", *DIAGNOSED,
+                             "faults.0.start=2.0", "faults.1.start=2.0"])
+    mcap = McapRecorder(tmp_path / "logs", flush_every=300)
+    rrd = tmp_path / "run.rrd"
+    result = simulate(sc, recorders=[mcap, RerunRecorder(rrd_path=rrd)])
+    summary = log_summary(mcap.path)
+    for name in DIAGNOSIS_SIGNALS:
+        assert summary["channels"][f"/diagnosis/{name}"] == len(result)
+        assert f"/controller/{name}" not in summary["channels"]
+    loaded = load_log(mcap.path)
+    assert loaded.equal_arrays(result) and set(loaded.signals) == set(DIAGNOSIS_SIGNALS)
+    # Through the log's JSON: NaN (no estimate settled in 0.5 s) is NaN again.
+    assert json.dumps(loaded.metrics["diagnosis"]) == json.dumps(result.metrics["diagnosis"])
+    assert math.isnan(result.metrics["diagnosis"]["fault0"]["rho_error"])
+    recording = Rrd(rrd)
+    _, values = recording.column("/plots/signal/rho_hat/joint2", "Scalars:scalars")
+    np.testing.assert_array_equal(values, result.signals["rho_hat"][:, 1])
+    with pytest.raises(SystemExit) as code:
+        main(["info", str(mcap.path)])
+    out = capsys.readouterr().out
+    assert code.value.code == 0 and "diagnosis" in out and "false alarms: 0" in out
+    assert "0: offset" in out and "1: offset" in out
+
+
+def test_a_run_without_diagnosis_logs_no_diagnosis_channel(tmp_path) -> None:
+    sc = load_scenario(CDF, ["duration=0.3", "metrics.steady_state_from=0.1"])
+    assert "diagnosis" not in sc.resolved() and "diagnosis" not in simulate(sc).metrics
+    mcap = McapRecorder(tmp_path / "logs")
+    simulate(sc, recorders=[mcap])
+    assert not any(t.startswith("/diagnosis") for t in log_summary(mcap.path)["channels"])
+
+
+BAD = [
+    ("diagnosis: {gain: 50}", "bad.yaml:3: diagnosis.observer: missing required key"),
+    ("diagnosis: {observer: kalman}",
+     "bad.yaml:3: diagnosis.observer: must be 'momentum' or 'ndob', got 'kalman'"),
+    ("diagnosis:\n  observer: momentum\n  drift: 1.0",
+     "bad.yaml:5: diagnosis.drift: belongs to detector: cusum, and the detector is 'threshold'"),
+    ("diagnosis:\n  observer: momentum\n  detector: cusum\n  slope: 0.1",
+     "bad.yaml:6: diagnosis.slope: belongs to detector: threshold"),
+    ("diagnosis: {observer: momentum, gain: 2500}",
+     "bad.yaml:3: diagnosis.gain: must be below 2 / control period = 2000 1/s"),
+    ("diagnosis: {observer: momentum, gain: [50, 50, 50]}",
+     "bad.yaml:3: diagnosis.gain: 3 values given, the plant has 2 joints"),
+    ("diagnosis: {observer: ndob, threshold: -1}",
+     "bad.yaml:3: diagnosis.threshold: must be >= 0 for each joint"),
+    ("diagnosis: {observer: momentum, estimator: {forgetting: 1.5}}",
+     "bad.yaml:3: diagnosis.estimator.forgetting"),
+    ("diagnosis: {observer: momentum, windw: 1}", "bad.yaml:3: diagnosis.windw: unknown key"),
+]
+
+
+@pytest.mark.parametrize(("text", "expected"), BAD, ids=[b[1].split(": ")[1] for b in BAD])
+def test_a_bad_diagnosis_key_is_one_located_line(tmp_path, text: str, expected: str) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(f"name: bad\nduration: 1.0\n{text}\n")
+    with pytest.raises(UserError) as info:
+        load_scenario(path)
+    message = str(info.value)
+    assert "\n" not in message and expected.replace("bad.yaml", str(path)) in message, message
