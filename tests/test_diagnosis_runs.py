@@ -15,6 +15,7 @@ from fsmc_mj.cli import main
 from fsmc_mj.core.batch import simulate_batch
 from fsmc_mj.core.controllers import Controller
 from fsmc_mj.core.diagnosed import DIAGNOSIS_SIGNALS, Diagnosed
+from fsmc_mj.core.metrics import Scores
 from fsmc_mj.core.period import Controllers
 from fsmc_mj.core.sim import prepare
 from fsmc_mj.recorders.mcap_log import McapRecorder, log_summary
@@ -100,11 +101,28 @@ def test_a_healthy_run_raises_no_alarm_and_a_threshold_below_its_residual_does()
     assert scores["false_alarms_per_s"] == pytest.approx(counted / (4.0 - 5 / K), rel=1e-3)
 
 
-def test_an_alarm_inside_a_fault_s_window_or_its_grace_is_no_false_alarm() -> None:
-    sc, result = offset_run(30.0, "joint2", "faults.0.end=2.5")
-    alarm = result.signals["alarm"][:, 1] > 0.5
-    assert alarm[round(2.1 / T)] and not alarm[-1]  # on in the window, off after its end
-    assert result.metrics["diagnosis"]["false_alarms"] == 0
+def test_a_rising_alarm_is_a_false_one_only_outside_every_window_and_its_grace() -> None:
+    sc = load_scenario(CDF, ["duration=3.0", "metrics.steady_state_from=2.5", *DIAGNOSED,
+                             "faults=[{joint: joint1, kind: offset, value: 30, start: 1.0, "
+                             "end: 2.0}]"])
+    t = np.arange(3000) * T
+    grace = 5 / K  # five time constants of the residual's filter: 0.1 s
+    # One-period alarms on joint 2 at: the start-up, inside the fault, inside the grace
+    # after its end, after the grace (the only false one), and again.
+    edges = [0.05, 1.5, 2.0 + 0.5 * grace, 2.0 + 1.5 * grace, 2.8]
+    alarm = np.zeros((3000, 2), dtype=bool)
+    alarm[[round(x / T) for x in edges], 1] = True
+    active = ((t >= 1.0 - 1e-9) & (t < 2.0 - 1e-9))[:, None]
+    zeros, nan = np.zeros((3000, 2)), np.full((3000, 2), np.nan)
+    scores = Scores(sc)
+    scores.fold(t, alarm, nan, nan, zeros, zeros, active, np.ones((3000, 2)), zeros)
+    out = scores.metrics()
+    assert out["false_alarms"] == 2
+    quiet = 3.0 - grace - (1.0 + grace)  # [0.1, 1) and [2.1, 3): 1.8 s
+    assert out["false_alarms_per_s"] == pytest.approx(2 / quiet, rel=2e-3)
+    # The fault's own joint never alarmed: not detected; its first alarm is joint 2's.
+    assert not out["fault0"]["detected"] and out["fault0"]["isolated"] == "joint2"
+    assert out["fault0"]["onset"] == 1.0 and math.isnan(out["fault0"]["rho_error"])
 
 
 def test_active_ftc_reduces_the_steady_error_under_a_gain_fault() -> None:

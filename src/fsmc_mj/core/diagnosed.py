@@ -33,17 +33,21 @@ DIAGNOSIS_SIGNALS = ("residual", "alarm", "rho_hat", "offset_hat")
 RHO_MIN = 0.2
 
 
-def residual_rate(observer: str, gain: np.ndarray, model: DynamicsModel) -> np.ndarray:
+def residual_rate(observer: str, gain: np.ndarray, model: DynamicsModel | None
+                  ) -> np.ndarray:
     """K per joint (per row of ``gain``), 1/s: the rate of the residual's first-order
     filter :math:`\\dot r = K(\\tau_{un} - r)` for ``observer`` with ``gain``.
 
     The momentum observer's is its gain k. The NDOB's filter is
     :math:`\\dot e_d = -\\Lambda M(q)^{-1} e_d`, pose-dependent; its rate is taken at
-    q = 0 as :math:`c_i / M_{ii}(0)` (exact for a joint the others do not couple to).
+    q = 0 as :math:`c_i / M_{ii}(0)` (exact for a joint the others do not couple to);
+    ``model``, the nominal model, is needed for it only.
     """
     gain = np.asarray(gain, dtype=float)
     if observer == "momentum":
         return gain
+    if model is None:
+        raise ValueError("the NDOB's rate needs the nominal model")
     return gain / np.diagonal(model.mass_matrix(np.zeros(model.n)))
 
 

@@ -40,7 +40,9 @@ path                                when       content
 ``plots/disturbance/{joint}``       sim_time   ``Scalars``: external torque ω, N·m
 ``plots/signal/{name}/{joint}``     sim_time   ``Scalars``: the controller's signal NAME
                                                (``RunResult.signals``; a controller that
-                                               reports signals only)
+                                               reports signals only, and a
+                                               ``diagnosis:`` run's residual, alarm,
+                                               rho_hat, offset_hat)
 ``run/scenario``                    static     ``TextDocument`` (markdown): resolved scenario
                                                YAML in a fenced block
 ``run/scenario_file``               static     ``TextDocument`` (markdown): scenario file as
