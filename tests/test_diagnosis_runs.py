@@ -54,7 +54,7 @@ def test_the_default_detects_an_offset_on_its_joint_after_the_filter_s_delay() -
     assert m == 4
     assert score["detected"] and score["observable"] and not score["missed"]
     assert score["delay"] == pytest.approx(m * T, abs=1e-9)
-    assert score["isolated"] == "joint2"
+    assert score["isolated"] == 2  # joint2, by its number
     onset = round(2.0 / T)
     r = result.signals["residual"]
     expected = delta * (1 - (1 - K * T) ** np.arange(1, 30))
@@ -67,7 +67,7 @@ def test_a_fault_below_the_threshold_is_not_observable_rather_than_missed() -> N
     _, result = offset_run(3.0)
     score = result.metrics["diagnosis"]["fault0"]
     assert not score["observable"] and not score["detected"] and not score["missed"]
-    assert math.isnan(score["delay"]) and score["isolated"] is None
+    assert math.isnan(score["delay"]) and math.isnan(score["isolated"])
 
 
 def test_a_gain_fault_under_a_moving_command_is_estimated() -> None:
@@ -121,7 +121,7 @@ def test_a_rising_alarm_is_a_false_one_only_outside_every_window_and_its_grace()
     quiet = 3.0 - grace - (1.0 + grace)  # [0.1, 1) and [2.1, 3): 1.8 s
     assert out["false_alarms_per_s"] == pytest.approx(2 / quiet, rel=2e-3)
     # The fault's own joint never alarmed: not detected; its first alarm is joint 2's.
-    assert not out["fault0"]["detected"] and out["fault0"]["isolated"] == "joint2"
+    assert not out["fault0"]["detected"] and out["fault0"]["isolated"] == 2
     assert out["fault0"]["onset"] == 1.0 and math.isnan(out["fault0"]["rho_error"])
 
 
@@ -193,7 +193,7 @@ def test_the_log_has_diagnosis_channels_that_match_the_run(tmp_path, capsys) -> 
         main(["info", str(mcap.path)])
     out = capsys.readouterr().out
     assert code.value.code == 0 and "diagnosis" in out and "false alarms: 0" in out
-    assert "0: offset" in out and "1: offset" in out
+    assert "0: offset" in out and "1: offset" in out and "joint1" in out
 
 
 def test_a_run_without_diagnosis_logs_no_diagnosis_channel(tmp_path) -> None:

@@ -680,17 +680,18 @@ def info(
             table.add_row(key, *(format_value(float(metrics[j][key])) for j in joints))
         console.print(table)
     if "diagnosis" in metrics:
-        _print_diagnosis(metrics["diagnosis"], summary["faults"])
+        _print_diagnosis(metrics["diagnosis"], summary["faults"], summary["joints"])
 
 
 #: The columns of `info`'s diagnosis table: a fault's score and its heading.
-_DIAGNOSIS_COLUMNS = {"joint": "joint", "observable": "observable", "detected": "detected",
+_DIAGNOSIS_COLUMNS = {"observable": "observable", "detected": "detected",
                       "missed": "missed", "delay": "delay (s)", "isolated": "isolated",
                       "rho_error": "ρ̂ error", "offset_error": "T̂_off error (N·m)"}
 
 
-def _print_diagnosis(scores: dict[str, Any], labels: list[str]) -> None:
-    """The diagnosis scores of a log (`fsmc_mj.core.metrics.Scores`): one row per fault."""
+def _print_diagnosis(scores: dict[str, Any], labels: list[str], joints: list[str]) -> None:
+    """The diagnosis scores of a log (`fsmc_mj.core.metrics.Scores`): one row per fault,
+    the isolated joint by its name."""
     table = Table(title="diagnosis")
     table.add_column("fault")
     for heading in _DIAGNOSIS_COLUMNS.values():
@@ -699,7 +700,10 @@ def _print_diagnosis(scores: dict[str, Any], labels: list[str]) -> None:
         if isinstance(score, dict):
             index = int(key.removeprefix("fault"))
             label = labels[index] if index < len(labels) else key
-            table.add_row(label, *(format_value(score[c]) for c in _DIAGNOSIS_COLUMNS))
+            isolated = score["isolated"]
+            named = {**score, "isolated": None if isolated != isolated  # NaN: no alarm
+                     else joints[int(isolated) - 1]}
+            table.add_row(label, *(format_value(named[c]) for c in _DIAGNOSIS_COLUMNS))
     console.print(table)
     console.print(f"false alarms: {scores['false_alarms']} "
                   f"({format_value(scores['false_alarms_per_s'])} per s)")

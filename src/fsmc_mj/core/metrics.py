@@ -37,8 +37,9 @@ For the run (``metrics["run"]``):
 
 For a scenario with ``diagnosis:`` (``metrics["diagnosis"]``, `Scores`; docs/metrics.md
 and docs/diagnosis.md "Scores"): per actuator fault entry i, ``fault{i}`` with
-``detected``, ``delay``, ``isolated``, ``observable``, ``missed``, ``rho_error`` and
-``offset_error``; for the run, ``false_alarms`` and ``false_alarms_per_s``.
+``onset``, ``detected``, ``delay``, ``isolated`` (a joint number), ``observable``,
+``missed``, ``rho_error`` and ``offset_error``; for the run, ``false_alarms`` and
+``false_alarms_per_s``.
 
 Every metric is computed online by an `Accumulator` fed the run's samples block by
 block; `compute` is that accumulator fed a whole run.
@@ -200,7 +201,9 @@ class Scores:
     - ``detected``, ``delay``: the first sample of the window at which joint j's alarm
       is on (its rising edge, unless it was on at the onset), and its time after
       :math:`t_i`;
-    - ``isolated``: the joint of the first alarm on any joint in the window;
+    - ``isolated``: the joint of the first alarm on any joint in the window, as its
+      number 1..n in the plant's order (NaN if none: every score is a number, for
+      sweep tables);
     - ``observable``: the detector, applied to the true unexplained torque
       :math:`d = T_a - u` (``tau_applied − tau_cmd``) through the residual's filter,
 
@@ -233,8 +236,7 @@ class Scores:
         cfg = scenario.diagnosis
         if cfg is None:
             raise ValueError("the scenario has no diagnosis: section")
-        self.names = scenario.joint_names
-        n = len(self.names)
+        n = len(scenario.joint_names)
         self.dt = scenario.period
         model = None if cfg.observer == "momentum" else nominal_model(
             scenario.controller.model, scenario.nominal_mjcf)
@@ -243,8 +245,8 @@ class Scores:
         self.detector = make_detector(cfg, (n,), self.dt)
         self.window, self.settle = cfg.window, cfg.settle
         self.quiet = QUIET_TIME_CONSTANTS / float(rate.min())
-        #: (column in ``fault_active``, joint index, kind) of each actuator fault entry.
-        self.entries = [(i, f.joint_index, f.kind) for i, f in enumerate(scenario.faults)
+        #: (column in ``fault_active``, joint index) of each actuator fault entry.
+        self.entries = [(i, f.joint_index) for i, f in enumerate(scenario.faults)
                         if not isinstance(f, sc.SensorFault)]
         size = len(self.entries)
         self.truth = np.zeros(n)  # d̄_k
@@ -286,7 +288,7 @@ class Scores:
         else:
             ideal = np.array([self.detector(d, u) for d, u in
                               zip(truth, filtered_command, strict=True)])
-        for e, (column, j, _) in enumerate(self.entries):
+        for e, (column, j) in enumerate(self.entries):
             on = active[:, column]
             if np.isnan(self.onset[e]) and on.any():
                 self.onset[e] = t[np.argmax(on)]
@@ -322,19 +324,17 @@ class Scores:
     def metrics(self) -> dict[str, Any]:
         """The scores of the samples folded so far."""
         out: dict[str, Any] = {}
-        for e, (column, j, kind) in enumerate(self.entries):
+        for e, (column, _) in enumerate(self.entries):
             detected = not np.isnan(self.first_own[e])
             errors = (self.errors[e] / self.counts[e] if self.counts[e]
                       else np.full(2, np.nan))
             out[f"fault{column}"] = {
-                "kind": kind,
-                "joint": self.names[j],
                 "onset": _real(self.onset[e]),
                 "observable": bool(self.observable[e]),
                 "detected": detected,
                 "missed": bool(self.observable[e]) and not detected,
                 "delay": _real(self.first_own[e] - self.onset[e]),
-                "isolated": self.names[self.isolated[e]] if self.isolated[e] >= 0 else None,
+                "isolated": self.isolated[e] + 1 if self.isolated[e] >= 0 else math.nan,
                 "rho_error": _real(errors[0]),
                 "offset_error": _real(errors[1]),
             }
