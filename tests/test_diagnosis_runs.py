@@ -232,3 +232,15 @@ def test_a_bad_diagnosis_key_is_one_located_line(tmp_path, text: str, expected: 
         load_scenario(path)
     message = str(info.value)
     assert "\n" not in message and expected.replace("bad.yaml", str(path)) in message, message
+
+
+def test_a_controller_reporting_a_diagnosis_signal_s_name_is_refused_in_one_line() -> None:
+    class Reporting(Controller):
+        signals = ("residual",)
+
+        def compute(self, t, q, qdot, ref):
+            raise AssertionError("never run")
+
+    sc = load_scenario(CDF, ["duration=0.1", "metrics.steady_state_from=0.05", *DIAGNOSED])
+    with pytest.raises(UserError, match=r"diagnosis: the controller reports \['residual'\]"):
+        simulate(sc, controller=Reporting(sc.period))

@@ -72,8 +72,11 @@ def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
                 f"({exc})", file=_where(scenario), key=_period_key(scenario)) from None
     # Faults read `rho_on: model` / `both` act on the controller's nominal model; the
     # diagnosis sees the command the controller issues, around both.
-    controller = with_diagnosis(with_model_faults(controller, scenario.faults),
-                                scenario.diagnosis)
+    try:
+        controller = with_diagnosis(with_model_faults(controller, scenario.faults),
+                                    scenario.diagnosis)
+    except ValueError as exc:  # a user's controller reporting a diagnosis signal's name
+        raise UserError(str(exc), file=_where(scenario), key="diagnosis") from None
     return Setup(scenario, model, controller, mjcf_xml)
 
 
