@@ -18,7 +18,7 @@ from fsmc_mj.core.diagnosed import DIAGNOSIS_SIGNALS, Diagnosed
 from fsmc_mj.core.metrics import Scores
 from fsmc_mj.core.period import Controllers
 from fsmc_mj.core.sim import prepare
-from fsmc_mj.recorders.mcap_log import McapRecorder, log_summary
+from fsmc_mj.recorders.mcap_log import McapRecorder, convert_log, log_summary
 from fsmc_mj.recorders.rerun_rec import RerunRecorder
 from tests.conftest import SCENARIOS
 from tests.test_period import episode
@@ -194,6 +194,17 @@ def test_the_log_has_diagnosis_channels_that_match_the_run(tmp_path, capsys) -> 
     out = capsys.readouterr().out
     assert code.value.code == 0 and "diagnosis" in out and "false alarms: 0" in out
     assert "0: offset" in out and "1: offset" in out and "joint1" in out
+
+
+def test_the_ros2_log_carries_the_diagnosis_channels_too(tmp_path) -> None:
+    sc = load_scenario(CDF, ["duration=0.4", "metrics.steady_state_from=0.2", *DIAGNOSED])
+    mcap = McapRecorder(tmp_path / "logs", ros2=True)
+    result = simulate(sc, recorders=[mcap])
+    assert {f"/diagnosis/{name}" for name in DIAGNOSIS_SIGNALS} <= set(
+        log_summary(mcap.path)["channels"])
+    assert load_log(mcap.path).equal_arrays(result)
+    converted = convert_log(mcap.path, tmp_path / "protobuf.mcap", ros2=False)
+    assert load_log(converted).equal_arrays(result)
 
 
 def test_a_run_without_diagnosis_logs_no_diagnosis_channel(tmp_path) -> None:
