@@ -255,3 +255,19 @@ def test_a_controller_reporting_a_diagnosis_signal_s_name_is_refused_in_one_line
     sc = load_scenario(CDF, ["duration=0.1", "metrics.steady_state_from=0.05", *DIAGNOSED])
     with pytest.raises(UserError, match=r"diagnosis: the controller reports \['residual'\]"):
         simulate(sc, controller=Reporting(sc.period))
+
+
+def test_a_controller_without_a_nominal_model_is_refused_in_one_line() -> None:
+    class Bare:  # a user's object with compute and reset only
+        period = 1e-3
+
+        def reset(self) -> None:
+            pass
+
+        def compute(self, t, q, qdot, ref):
+            raise AssertionError("never run")
+
+    sc = load_scenario(CDF, ["duration=0.1", "metrics.steady_state_from=0.05", *DIAGNOSED])
+    with pytest.raises(UserError, match=r"diagnosis: the observer runs on the controller's "
+                                        r"nominal model, and Bare has none"):
+        simulate(sc, controller=Bare())

@@ -106,6 +106,10 @@ class Diagnosed(Controller):
     """
 
     def __init__(self, inner: Controller, cfg: sc.DiagnosisConfig) -> None:
+        if not isinstance(getattr(inner, "model", None), DynamicsModel):
+            raise ValueError(f"the observer runs on the controller's nominal model, and "
+                             f"{type(inner).__name__} has none (a `model` attribute, a "
+                             f"DynamicsModel)")
         super().__init__(inner.period, inner.model)
         own = tuple(getattr(inner, "signals", ()))
         if clash := set(own) & set(DIAGNOSIS_SIGNALS):

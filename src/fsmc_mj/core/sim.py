@@ -75,7 +75,7 @@ def prepare(scenario: Scenario, controller: Controller | None = None) -> Setup:
     try:
         controller = with_diagnosis(with_model_faults(controller, scenario.faults),
                                     scenario.diagnosis)
-    except ValueError as exc:  # a user's controller reporting a diagnosis signal's name
+    except ValueError as exc:  # a user's controller the diagnosis cannot wrap
         raise UserError(str(exc), file=_where(scenario), key="diagnosis") from None
     return Setup(scenario, model, controller, mjcf_xml)
 
