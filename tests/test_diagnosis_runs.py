@@ -271,3 +271,21 @@ def test_a_controller_without_a_nominal_model_is_refused_in_one_line() -> None:
     with pytest.raises(UserError, match=r"diagnosis: the observer runs on the controller's "
                                         r"nominal model, and Bare has none"):
         simulate(sc, controller=Bare())
+
+
+def test_an_alarm_another_active_fault_explains_does_not_isolate_this_one() -> None:
+    # Both joints fail at 1 s; joint 1 alarms first, joint 2 two periods later.
+    sc = load_scenario(CDF, ["duration=2.0", "metrics.steady_state_from=1.5", *DIAGNOSED,
+                             "faults=[{joint: joint1, kind: offset, value: 30, start: 1.0}, "
+                             "{joint: joint2, kind: offset, value: 30, start: 1.0}]"])
+    t = np.arange(2000) * T
+    alarm = np.zeros((2000, 2), dtype=bool)
+    alarm[1002:, 0] = alarm[1004:, 1] = True
+    on = t >= 1.0 - 1e-9
+    active = np.stack([on, on], axis=1)
+    zeros, nan = np.zeros((2000, 2)), np.full((2000, 2), np.nan)
+    scores = Scores(sc)
+    scores.fold(t, alarm, nan, nan, zeros, zeros, active, np.ones((2000, 2)), zeros)
+    out = scores.metrics()
+    assert out["fault0"]["isolated"] == 1 and out["fault1"]["isolated"] == 2
+    assert out["fault1"]["delay"] == pytest.approx(0.004)

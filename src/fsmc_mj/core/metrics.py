@@ -201,9 +201,10 @@ class Scores:
     - ``detected``, ``delay``: the first sample of the window at which joint j's alarm
       is on (its rising edge, unless it was on at the onset), and its time after
       :math:`t_i`;
-    - ``isolated``: the joint of the first alarm on any joint in the window, as its
-      number 1..n in the plant's order (NaN if none: every score is a number, for
-      sweep tables);
+    - ``isolated``: the joint of the first alarm in the window on joint j or on a joint
+      no other actuator fault acts on at that sample (an alarm another active fault
+      explains does not count against this one), as its number 1..n in the plant's
+      order (NaN if none: every score is a number, for sweep tables);
     - ``observable``: the detector, applied to the true unexplained torque
       :math:`d = T_a - u` (``tau_applied − tau_cmd``) through the residual's filter,
 
@@ -288,6 +289,9 @@ class Scores:
         else:
             ideal = np.array([self.detector(d, u) for d, u in
                               zip(truth, filtered_command, strict=True)])
+        faulted = np.zeros_like(alarm)  # per sample and joint: an actuator fault acts
+        for column, j in self.entries:
+            faulted[:, j] |= active[:, column]
         for e, (column, j) in enumerate(self.entries):
             on = active[:, column]
             if np.isnan(self.onset[e]) and on.any():
@@ -299,10 +303,13 @@ class Scores:
             own = inside & alarm[:, j]
             if np.isnan(self.first_own[e]) and own.any():
                 self.first_own[e] = t[np.argmax(own)]
-            anyone = inside & alarm.any(axis=1)
+            explained = faulted.copy()
+            explained[:, j] = False
+            unexplained = alarm & ~explained
+            anyone = inside & unexplained.any(axis=1)
             if np.isnan(self.first_any[e]) and anyone.any():
                 k = int(np.argmax(anyone))
-                self.first_any[e], self.isolated[e] = t[k], int(np.argmax(alarm[k]))
+                self.first_any[e], self.isolated[e] = t[k], int(np.argmax(unexplained[k]))
             self.observable[e] |= bool((inside & ideal[:, j]).any())
             scored = on & (t + _TIME_EPS >= onset + self.settle) & np.isfinite(rho[:, j])
             if scored.any():
