@@ -39,6 +39,15 @@ def test_run_writes_a_log_and_prints_json(tmp_path, capsys):
     assert code == 0 and "fault:     1: offset joint2 [0, ∞) s" in out
 
 
+def test_info_prints_a_status_reason_with_brackets_as_recorded(tmp_path, capsys):
+    code, out, _ = _cli(capsys, "run", CDF, "--out", str(tmp_path), "--json", *SHORT,
+                        "--set", "controller.kind=smc", "--set", "controller.k=1e308")
+    (row,) = json.loads(out)
+    assert code == 1 and row["status_reason"].startswith("controller torque [")
+    code, out, _ = _cli(capsys, "info", row["log"])
+    assert code == 0 and f"({row['status_reason']})" in out
+
+
 def test_diverged_run_exits_1_with_a_closed_log(tmp_path, capsys):
     code, out, _ = _cli(capsys, "run", CDF, "--out", str(tmp_path), "--json", *SHORT,
                         "--set", "controller.kind=pd",

@@ -650,19 +650,23 @@ def info(
     if as_json:
         print(json_text(summary), end="")
         return
+
+    def plain(line: str) -> None:
+        console.print(line, markup=False, highlight=False)  # a reason may hold [brackets]
+
     status = summary["status"]
     if summary.get("status_time") is not None:
         status += f" at {summary['status_time']:.4g} s ({summary['status_reason']})"
-    console.print(f"log:       {log}")
-    console.print(f"scenario:  {summary['scenario']}")
-    console.print(f"status:    {status}")
-    console.print(f"samples:   {summary['sample_count']} over {summary['duration']:.4g} s")
-    console.print(f"versions:  fsmc_mj {summary['run'].get('fsmc_mj_version')}, "
-                  f"mujoco {summary['run'].get('mujoco_version')}, "
-                  f"commit {summary['run'].get('git_commit')}")
-    console.print(f"attached:  {', '.join(summary['attachments'])}")
+    plain(f"log:       {log}")
+    plain(f"scenario:  {summary['scenario']}")
+    plain(f"status:    {status}")
+    plain(f"samples:   {summary['sample_count']} over {summary['duration']:.4g} s")
+    plain(f"versions:  fsmc_mj {summary['run'].get('fsmc_mj_version')}, "
+          f"mujoco {summary['run'].get('mujoco_version')}, "
+          f"commit {summary['run'].get('git_commit')}")
+    plain(f"attached:  {', '.join(summary['attachments'])}")
     for label in summary["faults"]:
-        console.print(f"fault:     {label}")
+        plain(f"fault:     {label}")
     channels = Table(title="channels")
     channels.add_column("topic")
     channels.add_column("messages", justify="right")
