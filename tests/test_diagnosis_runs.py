@@ -289,3 +289,13 @@ def test_an_alarm_another_active_fault_explains_does_not_isolate_this_one() -> N
     out = scores.metrics()
     assert out["fault0"]["isolated"] == 1 and out["fault1"]["isolated"] == 2
     assert out["fault1"]["delay"] == pytest.approx(0.004)
+
+
+def test_a_lock_counts_as_observable_and_is_detected() -> None:
+    # A lock leaves τ_applied = τ_cmd (its torque is a constraint force): observable by
+    # definition, and the momentum residual sees the constraint's torque.
+    sc = load_scenario(CGF, ["duration=0.5", "metrics.steady_state_from=0.2", *DIAGNOSED,
+                             "faults=[{joint: joint1, kind: lock, start: 0.1}]"])
+    score = simulate(sc).metrics["diagnosis"]["fault0"]
+    assert score["observable"] and score["detected"] and not score["missed"]
+    assert score["isolated"] == 1

@@ -191,6 +191,13 @@ _SIGNALS = ("alarm", "rho_hat", "offset_hat")
 _SCORED = (*_SIGNALS, "tau_applied", "fault_gain", "fault_offset")
 
 
+def _mechanical(fault: sc.FaultConfig) -> bool:
+    """Whether ``fault`` (or the fault it wraps) acts on the joint, not on its torque."""
+    inner = getattr(fault, "fault", None)
+    return isinstance(fault, sc.LockFault | sc.FrictionFault) or (
+        inner is not None and _mechanical(inner))
+
+
 class Scores:
     """The diagnosis scores of one run, folded block by block (a ``diagnosis:`` run's
     ``alarm``, ``rho_hat`` and ``offset_hat`` signals against the injected truth).
@@ -214,7 +221,9 @@ class Scores:
 
       (K from `fsmc_mj.core.diagnosed.residual_rate`), alarms on joint j in the window:
       a fault that is not observable is not ``missed`` (``missed``: observable and not
-      detected);
+      detected). A mechanical fault (``lock``, ``friction``, also wrapped in
+      ``intermittent``) acts through constraint and passive forces that the record's
+      torques do not hold: it counts as observable;
     - ``rho_error``, ``offset_error``: the mean of :math:`|\\hat\\rho - g|` and
       :math:`|\\hat T_{off} - b|` over the samples where the fault is active, at least
       ``diagnosis.settle`` after :math:`t_i`, and the estimate identifiable, with g, b the
@@ -250,6 +259,7 @@ class Scores:
         self.entries = [(i, f.joint_index) for i, f in enumerate(scenario.faults)
                         if not isinstance(f, sc.SensorFault)]
         size = len(self.entries)
+        mechanical = [_mechanical(scenario.faults[i]) for i, _ in self.entries]
         self.truth = np.zeros(n)  # d̄_k
         self.command = np.zeros(n)  # ū_k
         self.last_alarm = np.zeros(n, dtype=bool)
@@ -259,7 +269,7 @@ class Scores:
         self.first_own = np.full(size, np.nan)
         self.first_any = np.full(size, np.nan)
         self.isolated = [-1] * size
-        self.observable = np.zeros(size, dtype=bool)
+        self.observable = np.array(mechanical, dtype=bool)
         self.errors = np.zeros((size, 2))
         self.counts = np.zeros(size, dtype=np.int64)
         self.false_alarms = 0
