@@ -142,3 +142,25 @@ def test_sweep_command_writes_a_table_and_plot(tmp_path, capsys):
     assert (tmp_path / "sweep.png").stat().st_size > 1000
     code, _, err = _cli(capsys, "sweep", str(tmp_path / "missing.yaml"))
     assert code == 2 and "no such file" in err
+
+
+def test_a_signal_that_comes_out_as_another_error_still_exits_as_a_signal(monkeypatch, capsys):
+    import signal
+
+    from fsmc_mj import cli
+    from fsmc_mj.core import interrupts
+
+    def import_cut_by_a_signal(**kwargs):
+        try:
+            raise interrupts.Interrupted(signal.SIGTERM)
+        except KeyboardInterrupt as exc:  # as an extension module's init reports it
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(cli, "app", import_cut_by_a_signal)
+    with pytest.raises(SystemExit) as info:
+        cli.main(["list"])
+    assert info.value.code == 128 + signal.SIGTERM
+    assert capsys.readouterr().err == "fsmc-mj: interrupted\n"
+    monkeypatch.setattr(cli, "app", lambda **kwargs: 1 / 0)
+    with pytest.raises(ZeroDivisionError):  # any other error is not hidden
+        cli.main(["list"])

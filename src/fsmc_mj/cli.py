@@ -755,7 +755,24 @@ def main(argv: list[str] | None = None) -> None:
     except typer.TyperException as exc:  # usage errors: bad option, missing argument
         print(f"fsmc-mj: error: {' '.join(exc.format_message().split())}", file=sys.stderr)
         sys.exit(2)
+    except Exception as exc:
+        if not _interrupted(exc):
+            raise
+        # A signal inside an extension module's import comes out as its ImportError.
+        print("fsmc-mj: interrupted", file=sys.stderr)
+        sys.exit(128 + interrupts.last_signal())
     sys.exit(code if isinstance(code, int) else 0)
+
+
+def _interrupted(exc: BaseException | None) -> bool:
+    """Whether a signal (a `KeyboardInterrupt`) is the cause of ``exc``, at any depth."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 if __name__ == "__main__":
