@@ -371,3 +371,126 @@ def test_bad_tuning_is_one_line(tmp_path, tuning, expected):
                        "--out", tmp_path / "out")
     assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "out").exists()
+
+
+DIAGNOSIS = {"observer": "momentum", "settle": 0.1}
+
+
+def diagnosis_suite(directory: Path, **changes) -> Path:
+    """The tiny suite, 0.4 s runs on two seeds, every controller passive and active."""
+    short = {**SHORT, "duration": 0.4, "metrics.steady_state_from": 0.3}
+    base = yaml.safe_load(tiny_suite(directory).read_text())
+    for entry in base["scenarios"].values():
+        entry["overrides"] = {**entry["overrides"], **short}
+    base["scenarios"]["gain"]["random"][0].update(low=0.1, high=0.2)
+    base.update(seeds=[0, 1], diagnosis=DIAGNOSIS, compare_active=True)
+    return tiny_suite(directory, **{**base, **changes})
+
+
+@pytest.fixture(scope="module")
+def diagnosed(tmp_path_factory) -> tuple[Path, Path]:
+    base = tmp_path_factory.mktemp("bench-diagnosis")
+    suite = diagnosis_suite(base)
+    out = base / "out"
+    run_benchmark(load_suite(suite), out, workers=2)
+    return suite, out
+
+
+def test_passive_and_active_entries_share_the_draws(tmp_path):
+    suite = load_suite(diagnosis_suite(tmp_path))
+    assert list(suite.spec.entries) == ["smc", "smc-ftc", "fsmc", "fsmc-ftc"]
+    by_draw: dict[tuple[str, int, str], dict] = {}
+    for p in suite.points:
+        resolved = p.scenario.resolved()
+        resolved.pop("name")
+        active = resolved["diagnosis"].pop("active")
+        assert active == p.values["controller"].endswith("-ftc")
+        assert resolved["diagnosis"]["settle"] == DIAGNOSIS["settle"]
+        key = (p.values["scenario"], p.values["seed"],
+               p.values["controller"].removesuffix("-ftc"))
+        assert by_draw.setdefault(key, resolved) == resolved  # same draws, same controller
+    assert len(by_draw) == 2 * 2 * 2
+    starts = {by_draw[("gain", s, "smc")]["faults"][0]["start"] for s in (0, 1)}
+    assert len(starts) == 2  # each seed draws anew
+
+
+def test_diagnosis_columns_are_the_runs_own_scores(diagnosed):
+    from fsmc_mj.core.metrics import flatten_metrics
+    from fsmc_mj.core.sim import simulate
+
+    suite_path, out = diagnosed
+    suite = load_suite(suite_path)
+    rows = {r["run_id"]: r for r in read_results(out / "results.csv")}
+    assert len(rows) == 2 * 4 * 2
+    for point in suite.points:
+        if point.values["scenario"] != "gain" or point.values["seed"] != 1:
+            continue
+        run = simulate(point.scenario)
+        own = flatten_metrics({"diagnosis": run.metrics["diagnosis"]})
+        row = rows[point.run_id]
+        assert own.keys() <= row.keys() and "diagnosis.fault1.delay" in own
+        for key, text in own.items():
+            value = json.loads(text)
+            assert row[key] == value or (value != value and row[key] != row[key]), key
+        assert row["diagnosis.fault0.joint"] == 1 and row["diagnosis.fault1.joint"] == 2
+
+
+def test_diagnosis_report_equals_a_recomputation_from_results_csv(diagnosed):
+    suite_path, out = diagnosed
+    spec = load_suite(suite_path).spec
+    rows = read_results(out / "results.csv")
+    summary = json.loads((out / "summary.json").read_text())["diagnosis"]
+    report = (out / "report.md").read_text()
+    assert "## hard: gain, fault diagnosis" in report
+    for c in spec.entries:
+        runs = [r for r in rows if r["scenario"] == "gain" and r["controller"] == c
+                and r["status"] == "ok"]
+        faults = [{k.split(".")[2]: v for k, v in r.items() if k.startswith(f"diagnosis.{f}.")}
+                  for r in runs for f in ("fault0", "fault1")]
+        observable = [f for f in faults if f["observable"]]
+        detected = [f for f in faults if f["detected"]]
+        cell = summary["gain"][c]
+        assert (cell["detection"]["k"], cell["detection"]["n"]) == (
+            sum(f["detected"] for f in observable), len(observable))
+        assert len(observable) > 0
+        ci = sst.binomtest(cell["detection"]["k"], len(observable)).proportion_ci(
+            method="exact")
+        assert cell["detection"]["low"] == pytest.approx(ci.low)
+        assert (cell["isolation"]["k"], cell["isolation"]["n"]) == (
+            sum(f["isolated"] == f["joint"] for f in detected), len(detected))
+        delays = [f["delay"] for f in detected]
+        assert cell["delay"]["mean"] == pytest.approx(np.mean(delays), rel=1e-12)
+        if np.ptp(delays) > 0:  # the cell's generator draws the delay's interval first
+            boot = sst.bootstrap((np.asarray(delays),), np.mean, n_resamples=500,
+                                 method="percentile",
+                                 rng=bstats._rng(spec.stats_seed, "gain", c, "diagnosis"))
+            assert cell["delay"]["low"] == pytest.approx(boot.confidence_interval.low)
+            assert (f"{format_value(np.mean(delays))} [{format_value(cell['delay']['low'])}"
+                    in report)
+        errors = [f["rho_error"] for f in faults if math.isfinite(f["rho_error"])]
+        assert cell["rho_error"]["mean"] == pytest.approx(np.mean(errors), rel=1e-12)
+        healthy = [r["diagnosis.false_alarms_per_s"] for r in rows
+                   if r["scenario"] == "healthy" and r["controller"] == c]
+        assert summary["healthy"][c]["false_alarms_per_s"]["mean"] == pytest.approx(
+            np.mean(healthy))
+        assert summary["healthy"][c]["detection"]["n"] == 0  # no fault to detect
+
+
+@pytest.mark.parametrize(("changes", "expected"), [
+    ({"diagnosis": None}, "compare_active: comparing passive and active FTC needs"),
+    ({"diagnosis": {**DIAGNOSIS, "active": True}}, "diagnosis.active: compare_active runs"),
+    ({"diagnosis": {"observer": "momentum", "gain": 5000}}, "diagnosis.gain"),
+    ({"diagnosis": {"observer": "sonar"}}, "observer"),
+    ({"controllers": {"smc": {"kind": "smc"}, "smc-ftc": {"kind": "smc"}}},
+     "'smc-ftc' is the name of the active entry of 'smc'"),
+])
+def test_bad_diagnosis_suites_are_one_located_line(tmp_path, changes, expected):
+    suite = diagnosis_suite(tmp_path, **changes)
+    if changes.get("controllers"):
+        data = yaml.safe_load(suite.read_text())
+        data["reference"] = "smc"
+        suite.write_text(yaml.safe_dump(data, sort_keys=False))
+    code, _, err = cli("benchmark", suite, "--out", tmp_path / "out")
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and expected in err and "suite.yaml:" in err, err
+    assert not (tmp_path / "out").exists()

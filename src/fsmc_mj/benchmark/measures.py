@@ -18,7 +18,7 @@ import numpy as np
 from fsmc_mj.core.metrics import hf_power_share
 from fsmc_mj.core.plant import build_model
 from fsmc_mj.core.result import RunResult
-from fsmc_mj.core.scenario import Scenario
+from fsmc_mj.core.scenario import Scenario, SensorFault
 from fsmc_mj.sweep import Point
 
 
@@ -105,7 +105,8 @@ class BenchMetrics:
     """The benchmark's extra columns of a run (a sweep `Extra`): per joint ``ise``,
     ``recovery_time``, ``peak_error``, ``time_at_torque_limit``; ``norm.*`` the same
     error measures on ‖e‖; ``arm.*`` the command over all joints; ``ee.*`` the
-    end-effector position error."""
+    end-effector position error; for a ``diagnosis:`` run, ``diagnosis.fault{i}.joint``
+    the joint (1..n) of actuator fault entry i, the one its ``isolated`` should name."""
 
     band: float
     dwell: float
@@ -143,6 +144,10 @@ class BenchMetrics:
             out["arm.time_at_torque_limit"] = float(at_limit.any(axis=1).sum() * dt)
         for key, value in end_effector_error(scenario, result).items():
             out[f"ee.{key}"] = value
+        if scenario.diagnosis is not None:  # the truth its isolation is scored against
+            for i, fault in enumerate(scenario.faults):
+                if not isinstance(fault, SensorFault):
+                    out[f"diagnosis.fault{i}.joint"] = fault.joint_index + 1
         return out
 
     def _recovery(self, t: np.ndarray, x: np.ndarray, onsets: list[float]

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from fsmc_mj.benchmark.stats import ALPHA, scored
+from fsmc_mj.benchmark.stats import ALPHA, DIAGNOSIS_ROWS, scored
 from fsmc_mj.benchmark.suite import TIERS, Suite
 from fsmc_mj.core.io import write_atomic
 from fsmc_mj.core.metrics import format_value
@@ -66,7 +66,7 @@ def _sections(suite: Suite) -> dict[str, dict[str, Any]]:
         if name not in out:
             text = next(o for o in point.overrides if o.startswith("controller="))
             section = json.loads(text.partition("=")[2])
-            if "model" not in suite.spec.controllers[name]:
+            if "model" not in suite.spec.controllers[suite.spec.entries[name]]:
                 section.pop("model", None)  # the scenario's own, not the suite's
             out[name] = section
     return out
@@ -91,13 +91,41 @@ def tables(suite: Suite, summary: dict[str, Any]) -> list[tuple[str, list[str], 
             if entry.tier != tier:
                 continue
             tests, cells = summary["tests"][s], summary["cells"][s]
-            names = [f"{c} (reference)" if c == spec.reference else c
-                     for c in spec.controllers]
-            rows = [["failures", *(_rate(summary["failures"][s][c]) for c in spec.controllers)]]
-            rows += [[m, *(_cell(cells[c][m], tests[m].get(c)) for c in spec.controllers)]
+            names = [f"{c} (reference)" if c == spec.reference else c for c in spec.entries]
+            rows = [["failures", *(_rate(summary["failures"][s][c]) for c in spec.entries)]]
+            rows += [[m, *(_cell(cells[c][m], tests[m].get(c)) for c in spec.entries)]
                      for m in spec.reported]
             out.append((f"{tier}: {s}", ["metric", *names], rows))
+            if "diagnosis" in summary:
+                out.append((f"{tier}: {s}, fault diagnosis", ["score", *spec.entries],
+                            _diagnosis_rows(summary["diagnosis"][s], list(spec.entries))))
     return out
+
+
+#: The diagnosis table's row labels (`fsmc_mj.benchmark.stats.DIAGNOSIS_ROWS`).
+DIAGNOSIS_LABELS = {
+    "detection": "detection rate (detected / observable) [95 % CI]",
+    "delay": "delay of the detected, s",
+    "false_alarms_per_s": "false alarms per s",
+    "isolation": "isolation accuracy (own joint / detected) [95 % CI]",
+    "rho_error": "mean |ρ̂ − ρ|",
+    "offset_error": "mean |T̂_off − T_off|, N·m",
+}
+
+
+def _diagnosis_rows(cells: dict[str, Any], entries: list[str]) -> list[list[str]]:
+    """A row per `DIAGNOSIS_ROWS` score, a column per entry: rates as `_rate`, the rest
+    as `_cell`."""
+    rows = []
+    for key in DIAGNOSIS_ROWS:
+        text = [(_rate if key in ("detection", "isolation") else _diagnosis_value)(
+            cells[c][key]) for c in entries]
+        rows.append([DIAGNOSIS_LABELS[key], *text])
+    return rows
+
+
+def _diagnosis_value(cell: dict[str, Any]) -> str:
+    return _cell({**cell, "missing": 0, "nonfinite": 0}, None)
 
 
 def _markdown(suite: Suite, summary: dict[str, Any]) -> str:
@@ -123,9 +151,9 @@ def _boxes(suite: Suite, rows: list[dict[str, Any]], metric: str) -> str:
     axes = fig.subplots(1, len(scenarios), squeeze=False)[0]
     for ax, s in zip(axes, scenarios, strict=True):
         data = [[v for r in rows if r["scenario"] == s and r["controller"] == c
-                 and (v := scored(r, metric)) is not None] for c in spec.controllers]
+                 and (v := scored(r, metric)) is not None] for c in spec.entries]
         if any(data):
-            ax.boxplot([d if d else [np.nan] for d in data], tick_labels=list(spec.controllers))
+            ax.boxplot([d if d else [np.nan] for d in data], tick_labels=list(spec.entries))
         else:
             ax.text(0.5, 0.5, "no finite value", ha="center", va="center",
                     transform=ax.transAxes)

@@ -191,3 +191,61 @@ def summarize(rows: list[dict[str, Any]], controllers: list[str], scenarios: lis
         failures_all[c] = failure_rate(sum(r["failed"] for r in runs), len(runs))
     return {"cells": cells, "tests": tests, "failures": failures,
             "failures_all": failures_all, "ranking": ranking(rows, controllers, metrics[0])}
+
+
+#: The rows of the report's diagnosis table, in order.
+DIAGNOSIS_ROWS = ("detection", "delay", "false_alarms_per_s", "isolation", "rho_error",
+                  "offset_error")
+
+
+def _finite(values: Sequence[Any]) -> list[float]:
+    return [float(v) for v in values
+            if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)]
+
+
+def diagnosis_cell(runs: list[dict[str, Any]], resamples: int, rng: np.random.Generator
+                   ) -> dict[str, Any]:
+    r"""The diagnosis scores of one (scenario, entry) cell, over its runs that ended ``ok``
+    and every actuator fault entry i of each (the ``diagnosis.fault{i}.*`` columns).
+
+    - ``detection``: detected among the observable faults, `failure_rate` (Clopper–Pearson);
+    - ``isolation``: isolated to its own joint (``isolated == joint``) among the detected,
+      `failure_rate`;
+    - ``delay``, ``rho_error``, ``offset_error``: `interval` of the finite values (a
+      delay of each detected fault);
+    - ``false_alarms_per_s``: `interval` of each run's rate.
+
+    .. math:: \hat p_{det} = \frac{\#\{\text{detected} \wedge \text{observable}\}}
+                                  {\#\{\text{observable}\}}
+    """
+    runs = [r for r in runs if r["status"] == "ok"]
+    faults = sorted({key.split(".")[1] for r in runs for key in r
+                     if key.startswith("diagnosis.fault") and key.endswith(".observable")})
+    scores = [{k: r.get(f"diagnosis.{f}.{k}") for k in ("observable", "detected", "delay",
+                                                          "isolated", "joint", "rho_error",
+                                                          "offset_error")}
+              for r in runs for f in faults]
+    observable = [s for s in scores if s["observable"] is True]
+    detected = [s for s in scores if s["detected"] is True]
+    return {
+        "detection": failure_rate(sum(s["detected"] is True for s in observable),
+                                  len(observable)),
+        "delay": interval(_finite([s["delay"] for s in detected]), resamples, rng),
+        "false_alarms_per_s": interval(_finite([r.get("diagnosis.false_alarms_per_s")
+                                                for r in runs]), resamples, rng),
+        "isolation": failure_rate(sum(s["isolated"] == s["joint"] for s in detected),
+                                  len(detected)),
+        "rho_error": interval(_finite([s["rho_error"] for s in scores]), resamples, rng),
+        "offset_error": interval(_finite([s["offset_error"] for s in scores]), resamples,
+                                 rng),
+    }
+
+
+def diagnosis_summary(rows: list[dict[str, Any]], entries: list[str], scenarios: list[str],
+                      resamples: int, seed: int) -> dict[str, Any]:
+    """``[scenario][entry]``: `diagnosis_cell` of the runs of that cell (each cell's
+    bootstrap with its own generator, as `summarize`)."""
+    return {s: {c: diagnosis_cell([r for r in rows if r["scenario"] == s
+                                   and r["controller"] == c], resamples,
+                                  _rng(seed, s, c, "diagnosis"))
+                for c in entries} for s in scenarios}

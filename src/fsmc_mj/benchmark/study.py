@@ -18,7 +18,7 @@ from typing import Any
 
 from fsmc_mj.benchmark.measures import BenchMetrics
 from fsmc_mj.benchmark.report import write_report
-from fsmc_mj.benchmark.stats import summarize
+from fsmc_mj.benchmark.stats import diagnosis_summary, summarize
 from fsmc_mj.benchmark.suite import AXES, Suite
 from fsmc_mj.core import provenance
 from fsmc_mj.core.errors import UserError
@@ -60,7 +60,7 @@ def results_rows(suite: Suite, table: Path) -> tuple[list[str], list[dict[str, A
     metrics = columns[columns.index(STATUS_COLUMNS[-1]) + 1 : -1]
     meta = {"suite_sha": suite.sha, "fsmc_mj_version": provenance.version(),
             "git_commit": provenance.git_commit()}
-    scenarios, controllers = list(suite.spec.scenarios), list(suite.spec.controllers)
+    scenarios, controllers = list(suite.spec.scenarios), list(suite.spec.entries)
     points = sorted(suite.points, key=lambda p: (scenarios.index(p.values["scenario"]),
                                                  controllers.index(p.values["controller"]),
                                                  p.values["seed"]))
@@ -144,8 +144,11 @@ def run_benchmark(
     write_table(out_dir / RESULTS_NAME, columns, rows, has_pyarrow())
     rows = read_results(out_dir / RESULTS_NAME)  # the report is a function of the file
     spec = suite.spec
-    summary = summarize(rows, list(spec.controllers), list(spec.scenarios), spec.reported,
+    summary = summarize(rows, list(spec.entries), list(spec.scenarios), spec.reported,
                         spec.reference, spec.bootstrap_resamples, spec.stats_seed)
+    if spec.diagnosis is not None:
+        summary["diagnosis"] = diagnosis_summary(rows, list(spec.entries), list(spec.scenarios),
+                                                 spec.bootstrap_resamples, spec.stats_seed)
     write_atomic(out_dir / "summary.json", json.dumps(_plain(summary), indent=1,
                                                       allow_nan=False) + "\n")
     return write_report(suite, rows, summary, out_dir)

@@ -48,6 +48,9 @@ DEFAULT_METRICS: tuple[str, ...] = (
     "norm.peak_error", "arm.effort", "arm.tv_per_s", "arm.hf_power_share",
     "arm.time_at_torque_limit",
 )
+#: The name of a controller's active-FTC entry is its own with this suffix
+#: (``compare_active: true``).
+ACTIVE_SUFFIX = "-ftc"
 
 
 class SuiteScenario(Strict):
@@ -121,6 +124,11 @@ class SuiteSpec(Strict):
     bootstrap_resamples: int = Field(default=2000, ge=100, le=100_000)
     stats_seed: int = Field(default=0, ge=0)
     tuning: Tuning | None = None
+    #: A scenario ``diagnosis:`` section every run gets (docs/diagnosis.md).
+    diagnosis: dict[str, Any] | None = None
+    #: Each controller runs twice, passive and active (``diagnosis.active``), as two
+    #: entries: its name and its name with `ACTIVE_SUFFIX`.
+    compare_active: bool = False
 
     @field_validator("seeds")
     @classmethod
@@ -159,6 +167,35 @@ class SuiteSpec(Strict):
                         "tune on seeds kept apart")
         return self
 
+    @model_validator(mode="after")
+    def _comparison(self) -> SuiteSpec:
+        if not self.compare_active:
+            return self
+        if self.diagnosis is None:
+            raise AtKey(("compare_active",), "comparing passive and active FTC needs a "
+                        "diagnosis: section")
+        if "active" in self.diagnosis:
+            raise AtKey(("diagnosis", "active"), "compare_active runs every controller "
+                        "passive and active: drop this key")
+        for name in self.controllers:
+            passive = name.removesuffix(ACTIVE_SUFFIX)
+            if passive != name and passive in self.controllers:
+                raise AtKey(("controllers", name), f"{name!r} is the name of the active "
+                            f"entry of {passive!r}: rename it")
+        return self
+
+    def variants(self, controller: str) -> list[tuple[str, bool | None]]:
+        """The leaderboard entries of ``controller``: (name, ``diagnosis.active``), the
+        active flag None where the suite does not set it."""
+        if not self.compare_active:
+            return [(controller, None)]
+        return [(controller, False), (controller + ACTIVE_SUFFIX, True)]
+
+    @property
+    def entries(self) -> dict[str, str]:
+        """The leaderboard's entries in order, each with its controller."""
+        return {name: c for c in self.controllers for name, _ in self.variants(c)}
+
     @property
     def reported(self) -> list[str]:
         """The metrics the report gives: the primary one first."""
@@ -185,14 +222,18 @@ class Suite:
                tag: dict[str, Any] | None = None, blame: tuple[Any, ...] | None = None
                ) -> list[Point]:
         """The runs of ``controllers`` × the scenarios × ``seeds``, as `Point` objects whose
-        values are ``tag`` (e.g. a tuning trial) and `AXES`. A controller the scenario
-        refuses is blamed on ``blame`` (default: the suite's controller).
+        values are ``tag`` (e.g. a tuning trial) and `AXES`; with the suite's
+        ``diagnosis:`` every run gets that section, and with ``compare_active`` each
+        controller gives its two entries (`SuiteSpec.variants`) on the same draws. A
+        controller the scenario refuses is blamed on ``blame`` (default: the suite's
+        controller).
 
         Raises
         ------
         UserError
-            Located in the suite file: a scenario's overrides or draws, or a controller
-            the scenario's ``controller:`` section refuses.
+            Located in the suite file: a scenario's overrides or draws, the
+            ``diagnosis:`` section, or a controller the scenario's ``controller:``
+            section refuses.
         """
         file, index = str(self.path), self.index
         points: list[Point] = []
@@ -207,23 +248,38 @@ class Suite:
             for cname, section in controllers.items():
                 keep = "model" not in section and _takes_model(section["kind"])
                 controller = {**section, "model": model} if keep else section
-                for seed in seeds:
-                    draws = {a.key: a.sample(1, seed)[0] for a in entry.random}
-                    overrides = [*fixed, _override("controller", controller), f"seed={seed}",
-                                 *(_override(k, v) for k, v in draws.items()),
-                                 f"name={sname}-{cname}-{seed}"]
-                    try:
-                        scenario = load_scenario(base, overrides)
-                    except UserError as exc:
-                        culprit = next((k for k in draws
-                                        if exc.key and exc.key.startswith(k)), None)
-                        loc = (("scenarios", sname, "random") if culprit
-                               else blame or ("controllers", cname))
-                        raise _located(exc, f"controller {cname} on scenario {sname}, "
-                                       f"seed {seed}", file, index, loc) from None
-                    values = {**(tag or {}), "controller": cname, "scenario": sname,
-                              "tier": entry.tier, "seed": seed}
-                    points.append(point_of(values, overrides, scenario))
+                for ename, active in self.spec.variants(cname):
+                    points += self._runs(base, entry, fixed, ename, controller, active,
+                                         seeds, tag, blame or ("controllers", cname), sname)
+        return points
+
+    def _runs(self, base: Path, entry: SuiteScenario, fixed: list[str], name: str,
+              controller: dict[str, Any], active: bool | None, seeds: list[int],
+              tag: dict[str, Any] | None, blame: tuple[Any, ...], sname: str) -> list[Point]:
+        """The runs of one leaderboard entry on one scenario, a point per seed."""
+        diagnosis = self.spec.diagnosis
+        if diagnosis is not None and active is not None:
+            diagnosis = {**diagnosis, "active": active}
+        given = [] if diagnosis is None else [_override("diagnosis", diagnosis)]
+        points = []
+        for seed in seeds:
+            draws = {a.key: a.sample(1, seed)[0] for a in entry.random}
+            overrides = [*fixed, _override("controller", controller), *given, f"seed={seed}",
+                         *(_override(k, v) for k, v in draws.items()),
+                         f"name={sname}-{name}-{seed}"]
+            try:
+                scenario = load_scenario(base, overrides)
+            except UserError as exc:
+                key = exc.key or ""
+                culprit = next((k for k in draws if key.startswith(k)), None)
+                loc = (("scenarios", sname, "random") if culprit
+                       else ("diagnosis",) if given and key.startswith("diagnosis")
+                       else blame)
+                raise _located(exc, f"controller {name} on scenario {sname}, seed {seed}",
+                               str(self.path), self.index, loc) from None
+            values = {**(tag or {}), "controller": name, "scenario": sname,
+                      "tier": entry.tier, "seed": seed}
+            points.append(point_of(values, overrides, scenario))
         return points
 
 
