@@ -494,3 +494,62 @@ def test_bad_diagnosis_suites_are_one_located_line(tmp_path, changes, expected):
     assert code == 2, err
     assert len(err.strip().splitlines()) == 1 and expected in err and "suite.yaml:" in err, err
     assert not (tmp_path / "out").exists()
+
+
+def _rising_at_quiet(a: np.ndarray, quiet: np.ndarray, h: float) -> int:
+    """False alarms of a fixed threshold h, counted sample by sample as `Scores` does."""
+    from fsmc_mj.core.diagnosis import Threshold
+
+    detector, last, count = Threshold((1,), level=np.array([h])), False, 0
+    for value, q in zip(a, quiet, strict=True):
+        alarm = bool(detector(np.array([value]), np.zeros(1))[0])
+        count += int(alarm and not last and q)
+        last = alarm
+    return count
+
+
+def test_the_smallest_threshold_meeting_a_rate_on_synthetic_residuals():
+    from fsmc_mj.benchmark.calibration import Edges
+
+    rng = np.random.default_rng(3)
+    runs = [(np.abs(rng.normal(0.0, 1.0, 400)), np.arange(400) >= 50, 1e-2) for _ in range(3)]
+    edges = Edges.of(runs)
+    assert edges.time == pytest.approx(3 * 350 * 1e-2)
+    grid = np.linspace(0.0, 4.0, 81)
+    brute = [sum(_rising_at_quiet(a, q, h) for a, q, _ in runs) for h in grid]
+    assert edges.count(grid).tolist() == brute
+    values = np.unique(np.concatenate([a for a, _, _ in runs]))
+    for target in (0.5, 3.0, 10.0):
+        h0 = edges.smallest(target)
+        allowed = target * edges.time
+        above = [h0, *(h for h in grid if h > h0), *values[values > h0][:50]]
+        assert all(sum(_rising_at_quiet(a, q, h) for a, q, _ in runs) <= allowed
+                   for h in above)
+        below = values[values < h0].max()  # the count is constant on [below, h0)
+        assert sum(_rising_at_quiet(a, q, below) for a, q, _ in runs) > allowed
+
+
+def test_calibrated_thresholds_give_the_stated_rate_on_the_calibration_runs(tmp_path):
+    from fsmc_mj.benchmark.calibration import calibrate
+    from fsmc_mj.core.scenario import load_scenario
+    from fsmc_mj.core.sim import simulate
+
+    rate = 20.0
+    suite = load_suite(diagnosis_suite(tmp_path, compare_active=False, seeds=[0],
+                                       diagnosis_calibration={"seeds": [7, 8],
+                                                              "false_alarm_rate": rate}))
+    calibrated, record = calibrate(suite)
+    h0 = record["threshold"]
+    assert record["runs"] == 2 * 2 * 2 and all(h > 0 for h in h0)
+    assert all(list(p.scenario.diagnosis.threshold) == h0 for p in calibrated.points)
+    # The calibration runs again with h0: the core scores count the rate stated.
+    healthy = suite.expand(suite.controllers, [7, 8], healthy=True)
+    alarms = 0
+    for point in healthy:
+        assert not point.scenario.faults and not point.scenario.diagnosis.active
+        scenario = load_scenario(point.scenario.source_path,
+                                 [*point.overrides, f"diagnosis.threshold={json.dumps(h0)}"])
+        alarms += simulate(scenario).metrics["diagnosis"]["false_alarms"]
+    assert alarms > 0  # a rate this high is reached: the thresholds are not trivially large
+    assert alarms / record["quiet_time"] == pytest.approx(sum(record["rate"]))
+    assert sum(record["rate"]) <= rate

@@ -86,6 +86,14 @@ def tables(suite: Suite, summary: dict[str, Any]) -> list[tuple[str, list[str], 
             ["rank", "controller", "mean rank", "failures [95 % CI]"], board),
            ("Controllers as run (without the scenario's nominal model)", ["controller", "section"],
             [[c, json.dumps(section)] for c, section in _sections(suite).items()])]
+    if "calibration" in summary:
+        cal = summary["calibration"]
+        out.append((f"Detection thresholds calibrated on {cal['runs']} fault-free runs "
+                    f"(seeds {cal['seeds']}, {format_value(cal['quiet_time'])} s scored) for "
+                    f"{format_value(cal['false_alarm_rate'])} false alarms per s over the arm",
+                    ["joint", "threshold h0, N·m", "false alarms per s at h0"],
+                    [[str(j + 1), format_value(h), format_value(r)] for j, (h, r) in
+                     enumerate(zip(cal["threshold"], cal["rate"], strict=True))]))
     for tier in TIERS:
         for s, entry in spec.scenarios.items():
             if entry.tier != tier:

@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from fsmc_mj.benchmark.calibration import calibrate
 from fsmc_mj.benchmark.measures import BenchMetrics
 from fsmc_mj.benchmark.report import write_report
 from fsmc_mj.benchmark.stats import diagnosis_summary, summarize
@@ -111,7 +112,9 @@ def run_benchmark(
     engine: str = "batch",
     progress: Callable[[Iterable[dict[str, Any]], int], Iterable[dict[str, Any]]] | None = None,
 ) -> Path:
-    """Run a suite's pending runs and write its results, statistics and report.
+    """Run a suite's pending runs and write its results, statistics and report; with
+    ``diagnosis_calibration``, first the calibration runs (`calibrate`), whose thresholds
+    the evaluation uses (``calibration.json``).
 
     Parameters
     ----------
@@ -137,6 +140,10 @@ def run_benchmark(
     check_options(engine, executor)
     out_dir = Path(out_dir)
     check_scoring(suite, out_dir)
+    calibration = None
+    if suite.spec.diagnosis_calibration is not None:  # before the evaluation, which uses it
+        suite, calibration = calibrate(suite)
+        write_atomic(out_dir / "calibration.json", json.dumps(calibration, indent=1) + "\n")
     table = run_points(suite.points, AXES, out_dir / RUNS_NAME, workers=workers,
                        progress=progress, engine=engine, executor=executor,
                        extra=extra_metrics(suite), what="the benchmark")
@@ -149,6 +156,8 @@ def run_benchmark(
     if spec.diagnosis is not None:
         summary["diagnosis"] = diagnosis_summary(rows, list(spec.entries), list(spec.scenarios),
                                                  spec.bootstrap_resamples, spec.stats_seed)
+    if calibration is not None:
+        summary["calibration"] = calibration
     write_atomic(out_dir / "summary.json", json.dumps(_plain(summary), indent=1,
                                                       allow_nan=False) + "\n")
     return write_report(suite, rows, summary, out_dir)

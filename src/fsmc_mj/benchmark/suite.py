@@ -107,6 +107,15 @@ class Tuning(Strict):
         return v
 
 
+class DiagnosisCalibration(Strict):
+    """Fixed detection thresholds set on fault-free runs under ``seeds`` (kept apart from
+    the evaluation seeds) for a false-alarm rate of ``false_alarm_rate`` alarms per
+    second over the arm (`fsmc_mj.benchmark.calibration`)."""
+
+    seeds: list[int] = Field(min_length=1)
+    false_alarm_rate: Real = Field(default=0.01, gt=0.0)
+
+
 class SuiteSpec(Strict):
     """The validated content of a suite file."""
 
@@ -129,6 +138,7 @@ class SuiteSpec(Strict):
     #: Each controller runs twice, passive and active (``diagnosis.active``), as two
     #: entries: its name and its name with `ACTIVE_SUFFIX`.
     compare_active: bool = False
+    diagnosis_calibration: DiagnosisCalibration | None = None
 
     @field_validator("seeds")
     @classmethod
@@ -184,6 +194,27 @@ class SuiteSpec(Strict):
                             f"entry of {passive!r}: rename it")
         return self
 
+    @model_validator(mode="after")
+    def _calibration(self) -> SuiteSpec:
+        cal = self.diagnosis_calibration
+        if cal is None:
+            return self
+        if self.diagnosis is None:
+            raise AtKey(("diagnosis_calibration",), "calibrating thresholds needs a "
+                        "diagnosis: section")
+        if self.diagnosis.get("detector", "threshold") != "threshold":
+            raise AtKey(("diagnosis", "detector"), "the calibration sets a fixed threshold: "
+                        "use detector: threshold")
+        for key in ("threshold", "slope"):
+            if key in self.diagnosis:
+                raise AtKey(("diagnosis", key), "diagnosis_calibration sets the fixed "
+                            "threshold: drop this key")
+        shared = sorted(set(cal.seeds) & set(self.seed_list))
+        if shared:
+            raise AtKey(("diagnosis_calibration", "seeds"), f"seeds {shared} are evaluation "
+                        "seeds too: calibrate on seeds kept apart")
+        return self
+
     def variants(self, controller: str) -> list[tuple[str, bool | None]]:
         """The leaderboard entries of ``controller``: (name, ``diagnosis.active``), the
         active flag None where the suite does not set it."""
@@ -217,16 +248,22 @@ class Suite:
     points: list[Point]
     seeds: list[int]
     index: dict = dataclasses.field(repr=False, compare=False, default_factory=dict)
+    #: The controllers' sections the points run (the suite's or the tuned ones).
+    controllers: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    #: The ``diagnosis:`` section every run gets: the suite's, with the calibrated
+    #: thresholds once `fsmc_mj.benchmark.calibration.calibrate` has set them.
+    diagnosis: dict[str, Any] | None = None
 
     def expand(self, controllers: dict[str, dict[str, Any]], seeds: list[int],
-               tag: dict[str, Any] | None = None, blame: tuple[Any, ...] | None = None
-               ) -> list[Point]:
+               tag: dict[str, Any] | None = None, blame: tuple[Any, ...] | None = None,
+               healthy: bool = False) -> list[Point]:
         """The runs of ``controllers`` × the scenarios × ``seeds``, as `Point` objects whose
         values are ``tag`` (e.g. a tuning trial) and `AXES`; with the suite's
         ``diagnosis:`` every run gets that section, and with ``compare_active`` each
         controller gives its two entries (`SuiteSpec.variants`) on the same draws. A
         controller the scenario refuses is blamed on ``blame`` (default: the suite's
-        controller).
+        controller). ``healthy``: every scenario without its faults (``faults: []``, no
+        draw of a ``faults`` key), each controller once, passive: the calibration runs.
 
         Raises
         ------
@@ -240,6 +277,10 @@ class Suite:
         for sname, entry in self.spec.scenarios.items():
             base = (self.path.parent / entry.file).resolve()
             fixed = [_override(k, v) for k, v in entry.overrides.items()]
+            if healthy:
+                fixed.append("faults=[]")
+                entry = entry.model_copy(update={"random": [
+                    a for a in entry.random if not a.key.startswith("faults")]})
             try:
                 model = load_scenario(base, fixed).resolved()["controller"]["model"]
             except UserError as exc:
@@ -248,7 +289,8 @@ class Suite:
             for cname, section in controllers.items():
                 keep = "model" not in section and _takes_model(section["kind"])
                 controller = {**section, "model": model} if keep else section
-                for ename, active in self.spec.variants(cname):
+                variants = [(cname, False)] if healthy else self.spec.variants(cname)
+                for ename, active in variants:
                     points += self._runs(base, entry, fixed, ename, controller, active,
                                          seeds, tag, blame or ("controllers", cname), sname)
         return points
@@ -257,7 +299,7 @@ class Suite:
               controller: dict[str, Any], active: bool | None, seeds: list[int],
               tag: dict[str, Any] | None, blame: tuple[Any, ...], sname: str) -> list[Point]:
         """The runs of one leaderboard entry on one scenario, a point per seed."""
-        diagnosis = self.spec.diagnosis
+        diagnosis = self.diagnosis
         if diagnosis is not None and active is not None:
             diagnosis = {**diagnosis, "active": active}
         given = [] if diagnosis is None else [_override("diagnosis", diagnosis)]
@@ -341,8 +383,13 @@ def load_suite(path: str | Path, quick: bool = False,
         if not (path.parent / entry.file).resolve().is_file():
             raise error_at(f"no such scenario file {str((path.parent / entry.file).resolve())!r}",
                            file, index, ("scenarios", sname, "file"))
-    suite = Suite(path, spec, hashlib.sha256(raw.encode()).hexdigest(), [], seeds, index)
-    points = suite.expand(spec.controllers if controllers is None else controllers, seeds)
+    sections = spec.controllers if controllers is None else controllers
+    suite = Suite(path, spec, hashlib.sha256(raw.encode()).hexdigest(), [], seeds, index,
+                  sections, spec.diagnosis)
+    points = suite.expand(sections, seeds)
+    if spec.diagnosis_calibration is not None:  # the calibration runs, before any run
+        suite.expand(sections, spec.diagnosis_calibration.seeds[:1], healthy=True,
+                     blame=("diagnosis_calibration",))
     _check_metrics(spec, points, file, index)
     if spec.tuning is not None:  # both ends of every range, before any run
         for name, keys in spec.tuning.space.items():
