@@ -538,7 +538,7 @@ def test_calibrated_thresholds_give_the_stated_rate_on_the_calibration_runs(tmp_
     suite = load_suite(diagnosis_suite(tmp_path, compare_active=False, seeds=[0],
                                        diagnosis_calibration={"seeds": [7, 8],
                                                               "false_alarm_rate": rate}))
-    calibrated, record = calibrate(suite)
+    calibrated, record, _ = calibrate(suite)
     h0 = record["threshold"]
     assert record["runs"] == 2 * 2 * 2 and all(h > 0 for h in h0)
     assert all(list(p.scenario.diagnosis.threshold) == h0 for p in calibrated.points)
@@ -553,3 +553,47 @@ def test_calibrated_thresholds_give_the_stated_rate_on_the_calibration_runs(tmp_
     assert alarms > 0  # a rate this high is reached: the thresholds are not trivially large
     assert alarms / record["quiet_time"] == pytest.approx(sum(record["rate"]))
     assert sum(record["rate"]) <= rate
+
+
+def test_peak_residual_decides_the_passive_detection(diagnosed):
+    _, out = diagnosed
+    rows = [r for r in read_results(out / "results.csv")
+            if r["scenario"] == "gain" and not r["controller"].endswith("-ftc")]
+    threshold = 5.0  # the diagnosis section's default fixed threshold
+    for row in rows:
+        for f in ("fault0", "fault1"):
+            peak = row[f"diagnosis.{f}.peak_residual"]
+            assert row[f"diagnosis.{f}.detected"] == (peak > threshold), (row["run_id"], f)
+
+
+def test_auc_of_a_perfect_separation_is_one_and_of_chance_one_half():
+    from fsmc_mj.benchmark.calibration import Edges, auc, roc
+
+    rng = np.random.default_rng(5)
+    healthy = [(rng.uniform(0.0, 1.0, 300), np.arange(300) >= 20, 1e-3) for _ in range(2)]
+    edges = [Edges.of(healthy), Edges.of(healthy)]
+    record = {"false_alarm_rate": 50.0}
+    rows = [{"controller": "law", "status": "ok", "diagnosis.fault0.peak_residual": p,
+             "diagnosis.fault0.joint": 1 + i % 2} for i, p in enumerate(rng.uniform(2, 3, 10))]
+    curve = roc(record, {"all": edges, "law": edges}, rows, ["law"])["law"]
+    assert curve["auc"] == 1.0 and curve["faults"] == 10
+    assert max(curve["false_alarm_rate"]) > 0 and min(curve["detection"]) == 1.0
+    assert auc(np.array([0.5, 1.0]), np.array([0.5, 1.0])) == pytest.approx(0.5)
+    assert auc(np.array([1.0, 1.0]), np.array([0.0, 1.0])) == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize(("changes", "expected"), [
+    ({"diagnosis_calibration": {"seeds": [1, 9]}},
+     "diagnosis_calibration.seeds: seeds [1] are evaluation seeds too"),
+    ({"diagnosis_calibration": {"seeds": [9]}, "diagnosis": {**DIAGNOSIS, "threshold": 3.0},
+      "compare_active": False}, "diagnosis.threshold: diagnosis_calibration sets"),
+    ({"diagnosis_calibration": {"seeds": [9]}, "diagnosis": {**DIAGNOSIS, "detector": "cusum"},
+      "compare_active": False}, "diagnosis.detector: the calibration sets a fixed threshold"),
+    ({"diagnosis_calibration": {"seeds": [9], "false_alarm_rate": 0}},
+     "diagnosis_calibration.false_alarm_rate"),
+])
+def test_bad_calibrations_are_one_located_line(tmp_path, changes, expected):
+    code, _, err = cli("benchmark", diagnosis_suite(tmp_path, **changes), "--out",
+                       tmp_path / "out")
+    assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
+    assert "suite.yaml:" in err and not (tmp_path / "out").exists()

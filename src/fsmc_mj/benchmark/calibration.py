@@ -12,6 +12,7 @@ seed) gives the rate at every threshold.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -70,39 +71,96 @@ class Edges:
         return float(points[np.argmax(ahead <= rate * self.time)])  # the top one qualifies
 
 
-def healthy_residuals(suite: Suite) -> list[list[tuple[np.ndarray, np.ndarray, float]]]:
-    """Run the calibration runs; per joint, (|r| (m,), quiet mask (m,), control period)
-    of each."""
+Runs = list[tuple[np.ndarray, np.ndarray, float]]
+
+
+def healthy_residuals(suite: Suite) -> dict[str, list[Runs]]:
+    """Run the calibration runs; per controller and joint, (|r| (m,), quiet mask (m,),
+    control period) of each."""
     cal = suite.spec.diagnosis_calibration
     assert cal is not None
     points = suite.expand(suite.controllers, cal.seeds, healthy=True,
                           blame=("diagnosis_calibration",))
-    per_joint: list[list[tuple[np.ndarray, np.ndarray, float]]] = []
+    out: dict[str, list[Runs]] = {}
     for point in points:
         run = simulate(point.scenario)
         quiet = run.t + _TIME_EPS >= Scores(point.scenario).quiet
         residual = np.abs(run.signals["residual"])
-        per_joint += [[] for _ in range(residual.shape[1] - len(per_joint))]
-        for j in range(residual.shape[1]):
-            per_joint[j].append((residual[:, j], quiet, point.scenario.period))
-    return per_joint
+        joints = out.setdefault(point.values["controller"],
+                                [[] for _ in range(residual.shape[1])])
+        for j, runs in enumerate(joints):
+            runs.append((residual[:, j], quiet, point.scenario.period))
+    return out
 
 
-def calibrate(suite: Suite) -> tuple[Suite, dict[str, Any]]:
+#: The ROC's false-alarm rates, as multiples of the suite's: thresholds calibrated for
+#: each (`Edges.smallest`), from far stricter to far looser than the evaluation's.
+ROC_RATES = np.logspace(-2.0, 2.0, 41)
+
+
+def calibrate(suite: Suite) -> tuple[Suite, dict[str, Any], dict[str, list[Edges]]]:
     """The suite with each joint's calibrated threshold in its ``diagnosis:`` section
     (the evaluation's points expanded anew), and the record of the calibration: the
-    thresholds (N·m), each joint's rate at its threshold and the runs' quiet time."""
+    thresholds (N·m), each joint's rate at its threshold and the runs' quiet time; and per
+    controller (and ``all``: every calibration run), each joint's `Edges` (for `roc`)."""
     cal = suite.spec.diagnosis_calibration
     assert cal is not None and suite.diagnosis is not None
-    per_joint = healthy_residuals(suite)
-    edges = [Edges.of(runs) for runs in per_joint]
-    share = cal.false_alarm_rate / len(edges)  # the arm's rate, shared over the joints
+    by_law = healthy_residuals(suite)
+    n = len(next(iter(by_law.values())))
+    pooled = [[run for law in by_law.values() for run in law[j]] for j in range(n)]
+    edges = [Edges.of(runs) for runs in pooled]
+    share = cal.false_alarm_rate / n  # the arm's rate, shared over the joints
     thresholds = [e.smallest(share) for e in edges]
     calibrated = dataclasses.replace(suite, diagnosis={**suite.diagnosis,
                                                        "threshold": thresholds})
     record = {"seeds": cal.seeds, "false_alarm_rate": cal.false_alarm_rate,
-              "runs": len(per_joint[0]), "quiet_time": edges[0].time,
+              "runs": len(pooled[0]), "quiet_time": edges[0].time,
               "threshold": thresholds,
               "rate": [float(e.rate(h)) for e, h in zip(edges, thresholds, strict=True)]}
-    return dataclasses.replace(calibrated, points=calibrated.expand(suite.controllers,
-                                                                    suite.seeds)), record
+    per_law = {"all": edges, **{c: [Edges.of(r) for r in law] for c, law in by_law.items()}}
+    points = calibrated.expand(suite.controllers, suite.seeds)
+    return dataclasses.replace(calibrated, points=points), record, per_law
+
+
+def auc(false_alarms: np.ndarray, detection: np.ndarray) -> float:
+    r"""The area under a ROC curve whose false-alarm axis is scaled to [0, 1] by its
+    largest value, the points sorted by it and (0, 0) added (``numpy.trapezoid``):
+
+    .. math:: \mathrm{AUC} = \int_0^1 P_{det}\, d(x / x_{max})
+    """
+    x = np.concatenate([[0.0], np.asarray(false_alarms, dtype=float)])
+    y = np.concatenate([[0.0], np.asarray(detection, dtype=float)])
+    order = np.lexsort((y, x))  # ties in x: the lower detection first (a vertical step)
+    top = x.max()
+    return float(np.trapezoid(y[order], x[order] / top)) if top > 0 else 1.0
+
+
+def roc(record: dict[str, Any], edges: dict[str, list[Edges]], rows: list[dict[str, Any]],
+        laws: list[str]) -> dict[str, dict[str, Any]]:
+    """Per law, the ROC of the calibrated fixed threshold: for each rate of `ROC_RATES`
+    × the suite's, each joint's threshold calibrated for it on all the calibration runs
+    (`Edges.smallest`, as the evaluation's), the law's own false-alarm rate over the arm
+    on its calibration runs and its detection rate on the evaluation's faulty passive
+    runs (``peak_residual > h`` of each actuator fault of the runs that ended ``ok``,
+    `fault_columns`), and `auc`."""
+    out = {}
+    for law in laws:
+        peaks = [(r[f"diagnosis.{f}.peak_residual"], r[f"diagnosis.{f}.joint"])
+                 for r in rows if r["controller"] == law and r["status"] == "ok"
+                 for f in _faults(r)]
+        peaks = [(p, j) for p, j in peaks if isinstance(p, float) and math.isfinite(p)]
+        x, y = [], []
+        for multiple in ROC_RATES:
+            share = multiple * record["false_alarm_rate"] / len(edges["all"])
+            h = [e.smallest(share) for e in edges["all"]]
+            x.append(float(sum(e.rate(hj) for e, hj in zip(edges[law], h, strict=True))))
+            y.append(sum(p > h[j - 1] for p, j in peaks) / len(peaks) if peaks else math.nan)
+        out[law] = {"rate_multiple": ROC_RATES.tolist(), "false_alarm_rate": x,
+                    "detection": y, "faults": len(peaks),
+                    "auc": auc(np.array(x), np.array(y)) if peaks else math.nan}
+    return out
+
+
+def _faults(row: dict[str, Any]) -> list[str]:
+    return sorted({k.split(".")[1] for k in row
+                   if k.startswith("diagnosis.fault") and k.endswith(".peak_residual")})

@@ -15,6 +15,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from fsmc_mj.core.metrics import _TIME_EPS as TIME_EPS
 from fsmc_mj.core.metrics import hf_power_share
 from fsmc_mj.core.plant import build_model
 from fsmc_mj.core.result import RunResult
@@ -100,13 +101,38 @@ def end_effector_error(scenario: Scenario, result: RunResult) -> dict[str, float
             "iae": float(err.sum() * dt)}
 
 
+def fault_columns(scenario: Scenario, result: RunResult) -> dict[str, Any]:
+    r"""For each actuator fault entry i of a ``diagnosis:`` run: ``diagnosis.fault{i}.joint``,
+    the joint (1..n) it acts on (the one its ``isolated`` should name), and
+    ``.peak_residual``, the largest :math:`|r_j|` of that joint's residual over the
+    detection window :math:`[t_i, t_i + W)` from its onset (NaN if it never acts): a
+    fixed threshold h detects it, passively, exactly when
+
+    .. math:: \max_{t_i \le t_k < t_i + W} |r_{k,j}| > h
+    """
+    out: dict[str, Any] = {}
+    t, window = result.t, scenario.diagnosis.window
+    residual = result.signals.get("residual")
+    for i, fault in enumerate(scenario.faults):
+        if isinstance(fault, SensorFault):
+            continue
+        j, on = fault.joint_index, result.fault_active[:, i]
+        out[f"diagnosis.fault{i}.joint"] = j + 1
+        peak = math.nan
+        if on.any() and residual is not None:
+            onset = t[np.argmax(on)]
+            inside = (t + TIME_EPS >= onset) & (t + TIME_EPS < onset + window)
+            peak = float(np.abs(residual[inside, j]).max())
+        out[f"diagnosis.fault{i}.peak_residual"] = peak
+    return out
+
+
 @dataclass(frozen=True)
 class BenchMetrics:
     """The benchmark's extra columns of a run (a sweep `Extra`): per joint ``ise``,
     ``recovery_time``, ``peak_error``, ``time_at_torque_limit``; ``norm.*`` the same
     error measures on ‖e‖; ``arm.*`` the command over all joints; ``ee.*`` the
-    end-effector position error; for a ``diagnosis:`` run, ``diagnosis.fault{i}.joint``
-    the joint (1..n) of actuator fault entry i, the one its ``isolated`` should name."""
+    end-effector position error; for a ``diagnosis:`` run, `fault_columns`."""
 
     band: float
     dwell: float
@@ -144,10 +170,8 @@ class BenchMetrics:
             out["arm.time_at_torque_limit"] = float(at_limit.any(axis=1).sum() * dt)
         for key, value in end_effector_error(scenario, result).items():
             out[f"ee.{key}"] = value
-        if scenario.diagnosis is not None:  # the truth its isolation is scored against
-            for i, fault in enumerate(scenario.faults):
-                if not isinstance(fault, SensorFault):
-                    out[f"diagnosis.fault{i}.joint"] = fault.joint_index + 1
+        if scenario.diagnosis is not None:
+            out.update(fault_columns(scenario, result))
         return out
 
     def _recovery(self, t: np.ndarray, x: np.ndarray, onsets: list[float]

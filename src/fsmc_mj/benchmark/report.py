@@ -94,6 +94,11 @@ def tables(suite: Suite, summary: dict[str, Any]) -> list[tuple[str, list[str], 
                     ["joint", "threshold h0, N·m", "false alarms per s at h0"],
                     [[str(j + 1), format_value(h), format_value(r)] for j, (h, r) in
                      enumerate(zip(cal["threshold"], cal["rate"], strict=True))]))
+        out.append(("ROC of the calibrated threshold: detection on the faulty runs (passive) "
+                    "against false alarms on the calibration runs",
+                    ["controller", "AUC", "faults"],
+                    [[c, format_value(r["auc"]), str(r["faults"])]
+                     for c, r in summary["roc"].items()]))
     for tier in TIERS:
         for s, entry in spec.scenarios.items():
             if entry.tier != tier:
@@ -197,6 +202,21 @@ def _traces(suite: Suite, scenario: str) -> str:
     return _png(fig)
 
 
+def _roc(summary: dict[str, Any]) -> str:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.5, 4.0), layout="constrained")
+    ax = fig.subplots()
+    for law, curve in summary["roc"].items():
+        ax.plot(curve["false_alarm_rate"], curve["detection"], marker=".", lw=1,
+                label=f"{law} (AUC {format_value(curve['auc'])})")
+    ax.axvline(summary["calibration"]["false_alarm_rate"], color="0.6", lw=0.6, ls="--")
+    ax.set(xlabel="false alarms per s (calibration runs)", ylabel="detection rate",
+           xscale="symlog", title="ROC; dashed: the calibrated rate")
+    ax.legend(fontsize=8)
+    return _png(fig)
+
+
 def _html_table(title: str, header: list[str], rows: list[list[str]]) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
@@ -218,6 +238,8 @@ def write_report(suite: Suite, rows: list[dict[str, Any]], summary: dict[str, An
     parts = [f"<h1>Benchmark: {html.escape(suite.path.name)}</h1>",
              f"<p>{html.escape(markdown.splitlines()[4])}</p>"]
     parts += [_html_table(*t) for t in tables(suite, summary)]
+    if "roc" in summary:
+        parts.append(f"<h2>ROC</h2><img alt='ROC' src='data:image/png;base64,{_roc(summary)}'>")
     parts.append("<h2>Box plots (runs not failed)</h2>")
     parts += [f"<h3>{html.escape(m)}</h3><img alt='{html.escape(m)}' "
               f"src='data:image/png;base64,{_boxes(suite, rows, m)}'>"

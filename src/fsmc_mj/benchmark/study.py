@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from fsmc_mj.benchmark.calibration import calibrate
+from fsmc_mj.benchmark.calibration import calibrate, roc
 from fsmc_mj.benchmark.measures import BenchMetrics
 from fsmc_mj.benchmark.report import write_report
 from fsmc_mj.benchmark.stats import diagnosis_summary, summarize
@@ -140,9 +140,9 @@ def run_benchmark(
     check_options(engine, executor)
     out_dir = Path(out_dir)
     check_scoring(suite, out_dir)
-    calibration = None
+    calibration = edges = None
     if suite.spec.diagnosis_calibration is not None:  # before the evaluation, which uses it
-        suite, calibration = calibrate(suite)
+        suite, calibration, edges = calibrate(suite)
         write_atomic(out_dir / "calibration.json", json.dumps(calibration, indent=1) + "\n")
     table = run_points(suite.points, AXES, out_dir / RUNS_NAME, workers=workers,
                        progress=progress, engine=engine, executor=executor,
@@ -156,8 +156,9 @@ def run_benchmark(
     if spec.diagnosis is not None:
         summary["diagnosis"] = diagnosis_summary(rows, list(spec.entries), list(spec.scenarios),
                                                  spec.bootstrap_resamples, spec.stats_seed)
-    if calibration is not None:
+    if calibration is not None and edges is not None:
         summary["calibration"] = calibration
+        summary["roc"] = roc(calibration, edges, rows, list(spec.controllers))
     write_atomic(out_dir / "summary.json", json.dumps(_plain(summary), indent=1,
                                                       allow_nan=False) + "\n")
     return write_report(suite, rows, summary, out_dir)

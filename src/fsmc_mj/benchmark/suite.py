@@ -205,6 +205,9 @@ class SuiteSpec(Strict):
         if self.diagnosis.get("detector", "threshold") != "threshold":
             raise AtKey(("diagnosis", "detector"), "the calibration sets a fixed threshold: "
                         "use detector: threshold")
+        if self.diagnosis.get("active"):
+            raise AtKey(("diagnosis", "active"), "the calibration's ROC reads passive runs: "
+                        "use compare_active for the active ones")
         for key in ("threshold", "slope"):
             if key in self.diagnosis:
                 raise AtKey(("diagnosis", key), "diagnosis_calibration sets the fixed "
