@@ -212,7 +212,7 @@ def _roc(summary: dict[str, Any]) -> str:
                 label=f"{law} (AUC {format_value(curve['auc'])})")
     ax.axvline(summary["calibration"]["false_alarm_rate"], color="0.6", lw=0.6, ls="--")
     ax.set(xlabel="false alarms per s (calibration runs)", ylabel="detection rate",
-           xscale="symlog", title="ROC; dashed: the calibrated rate")
+           title="ROC; dashed: the calibrated rate")
     ax.legend(fontsize=8)
     return _png(fig)
 
