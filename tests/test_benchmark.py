@@ -371,3 +371,229 @@ def test_bad_tuning_is_one_line(tmp_path, tuning, expected):
                        "--out", tmp_path / "out")
     assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "out").exists()
+
+
+DIAGNOSIS = {"observer": "momentum", "settle": 0.1}
+
+
+def diagnosis_suite(directory: Path, **changes) -> Path:
+    """The tiny suite, 0.4 s runs on two seeds, every controller passive and active."""
+    short = {**SHORT, "duration": 0.4, "metrics.steady_state_from": 0.3}
+    base = yaml.safe_load(tiny_suite(directory).read_text())
+    for entry in base["scenarios"].values():
+        entry["overrides"] = {**entry["overrides"], **short}
+    base["scenarios"]["gain"]["random"][0].update(low=0.1, high=0.2)
+    base.update(seeds=[0, 1], diagnosis=DIAGNOSIS, compare_active=True)
+    return tiny_suite(directory, **{**base, **changes})
+
+
+@pytest.fixture(scope="module")
+def diagnosed(tmp_path_factory) -> tuple[Path, Path]:
+    base = tmp_path_factory.mktemp("bench-diagnosis")
+    suite = diagnosis_suite(base)
+    out = base / "out"
+    run_benchmark(load_suite(suite), out, workers=2)
+    return suite, out
+
+
+def test_passive_and_active_entries_share_the_draws(tmp_path):
+    suite = load_suite(diagnosis_suite(tmp_path))
+    assert list(suite.spec.entries) == ["smc", "smc-ftc", "fsmc", "fsmc-ftc"]
+    by_draw: dict[tuple[str, int, str], dict] = {}
+    for p in suite.points:
+        resolved = p.scenario.resolved()
+        resolved.pop("name")
+        active = resolved["diagnosis"].pop("active")
+        assert active == p.values["controller"].endswith("-ftc")
+        assert resolved["diagnosis"]["settle"] == DIAGNOSIS["settle"]
+        key = (p.values["scenario"], p.values["seed"],
+               p.values["controller"].removesuffix("-ftc"))
+        assert by_draw.setdefault(key, resolved) == resolved  # same draws, same controller
+    assert len(by_draw) == 2 * 2 * 2
+    starts = {by_draw[("gain", s, "smc")]["faults"][0]["start"] for s in (0, 1)}
+    assert len(starts) == 2  # each seed draws anew
+
+
+def test_diagnosis_columns_are_the_runs_own_scores(diagnosed):
+    from fsmc_mj.core.metrics import flatten_metrics
+    from fsmc_mj.core.sim import simulate
+
+    suite_path, out = diagnosed
+    suite = load_suite(suite_path)
+    rows = {r["run_id"]: r for r in read_results(out / "results.csv")}
+    assert len(rows) == 2 * 4 * 2
+    for point in suite.points:
+        if point.values["scenario"] != "gain" or point.values["seed"] != 1:
+            continue
+        run = simulate(point.scenario)
+        own = flatten_metrics({"diagnosis": run.metrics["diagnosis"]})
+        row = rows[point.run_id]
+        assert own.keys() <= row.keys() and "diagnosis.fault1.delay" in own
+        for key, text in own.items():
+            value = json.loads(text)
+            assert row[key] == value or (value != value and row[key] != row[key]), key
+        assert row["diagnosis.fault0.joint"] == 1 and row["diagnosis.fault1.joint"] == 2
+
+
+def test_diagnosis_report_equals_a_recomputation_from_results_csv(diagnosed):
+    suite_path, out = diagnosed
+    spec = load_suite(suite_path).spec
+    rows = read_results(out / "results.csv")
+    summary = json.loads((out / "summary.json").read_text())["diagnosis"]
+    report = (out / "report.md").read_text()
+    assert "## hard: gain, fault diagnosis" in report
+    for c in spec.entries:
+        runs = [r for r in rows if r["scenario"] == "gain" and r["controller"] == c
+                and r["status"] == "ok"]
+        faults = [{k.split(".")[2]: v for k, v in r.items() if k.startswith(f"diagnosis.{f}.")}
+                  for r in runs for f in ("fault0", "fault1")]
+        observable = [f for f in faults if f["observable"]]
+        detected = [f for f in faults if f["detected"]]
+        cell = summary["gain"][c]
+        assert (cell["detection"]["k"], cell["detection"]["n"]) == (
+            sum(f["detected"] for f in observable), len(observable))
+        assert len(observable) > 0
+        ci = sst.binomtest(cell["detection"]["k"], len(observable)).proportion_ci(
+            method="exact")
+        assert cell["detection"]["low"] == pytest.approx(ci.low)
+        assert (cell["isolation"]["k"], cell["isolation"]["n"]) == (
+            sum(f["isolated"] == f["joint"] for f in detected), len(detected))
+        delays = [f["delay"] for f in detected]
+        assert cell["delay"]["mean"] == pytest.approx(np.mean(delays), rel=1e-12)
+        if np.ptp(delays) > 0:  # the cell's generator draws the delay's interval first
+            boot = sst.bootstrap((np.asarray(delays),), np.mean, n_resamples=500,
+                                 method="percentile",
+                                 rng=bstats._rng(spec.stats_seed, "gain", c, "diagnosis"))
+            assert cell["delay"]["low"] == pytest.approx(boot.confidence_interval.low)
+            assert (f"{format_value(np.mean(delays))} [{format_value(cell['delay']['low'])}"
+                    in report)
+        errors = [f["rho_error"] for f in faults if math.isfinite(f["rho_error"])]
+        assert cell["rho_error"]["mean"] == pytest.approx(np.mean(errors), rel=1e-12)
+        healthy = [r["diagnosis.false_alarms_per_s"] for r in rows
+                   if r["scenario"] == "healthy" and r["controller"] == c]
+        assert summary["healthy"][c]["false_alarms_per_s"]["mean"] == pytest.approx(
+            np.mean(healthy))
+        assert summary["healthy"][c]["detection"]["n"] == 0  # no fault to detect
+
+
+@pytest.mark.parametrize(("changes", "expected"), [
+    ({"diagnosis": None}, "compare_active: comparing passive and active FTC needs"),
+    ({"diagnosis": {**DIAGNOSIS, "active": True}}, "diagnosis.active: compare_active runs"),
+    ({"diagnosis": {"observer": "momentum", "gain": 5000}}, "diagnosis.gain"),
+    ({"diagnosis": {"observer": "sonar"}}, "observer"),
+    ({"controllers": {"smc": {"kind": "smc"}, "smc-ftc": {"kind": "smc"}}},
+     "'smc-ftc' is the name of the active entry of 'smc'"),
+])
+def test_bad_diagnosis_suites_are_one_located_line(tmp_path, changes, expected):
+    suite = diagnosis_suite(tmp_path, **changes)
+    if changes.get("controllers"):
+        data = yaml.safe_load(suite.read_text())
+        data["reference"] = "smc"
+        suite.write_text(yaml.safe_dump(data, sort_keys=False))
+    code, _, err = cli("benchmark", suite, "--out", tmp_path / "out")
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and expected in err and "suite.yaml:" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def _rising_at_quiet(a: np.ndarray, quiet: np.ndarray, h: float) -> int:
+    """False alarms of a fixed threshold h, counted sample by sample as `Scores` does."""
+    from fsmc_mj.core.diagnosis import Threshold
+
+    detector, last, count = Threshold((1,), level=np.array([h])), False, 0
+    for value, q in zip(a, quiet, strict=True):
+        alarm = bool(detector(np.array([value]), np.zeros(1))[0])
+        count += int(alarm and not last and q)
+        last = alarm
+    return count
+
+
+def test_the_smallest_threshold_meeting_a_rate_on_synthetic_residuals():
+    from fsmc_mj.benchmark.calibration import Edges
+
+    rng = np.random.default_rng(3)
+    runs = [(np.abs(rng.normal(0.0, 1.0, 400)), np.arange(400) >= 50, 1e-2) for _ in range(3)]
+    edges = Edges.of(runs)
+    assert edges.time == pytest.approx(3 * 350 * 1e-2)
+    grid = np.linspace(0.0, 4.0, 81)
+    brute = [sum(_rising_at_quiet(a, q, h) for a, q, _ in runs) for h in grid]
+    assert edges.count(grid).tolist() == brute
+    values = np.unique(np.concatenate([a for a, _, _ in runs]))
+    for target in (0.5, 3.0, 10.0):
+        h0 = edges.smallest(target)
+        allowed = target * edges.time
+        above = [h0, *(h for h in grid if h > h0), *values[values > h0][:50]]
+        assert all(sum(_rising_at_quiet(a, q, h) for a, q, _ in runs) <= allowed
+                   for h in above)
+        below = values[values < h0].max()  # the count is constant on [below, h0)
+        assert sum(_rising_at_quiet(a, q, below) for a, q, _ in runs) > allowed
+
+
+def test_calibrated_thresholds_give_the_stated_rate_on_the_calibration_runs(tmp_path):
+    from fsmc_mj.benchmark.calibration import calibrate
+    from fsmc_mj.core.scenario import load_scenario
+    from fsmc_mj.core.sim import simulate
+
+    rate = 20.0
+    suite = load_suite(diagnosis_suite(tmp_path, compare_active=False, seeds=[0],
+                                       diagnosis_calibration={"seeds": [7, 8],
+                                                              "false_alarm_rate": rate}))
+    calibrated, record, _ = calibrate(suite)
+    h0 = record["threshold"]
+    assert record["runs"] == 2 * 2 * 2 and all(h > 0 for h in h0)
+    assert all(list(p.scenario.diagnosis.threshold) == h0 for p in calibrated.points)
+    # The calibration runs again with h0: the core scores count the rate stated.
+    healthy = suite.expand(suite.controllers, [7, 8], healthy=True)
+    alarms = 0
+    for point in healthy:
+        assert not point.scenario.faults and not point.scenario.diagnosis.active
+        scenario = load_scenario(point.scenario.source_path,
+                                 [*point.overrides, f"diagnosis.threshold={json.dumps(h0)}"])
+        alarms += simulate(scenario).metrics["diagnosis"]["false_alarms"]
+    assert alarms > 0  # a rate this high is reached: the thresholds are not trivially large
+    assert alarms / record["quiet_time"] == pytest.approx(sum(record["rate"]))
+    assert sum(record["rate"]) <= rate
+
+
+def test_peak_residual_decides_the_passive_detection(diagnosed):
+    _, out = diagnosed
+    rows = [r for r in read_results(out / "results.csv")
+            if r["scenario"] == "gain" and not r["controller"].endswith("-ftc")]
+    threshold = 5.0  # the diagnosis section's default fixed threshold
+    for row in rows:
+        for f in ("fault0", "fault1"):
+            peak = row[f"diagnosis.{f}.peak_residual"]
+            assert row[f"diagnosis.{f}.detected"] == (peak > threshold), (row["run_id"], f)
+
+
+def test_auc_of_a_perfect_separation_is_one_and_of_chance_one_half():
+    from fsmc_mj.benchmark.calibration import Edges, auc, roc
+
+    rng = np.random.default_rng(5)
+    healthy = [(rng.uniform(0.0, 1.0, 300), np.arange(300) >= 20, 1e-3) for _ in range(2)]
+    edges = [Edges.of(healthy), Edges.of(healthy)]
+    record = {"false_alarm_rate": 50.0}
+    rows = [{"controller": "law", "status": "ok", "diagnosis.fault0.peak_residual": p,
+             "diagnosis.fault0.joint": 1 + i % 2} for i, p in enumerate(rng.uniform(2, 3, 10))]
+    curve = roc(record, {"all": edges, "law": edges}, rows, ["law"])["law"]
+    assert curve["auc"] == 1.0 and curve["faults"] == 10
+    assert max(curve["false_alarm_rate"]) > 0 and min(curve["detection"]) == 1.0
+    assert auc(np.array([0.5, 1.0]), np.array([0.5, 1.0])) == pytest.approx(0.5)
+    assert auc(np.array([1.0, 1.0]), np.array([0.0, 1.0])) == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize(("changes", "expected"), [
+    ({"diagnosis_calibration": {"seeds": [1, 9]}},
+     "diagnosis_calibration.seeds: seeds [1] are evaluation seeds too"),
+    ({"diagnosis_calibration": {"seeds": [9]}, "diagnosis": {**DIAGNOSIS, "threshold": 3.0},
+      "compare_active": False}, "diagnosis.threshold: diagnosis_calibration sets"),
+    ({"diagnosis_calibration": {"seeds": [9]}, "diagnosis": {**DIAGNOSIS, "detector": "cusum"},
+      "compare_active": False}, "diagnosis.detector: the calibration sets a fixed threshold"),
+    ({"diagnosis_calibration": {"seeds": [9], "false_alarm_rate": 0}},
+     "diagnosis_calibration.false_alarm_rate"),
+])
+def test_bad_calibrations_are_one_located_line(tmp_path, changes, expected):
+    code, _, err = cli("benchmark", diagnosis_suite(tmp_path, **changes), "--out",
+                       tmp_path / "out")
+    assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
+    assert "suite.yaml:" in err and not (tmp_path / "out").exists()

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from fsmc_mj.benchmark.stats import ALPHA, scored
+from fsmc_mj.benchmark.stats import ALPHA, DIAGNOSIS_ROWS, scored
 from fsmc_mj.benchmark.suite import TIERS, Suite
 from fsmc_mj.core.io import write_atomic
 from fsmc_mj.core.metrics import format_value
@@ -66,7 +66,7 @@ def _sections(suite: Suite) -> dict[str, dict[str, Any]]:
         if name not in out:
             text = next(o for o in point.overrides if o.startswith("controller="))
             section = json.loads(text.partition("=")[2])
-            if "model" not in suite.spec.controllers[name]:
+            if "model" not in suite.spec.controllers[suite.spec.entries[name]]:
                 section.pop("model", None)  # the scenario's own, not the suite's
             out[name] = section
     return out
@@ -86,18 +86,59 @@ def tables(suite: Suite, summary: dict[str, Any]) -> list[tuple[str, list[str], 
             ["rank", "controller", "mean rank", "failures [95 % CI]"], board),
            ("Controllers as run (without the scenario's nominal model)", ["controller", "section"],
             [[c, json.dumps(section)] for c, section in _sections(suite).items()])]
+    if "calibration" in summary:
+        cal = summary["calibration"]
+        out.append((f"Detection thresholds calibrated on {cal['runs']} fault-free runs "
+                    f"(seeds {cal['seeds']}, {format_value(cal['quiet_time'])} s scored) for "
+                    f"{format_value(cal['false_alarm_rate'])} false alarms per s over the arm",
+                    ["joint", "threshold h0, N·m", "false alarms per s at h0"],
+                    [[str(j + 1), format_value(h), format_value(r)] for j, (h, r) in
+                     enumerate(zip(cal["threshold"], cal["rate"], strict=True))]))
+        out.append(("ROC of the calibrated threshold: detection on the faulty runs (passive) "
+                    "against false alarms on the calibration runs",
+                    ["controller", "AUC", "faults"],
+                    [[c, format_value(r["auc"]), str(r["faults"])]
+                     for c, r in summary["roc"].items()]))
     for tier in TIERS:
         for s, entry in spec.scenarios.items():
             if entry.tier != tier:
                 continue
             tests, cells = summary["tests"][s], summary["cells"][s]
-            names = [f"{c} (reference)" if c == spec.reference else c
-                     for c in spec.controllers]
-            rows = [["failures", *(_rate(summary["failures"][s][c]) for c in spec.controllers)]]
-            rows += [[m, *(_cell(cells[c][m], tests[m].get(c)) for c in spec.controllers)]
+            names = [f"{c} (reference)" if c == spec.reference else c for c in spec.entries]
+            rows = [["failures", *(_rate(summary["failures"][s][c]) for c in spec.entries)]]
+            rows += [[m, *(_cell(cells[c][m], tests[m].get(c)) for c in spec.entries)]
                      for m in spec.reported]
             out.append((f"{tier}: {s}", ["metric", *names], rows))
+            if "diagnosis" in summary:
+                out.append((f"{tier}: {s}, fault diagnosis", ["score", *spec.entries],
+                            _diagnosis_rows(summary["diagnosis"][s], list(spec.entries))))
     return out
+
+
+#: The diagnosis table's row labels (`fsmc_mj.benchmark.stats.DIAGNOSIS_ROWS`).
+DIAGNOSIS_LABELS = {
+    "detection": "detection rate (detected / observable) [95 % CI]",
+    "delay": "delay of the detected, s",
+    "false_alarms_per_s": "false alarms per s",
+    "isolation": "isolation accuracy (own joint / detected) [95 % CI]",
+    "rho_error": "mean |ρ̂ − ρ|",
+    "offset_error": "mean |T̂_off − T_off|, N·m",
+}
+
+
+def _diagnosis_rows(cells: dict[str, Any], entries: list[str]) -> list[list[str]]:
+    """A row per `DIAGNOSIS_ROWS` score, a column per entry: rates as `_rate`, the rest
+    as `_cell`."""
+    rows = []
+    for key in DIAGNOSIS_ROWS:
+        text = [(_rate if key in ("detection", "isolation") else _diagnosis_value)(
+            cells[c][key]) for c in entries]
+        rows.append([DIAGNOSIS_LABELS[key], *text])
+    return rows
+
+
+def _diagnosis_value(cell: dict[str, Any]) -> str:
+    return _cell({**cell, "missing": 0, "nonfinite": 0}, None)
 
 
 def _markdown(suite: Suite, summary: dict[str, Any]) -> str:
@@ -123,9 +164,9 @@ def _boxes(suite: Suite, rows: list[dict[str, Any]], metric: str) -> str:
     axes = fig.subplots(1, len(scenarios), squeeze=False)[0]
     for ax, s in zip(axes, scenarios, strict=True):
         data = [[v for r in rows if r["scenario"] == s and r["controller"] == c
-                 and (v := scored(r, metric)) is not None] for c in spec.controllers]
+                 and (v := scored(r, metric)) is not None] for c in spec.entries]
         if any(data):
-            ax.boxplot([d if d else [np.nan] for d in data], tick_labels=list(spec.controllers))
+            ax.boxplot([d if d else [np.nan] for d in data], tick_labels=list(spec.entries))
         else:
             ax.text(0.5, 0.5, "no finite value", ha="center", va="center",
                     transform=ax.transAxes)
@@ -161,6 +202,21 @@ def _traces(suite: Suite, scenario: str) -> str:
     return _png(fig)
 
 
+def _roc(summary: dict[str, Any]) -> str:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.5, 4.0), layout="constrained")
+    ax = fig.subplots()
+    for law, curve in summary["roc"].items():
+        ax.plot(curve["false_alarm_rate"], curve["detection"], marker=".", lw=1,
+                label=f"{law} (AUC {format_value(curve['auc'])})")
+    ax.axvline(summary["calibration"]["false_alarm_rate"], color="0.6", lw=0.6, ls="--")
+    ax.set(xlabel="false alarms per s (calibration runs)", ylabel="detection rate",
+           title="ROC; dashed: the calibrated rate")
+    ax.legend(fontsize=8)
+    return _png(fig)
+
+
 def _html_table(title: str, header: list[str], rows: list[list[str]]) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
@@ -182,6 +238,8 @@ def write_report(suite: Suite, rows: list[dict[str, Any]], summary: dict[str, An
     parts = [f"<h1>Benchmark: {html.escape(suite.path.name)}</h1>",
              f"<p>{html.escape(markdown.splitlines()[4])}</p>"]
     parts += [_html_table(*t) for t in tables(suite, summary)]
+    if "roc" in summary:
+        parts.append(f"<h2>ROC</h2><img alt='ROC' src='data:image/png;base64,{_roc(summary)}'>")
     parts.append("<h2>Box plots (runs not failed)</h2>")
     parts += [f"<h3>{html.escape(m)}</h3><img alt='{html.escape(m)}' "
               f"src='data:image/png;base64,{_boxes(suite, rows, m)}'>"

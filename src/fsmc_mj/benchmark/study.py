@@ -16,9 +16,10 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from fsmc_mj.benchmark.calibration import calibrate, roc
 from fsmc_mj.benchmark.measures import BenchMetrics
 from fsmc_mj.benchmark.report import write_report
-from fsmc_mj.benchmark.stats import summarize
+from fsmc_mj.benchmark.stats import diagnosis_summary, summarize
 from fsmc_mj.benchmark.suite import AXES, Suite
 from fsmc_mj.core import provenance
 from fsmc_mj.core.errors import UserError
@@ -60,7 +61,7 @@ def results_rows(suite: Suite, table: Path) -> tuple[list[str], list[dict[str, A
     metrics = columns[columns.index(STATUS_COLUMNS[-1]) + 1 : -1]
     meta = {"suite_sha": suite.sha, "fsmc_mj_version": provenance.version(),
             "git_commit": provenance.git_commit()}
-    scenarios, controllers = list(suite.spec.scenarios), list(suite.spec.controllers)
+    scenarios, controllers = list(suite.spec.scenarios), list(suite.spec.entries)
     points = sorted(suite.points, key=lambda p: (scenarios.index(p.values["scenario"]),
                                                  controllers.index(p.values["controller"]),
                                                  p.values["seed"]))
@@ -111,7 +112,9 @@ def run_benchmark(
     engine: str = "batch",
     progress: Callable[[Iterable[dict[str, Any]], int], Iterable[dict[str, Any]]] | None = None,
 ) -> Path:
-    """Run a suite's pending runs and write its results, statistics and report.
+    """Run a suite's pending runs and write its results, statistics and report; with
+    ``diagnosis_calibration``, first the calibration runs (`calibrate`), whose thresholds
+    the evaluation uses (``calibration.json``).
 
     Parameters
     ----------
@@ -137,6 +140,10 @@ def run_benchmark(
     check_options(engine, executor)
     out_dir = Path(out_dir)
     check_scoring(suite, out_dir)
+    calibration = edges = None
+    if suite.spec.diagnosis_calibration is not None:  # before the evaluation, which uses it
+        suite, calibration, edges = calibrate(suite)
+        write_atomic(out_dir / "calibration.json", json.dumps(calibration, indent=1) + "\n")
     table = run_points(suite.points, AXES, out_dir / RUNS_NAME, workers=workers,
                        progress=progress, engine=engine, executor=executor,
                        extra=extra_metrics(suite), what="the benchmark")
@@ -144,8 +151,14 @@ def run_benchmark(
     write_table(out_dir / RESULTS_NAME, columns, rows, has_pyarrow())
     rows = read_results(out_dir / RESULTS_NAME)  # the report is a function of the file
     spec = suite.spec
-    summary = summarize(rows, list(spec.controllers), list(spec.scenarios), spec.reported,
+    summary = summarize(rows, list(spec.entries), list(spec.scenarios), spec.reported,
                         spec.reference, spec.bootstrap_resamples, spec.stats_seed)
+    if spec.diagnosis is not None:
+        summary["diagnosis"] = diagnosis_summary(rows, list(spec.entries), list(spec.scenarios),
+                                                 spec.bootstrap_resamples, spec.stats_seed)
+    if calibration is not None and edges is not None:
+        summary["calibration"] = calibration
+        summary["roc"] = roc(calibration, edges, rows, list(spec.controllers))
     write_atomic(out_dir / "summary.json", json.dumps(_plain(summary), indent=1,
                                                       allow_nan=False) + "\n")
     return write_report(suite, rows, summary, out_dir)
