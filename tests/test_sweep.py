@@ -181,6 +181,25 @@ def test_table_is_the_same_for_any_worker_count_and_diverged_runs_are_rows(tmp_p
         tmp_path / "w2" / "sweep.parquet").read_bytes()
 
 
+def test_the_columns_do_not_depend_on_the_order_in_which_runs_finish(tmp_path, monkeypatch):
+    # One point has a sensor fault and so the measured-error columns; the other has not.
+    import fsmc_mj.sweep as sweep_mod
+
+    path = write(tmp_path, "axes:\n  - {key: faults, values: [[], [{joint: joint1, sensor: "
+                           "position, kind: bias, value: 0.05}]]}\n")
+    first = run_sweep(path, workers=1, out_dir=tmp_path / "in_order")
+    local = sweep_mod.EXECUTORS["local"]
+
+    def reversed_rows(jobs, workers):
+        batches = [list(reversed(rows)) for rows in local(jobs, workers)]
+        yield from reversed(batches)
+
+    monkeypatch.setitem(sweep_mod.EXECUTORS, "local", reversed_rows)
+    second = run_sweep(path, workers=1, out_dir=tmp_path / "reversed")
+    assert first.read_bytes() == second.read_bytes()
+    assert "joint1.measured_rmse" in read_table(first)[0]
+
+
 #: Two lockstep groups (time steps) of 2 × 2 × 2 runs, with diverging runs, three laws.
 ENGINES = """axes:
   - {key: timestep, values: [0.001, 0.0005]}

@@ -809,8 +809,11 @@ def run_points(
     interrupted = False
 
     def save() -> None:
-        write_table(table, _columns(axis_keys, rows), sorted(rows, key=lambda r: r[ID_COLUMN]),
-                    parquet)
+        # Columns in the order of the sorted rows, not of the runs' finishing: the same
+        # table for any worker count when the rows' metrics differ (a sensor fault adds
+        # the measured error to some rows).
+        ordered = sorted(rows, key=lambda r: r[ID_COLUMN])
+        write_table(table, _columns(axis_keys, ordered), ordered, parquet)
 
     with writing(what, table), contextlib.closing(batches):
         finished = (row for batch in batches for row in batch)
