@@ -597,3 +597,30 @@ def test_bad_calibrations_are_one_located_line(tmp_path, changes, expected):
                        tmp_path / "out")
     assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
     assert "suite.yaml:" in err and not (tmp_path / "out").exists()
+
+
+def test_a_signal_while_the_report_is_written_leaves_no_report_and_a_rerun_writes_it(
+        done, tmp_path, monkeypatch):
+    import signal
+
+    from fsmc_mj.benchmark import study
+    from fsmc_mj.core.interrupts import Interrupted
+
+    suite_path, finished = done
+    out = tmp_path / "out"
+    shutil.copytree(finished, out)
+    results = (out / "results.csv").read_bytes()
+
+    def cut(*args, **kwargs):
+        (out / "report.md").write_text("half")  # what it had written when the signal came
+        raise Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(study, "write_report", cut)
+    code, _, err = cli("benchmark", suite_path, "--out", out, "--workers", "1")
+    assert code == 128 + signal.SIGTERM
+    assert f"interrupted: the finished runs are kept in {out / 'runs.csv'}" in err
+    assert not any((out / name).exists() for name in study.DERIVED)
+    assert (out / "runs.csv").is_file()
+    monkeypatch.undo()
+    run_benchmark(load_suite(suite_path), out, workers=1)  # nothing to run: the outputs again
+    assert (out / "results.csv").read_bytes() == results and (out / "report.html").is_file()

@@ -485,8 +485,13 @@ def benchmark(
                               progress=_progress("tuning"))
         suite = bench_mod.load_suite(suite_file, quick=quick, controllers=tuned)
         console.print(f"tuned: {out / 'tuned.yaml'}")
-    report = bench_mod.run_benchmark(suite, out, workers=workers, executor=executor,
-                                     progress=_progress("benchmark"))
+    try:
+        report = bench_mod.run_benchmark(suite, out, workers=workers, executor=executor,
+                                         progress=_progress("benchmark"))
+    except KeyboardInterrupt:  # exits 128 + the signal (`main`)
+        print(f"fsmc-mj: interrupted: the finished runs are kept in {out / 'runs.csv'}; "
+              "run again to resume (no report written)", file=sys.stderr)
+        raise
     console.print(f"report: {report}")
     console.print(f"table: {out / 'results.csv'}")
 

@@ -147,6 +147,23 @@ def run_benchmark(
     table = run_points(suite.points, AXES, out_dir / RUNS_NAME, workers=workers,
                        progress=progress, engine=engine, executor=executor,
                        extra=extra_metrics(suite), what="the benchmark")
+    try:
+        return _write_outputs(suite, table, out_dir, calibration, edges)
+    except BaseException:
+        # All or none: a directory with some of them would look like a finished one. The
+        # run table stays, and a rerun writes them again.
+        for name in DERIVED:
+            (out_dir / name).unlink(missing_ok=True)
+        raise
+
+
+#: What `run_benchmark` derives from the run table, each time it is called.
+DERIVED = (RESULTS_NAME, "results.parquet", "summary.json", "report.md", "report.html")
+
+
+def _write_outputs(suite: Suite, table: Path, out_dir: Path, calibration: Any, edges: Any
+                   ) -> Path:
+    """``results.csv`` (and .parquet), ``summary.json`` and the report, from the table."""
     columns, rows = results_rows(suite, table)
     write_table(out_dir / RESULTS_NAME, columns, rows, has_pyarrow())
     rows = read_results(out_dir / RESULTS_NAME)  # the report is a function of the file
