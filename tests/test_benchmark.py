@@ -268,6 +268,10 @@ def test_end_effector_error_is_zero_on_the_reference_and_the_chord_off_it(done):
     ({"scenarios": {"x": {"file": CGF, "tier": "extreme"}}}, "tier"),
     ({"reference": "pd"}, "reference"),
     ({"primary": "norm.nothing"}, "no metric"),
+    ({"scenarios": {"x": {"file": CGF, "tier": "easy", "random": [
+        {"key": "faults.9.start", "distribution": "uniform", "low": 0.1, "high": 0.2}]}}},
+     "scenarios.x.random: controller smc on scenario x, seed 0: --set faults.9.start: "
+     "faults.9 does not exist"),
 ])
 def test_bad_suites_are_one_line_and_write_nothing(tmp_path, changes, expected):
     suite = tiny_suite(tmp_path, **changes)

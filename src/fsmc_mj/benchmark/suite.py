@@ -316,7 +316,12 @@ class Suite:
                 scenario = load_scenario(base, overrides)
             except UserError as exc:
                 key = exc.key or ""
-                culprit = next((k for k in draws if key.startswith(k)), None)
+                # The draw to blame: at the key the error names, among the arguments an
+                # OverrideError blames, or the override a path error quotes.
+                blamed = getattr(exc, "overrides", ())
+                culprit = next((k for k in draws if key.startswith(k)
+                                or exc.message.startswith(f"--set {k}:")
+                                or any(o.startswith(f"{k}=") for o in blamed)), None)
                 loc = (("scenarios", sname, "random") if culprit
                        else ("diagnosis",) if given and key.startswith("diagnosis")
                        else blame)
