@@ -261,6 +261,15 @@ def test_end_effector_error_is_zero_on_the_reference_and_the_chord_off_it(done):
     assert err["max_error"] == pytest.approx(2 * radius * math.sin(0.1), rel=1e-6)
 
 
+def test_an_invalid_scenario_file_is_named_at_its_own_line(tmp_path):
+    (tmp_path / "bad_scenario.yaml").write_text(
+        "name: x\nduration: 1.0\ncontroller: {kind: fsmc, alpha: 1.5}\n")
+    suite = tiny_suite(tmp_path, scenarios={"x": {"file": "bad_scenario.yaml", "tier": "easy"}})
+    code, _, err = cli("benchmark", suite, "--out", tmp_path / "out")
+    assert code == 2 and "scenarios.x.file: scenario x: " in err
+    assert f"{tmp_path / 'bad_scenario.yaml'}:3: controller.alpha: must be in (0, 1)" in err
+
+
 @pytest.mark.parametrize(("changes", "expected"), [
     ({"controllers": {"smc": {"kind": "smc", "bogus": 1}, "fsmc": {"kind": "fsmc"}}},
      "bogus"),

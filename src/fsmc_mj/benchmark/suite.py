@@ -287,8 +287,12 @@ class Suite:
             try:
                 model = load_scenario(base, fixed).resolved()["controller"]["model"]
             except UserError as exc:
-                raise _located(exc, f"scenario {sname}", file, index,
-                               ("scenarios", sname, "overrides")) from None
+                if exc.file is None or isinstance(exc, OverrideError):  # the overrides'
+                    raise _located(exc, f"scenario {sname}", file, index,
+                                   ("scenarios", sname, "overrides")) from None
+                # The scenario file itself: its own place is named.
+                raise error_at(f"scenario {sname}: {exc}", file, index,
+                               ("scenarios", sname, "file")) from None
             for cname, section in controllers.items():
                 keep = "model" not in section and _takes_model(section["kind"])
                 controller = {**section, "model": model} if keep else section
