@@ -398,12 +398,14 @@ def default_blueprint(model: mujoco.MjModel, signals: tuple[str, ...] = ()) -> r
           for name in signals if name not in DIAGNOSIS_SIGNALS),
         name="all joints",
     )
-    # A run with ``diagnosis:``: its residuals, alarms and estimates, a series per joint.
+    # A run with ``diagnosis:``: its residuals, alarms and estimates, a series per joint,
+    # over the true fault windows.
     diagnosis = [rrb.Vertical(
         _plots(("plots/signal/residual", "residual r, every joint (N·m)"),
                ("plots/signal/alarm", "alarm (0/1), every joint")),
         _plots(("plots/signal/rho_hat", "estimate ρ̂, every joint"),
                ("plots/signal/offset_hat", "estimate T̂_off, every joint (N·m)")),
+        _plots((FAULT_ACTIVE, "true fault windows (lane i: entry i)")),
         name="diagnosis",
     )] if set(DIAGNOSIS_SIGNALS) <= set(signals) else []
     faults = rrb.Vertical(
