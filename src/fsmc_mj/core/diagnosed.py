@@ -18,7 +18,7 @@ from collections.abc import Hashable, Sequence
 import numpy as np
 
 from fsmc_mj.core import scenario as sc
-from fsmc_mj.core.controllers.base import Command, Controller
+from fsmc_mj.core.controllers.base import Command, Controller, signals_of
 from fsmc_mj.core.diagnosis import Cusum, EffectivenessEstimator, Threshold
 from fsmc_mj.core.dynamics import DynamicsModel
 from fsmc_mj.core.observers import DisturbanceObserver, MomentumObserver
@@ -111,7 +111,7 @@ class Diagnosed(Controller):
                              f"{type(inner).__name__} has none (a `model` attribute, a "
                              f"DynamicsModel)")
         super().__init__(inner.period, inner.model)
-        own = tuple(getattr(inner, "signals", ()))
+        own = self._inner_signals = signals_of(inner)
         if clash := set(own) & set(DIAGNOSIS_SIGNALS):
             raise ValueError(f"the controller reports {sorted(clash)}, the names of the "
                              f"diagnosis signals")
@@ -164,7 +164,7 @@ class Diagnosed(Controller):
         alarm = self._detector(residual, estimator.filtered)
         estimate = estimator.fold(residual)
         command = self.inner.compute(t, q, qdot, ref)
-        if getattr(self.inner, "signals", ()):
+        if self._inner_signals:
             self._inner_report = tuple(self.inner.report())
         tau = np.asarray(command.tau, dtype=float)
         if self.cfg.active:

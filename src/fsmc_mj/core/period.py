@@ -42,6 +42,7 @@ import numpy as np
 
 from fsmc_mj.core import interrupts
 from fsmc_mj.core.controllers import Controller
+from fsmc_mj.core.controllers.base import signals_of
 from fsmc_mj.core.disturbances import make_disturbance
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.faults import ActuatorFaults, state_of
@@ -272,12 +273,6 @@ class Controllers:
                 for name, value in zip(controller.signals, controller.report(), strict=True):
                     self.reported[name][rows] = value
         return tau, s
-
-
-def signals_of(controller: Controller) -> tuple[str, ...]:
-    """The names of the signals ``controller`` reports (`Controller.signals`); none for a
-    user's object that only has `Controller.compute` and `Controller.reset`."""
-    return tuple(getattr(controller, "signals", ()))
 
 
 def _command(command: object, controller: Controller, joints: int

@@ -20,6 +20,7 @@ import mujoco
 from fsmc_mj.core import interrupts, provenance
 from fsmc_mj.core import metrics as metrics_mod
 from fsmc_mj.core.controllers import Controller, make_controller
+from fsmc_mj.core.controllers.base import signals_of
 from fsmc_mj.core.diagnosed import with_diagnosis
 from fsmc_mj.core.errors import UserError
 from fsmc_mj.core.faults import label as fault_label
@@ -30,7 +31,6 @@ from fsmc_mj.core.period import (
     OneRun,
     Physics,
     drive,
-    signals_of,
     stepping,
 )
 from fsmc_mj.core.plant import build_plant

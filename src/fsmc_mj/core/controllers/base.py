@@ -156,3 +156,9 @@ class Controller(ABC):
                               for name in first.gains})
         stacked.reset()
         return stacked
+
+
+def signals_of(controller: Controller) -> tuple[str, ...]:
+    """The names of the signals ``controller`` reports (`Controller.signals`); none for a
+    user's object that only has `Controller.compute` and `Controller.reset`."""
+    return tuple(getattr(controller, "signals", ()))
