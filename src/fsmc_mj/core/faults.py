@@ -364,11 +364,11 @@ def _conditional(cfg: sc.FaultConfig) -> bool:
     return cfg.when is not None or (inner is not None and _conditional(inner))
 
 
-def _mechanical(cfg: sc.FaultConfig) -> bool:
+def is_mechanical(cfg: sc.FaultConfig) -> bool:
     """Whether a fault entry, or the fault it wraps, acts on the joint's mechanics."""
     inner = getattr(cfg, "fault", None)
     return isinstance(cfg, sc.LockFault | sc.FrictionFault) or (
-        inner is not None and _mechanical(inner))
+        inner is not None and is_mechanical(inner))
 
 
 def state_of(t: float, q, qdot, e, tau, qm, qdotm) -> dict[str, float]:
@@ -482,7 +482,7 @@ class ActuatorFaults:
         self.offset = np.zeros(joints)
         self.limit = np.full(joints, np.inf)
         #: Whether a fault acts on the joints' mechanics (only then are they written).
-        self.mechanical = any(_mechanical(f) for f in self.faults)
+        self.mechanical = any(is_mechanical(f) for f in self.faults)
         self._healthy_joint = {name: getattr(model, name).copy() for name in JOINT_FIELDS
                                } if self.mechanical else {}
         self._dof = model.jnt_dofadr.copy()  # joint i's degree of freedom

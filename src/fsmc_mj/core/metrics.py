@@ -60,6 +60,7 @@ from fsmc_mj.core import scenario as sc
 from fsmc_mj.core.diagnosed import make_detector, residual_rate
 from fsmc_mj.core.diagnosis import Threshold
 from fsmc_mj.core.dynamics import nominal_model
+from fsmc_mj.core.faults import is_mechanical
 from fsmc_mj.core.result import RunResult
 
 #: Samples per internal block. The accumulator cuts the samples it is fed into blocks
@@ -191,13 +192,6 @@ _SIGNALS = ("alarm", "rho_hat", "offset_hat")
 _SCORED = (*_SIGNALS, "tau_applied", "fault_gain", "fault_offset")
 
 
-def _mechanical(fault: sc.FaultConfig) -> bool:
-    """Whether ``fault`` (or the fault it wraps) acts on the joint, not on its torque."""
-    inner = getattr(fault, "fault", None)
-    return isinstance(fault, sc.LockFault | sc.FrictionFault) or (
-        inner is not None and _mechanical(inner))
-
-
 class Scores:
     """The diagnosis scores of one run, folded block by block (a ``diagnosis:`` run's
     ``alarm``, ``rho_hat`` and ``offset_hat`` signals against the injected truth).
@@ -259,7 +253,7 @@ class Scores:
         self.entries = [(i, f.joint_index) for i, f in enumerate(scenario.faults)
                         if not isinstance(f, sc.SensorFault)]
         size = len(self.entries)
-        mechanical = [_mechanical(scenario.faults[i]) for i, _ in self.entries]
+        mechanical = [is_mechanical(scenario.faults[i]) for i, _ in self.entries]
         self.truth = np.zeros(n)  # d̄_k
         self.command = np.zeros(n)  # ū_k
         self.last_alarm = np.zeros(n, dtype=bool)
