@@ -231,7 +231,8 @@ class Sweep:
         return [axis.key for axis in self.spec.axes]
 
 
-def _override(key: str, value: Any) -> str:
+def override(key: str, value: Any) -> str:
+    """A ``KEY=VALUE`` override of ``key`` set to ``value``."""
     # JSON is a YAML flow value, and json.dumps writes floats with every digit.
     return f"{key}={json.dumps(value)}"
 
@@ -279,7 +280,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if not base.is_file():
         raise error_at(f"no such scenario file {str(base)!r}", file, index, ("base",))
 
-    fixed = [_override(k, v) for k, v in spec.overrides.items()]
+    fixed = [override(k, v) for k, v in spec.overrides.items()]
     _check(base, fixed, file, index, ("overrides",))
     name = load_scenario(base, fixed).name[:180]  # the run id is appended to it
 
@@ -288,7 +289,7 @@ def load_sweep(path: str | Path) -> Sweep:
         values = axis.sample(spec.samples, spec.seed) if axis.is_random else axis.grid()
         for j, value in enumerate(values):
             where = ("axes", i, "values", j) if axis.values is not None else ("axes", i)
-            _check(base, [*fixed, _override(axis.key, value)], file, index, where)
+            _check(base, [*fixed, override(axis.key, value)], file, index, where)
         columns.append(values)
     grid = [c for a, c in zip(spec.axes, columns, strict=True) if not a.is_random]
     random = [c for a, c in zip(spec.axes, columns, strict=True) if a.is_random]
@@ -332,7 +333,7 @@ def _same_key(override: str, key: str | None) -> bool:
 
 def _point(base: Path, fixed: list[str], values: dict[str, Any], name: str, file: str) -> Point:
     run_id = _digest(values)
-    overrides = [*fixed, *(_override(k, v) for k, v in values.items())]
+    overrides = [*fixed, *(override(k, v) for k, v in values.items())]
     try:
         scenario = load_scenario(base, [*overrides, f"name={name}-{run_id}"])
     except UserError as exc:  # each value is valid alone, this combination is not

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from fsmc_mj.benchmark.suite import Suite
-from fsmc_mj.core.metrics import _TIME_EPS, Scores
+from fsmc_mj.core.faults import TIME_EPS
+from fsmc_mj.core.metrics import Scores
 from fsmc_mj.core.sim import simulate
 
 
@@ -84,7 +85,7 @@ def healthy_residuals(suite: Suite) -> dict[str, list[Runs]]:
     out: dict[str, list[Runs]] = {}
     for point in points:
         run = simulate(point.scenario)
-        quiet = run.t + _TIME_EPS >= Scores(point.scenario).quiet
+        quiet = run.t + TIME_EPS >= Scores(point.scenario).quiet
         residual = np.abs(run.signals["residual"])
         joints = out.setdefault(point.values["controller"],
                                 [[] for _ in range(residual.shape[1])])

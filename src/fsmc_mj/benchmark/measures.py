@@ -15,7 +15,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from fsmc_mj.core.metrics import _TIME_EPS as TIME_EPS
+from fsmc_mj.core.faults import TIME_EPS
 from fsmc_mj.core.metrics import hf_power_share
 from fsmc_mj.core.plant import build_model
 from fsmc_mj.core.result import RunResult

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, get_args
@@ -34,7 +33,7 @@ from fsmc_mj.core.scenario import (
     validated,
 )
 from fsmc_mj.core.yamlfiles import parse_yaml, read_text
-from fsmc_mj.sweep import Axis, Point, point_of
+from fsmc_mj.sweep import Axis, Point, override, point_of
 
 Tier = Literal["easy", "medium", "hard"]
 TIERS: tuple[str, ...] = ("easy", "medium", "hard")
@@ -279,7 +278,7 @@ class Suite:
         points: list[Point] = []
         for sname, entry in self.spec.scenarios.items():
             base = (self.path.parent / entry.file).resolve()
-            fixed = [_override(k, v) for k, v in entry.overrides.items()]
+            fixed = [override(k, v) for k, v in entry.overrides.items()]
             if healthy:
                 fixed.append("faults=[]")
                 entry = entry.model_copy(update={"random": [
@@ -309,12 +308,12 @@ class Suite:
         diagnosis = self.diagnosis
         if diagnosis is not None and active is not None:
             diagnosis = {**diagnosis, "active": active}
-        given = [] if diagnosis is None else [_override("diagnosis", diagnosis)]
+        given = [] if diagnosis is None else [override("diagnosis", diagnosis)]
         points = []
         for seed in seeds:
             draws = {a.key: a.sample(1, seed)[0] for a in entry.random}
-            overrides = [*fixed, _override("controller", controller), *given, f"seed={seed}",
-                         *(_override(k, v) for k, v in draws.items()),
+            overrides = [*fixed, override("controller", controller), *given, f"seed={seed}",
+                         *(override(k, v) for k, v in draws.items()),
                          f"name={sname}-{name}-{seed}"]
             try:
                 scenario = load_scenario(base, overrides)
@@ -345,10 +344,6 @@ def _takes_model(kind: Any) -> bool:
         if kind in get_args(config.model_fields["kind"].annotation):
             return "model" in config.model_fields
     return True
-
-
-def _override(key: str, value: Any) -> str:
-    return f"{key}={json.dumps(value)}"
 
 
 def _located(exc: UserError, what: str, file: str, index: dict, loc: tuple[Any, ...]

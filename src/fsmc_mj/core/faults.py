@@ -55,8 +55,8 @@ from fsmc_mj.core.conditions import parse as parse_condition
 from fsmc_mj.core.controllers.base import Command, Controller
 from fsmc_mj.core.references import ReferenceSample
 
-# Fault times are compared with sample times k·T; this absorbs the rounding of k·T.
-_TIME_EPS = 1e-9
+#: Fault times are compared with sample times k·T; this absorbs the rounding of k·T.
+TIME_EPS = 1e-9
 
 
 def _effect(fault: sc.GainFault | sc.OffsetFault | sc.MixedFault) -> tuple[float, float]:
@@ -73,7 +73,7 @@ def _effect(fault: sc.GainFault | sc.OffsetFault | sc.MixedFault) -> tuple[float
 
 def is_active(fault: sc.FaultConfig, t: float) -> bool:
     """Whether ``t`` is inside the fault's window: start ≤ t < end."""
-    return fault.start <= t + _TIME_EPS and (fault.end is None or t + _TIME_EPS < fault.end)
+    return fault.start <= t + TIME_EPS and (fault.end is None or t + TIME_EPS < fault.end)
 
 
 @dataclass
@@ -255,13 +255,13 @@ class DelayLine(Hook):
     def record(self, t: float, command: float) -> None:
         self.history.append((t, command))
         # Keep one command at or before t − d: older ones can no longer be applied.
-        while len(self.history) > 1 and self.history[1][0] <= t - self.cfg.value + _TIME_EPS:
+        while len(self.history) > 1 and self.history[1][0] <= t - self.cfg.value + TIME_EPS:
             self.history.popleft()
 
     def delayed(self, t: float, before: float) -> float:
         """The value recorded at or before t − d, or ``before`` if none is that old."""
         t_old, value = self.history[0]
-        return value if t_old <= t - self.cfg.value + _TIME_EPS else before
+        return value if t_old <= t - self.cfg.value + TIME_EPS else before
 
     def apply(self, act: Actuator, t: float, onset: bool, previous: float) -> None:
         act.command = self.delayed(t, 0.0)
@@ -315,8 +315,8 @@ class Intermittent(Hook):
     def _on_phase(self, t: float) -> bool:
         cfg = self.cfg
         if cfg.windows is not None:
-            return any(t0 <= t + _TIME_EPS < t1 for t0, t1 in cfg.windows)
-        return (t - cfg.start + _TIME_EPS) % cfg.period < cfg.duty * cfg.period
+            return any(t0 <= t + TIME_EPS < t1 for t0, t1 in cfg.windows)
+        return (t - cfg.start + TIME_EPS) % cfg.period < cfg.duty * cfg.period
 
     def varying(self, t: float) -> bool:
         return is_active(self.cfg, t)  # the phase switches between start and end
@@ -528,7 +528,7 @@ class ActuatorFaults:
         """
         for joint, hook in zip(self._joint, self._hooks, strict=True):
             hook.record(t, float(command[joint]))
-        if self._varying or t + _TIME_EPS >= self._next_event:
+        if self._varying or t + TIME_EPS >= self._next_event:
             acts = [Actuator() for _ in range(self._joints)]
             mechanics = [Joint() for _ in range(self._joints)]
             self._varying = False
@@ -549,7 +549,7 @@ class ActuatorFaults:
             self.damping = np.array([m.damping for m in mechanics])
             self.frictionloss = np.array([m.frictionloss for m in mechanics])
             self._write()
-            later = [x for x in self.events if x > t + _TIME_EPS]
+            later = [x for x in self.events if x > t + TIME_EPS]
             self._next_event = min(later, default=np.inf)
         return self.gain, self.offset
 

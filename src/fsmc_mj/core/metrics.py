@@ -60,7 +60,7 @@ from fsmc_mj.core import scenario as sc
 from fsmc_mj.core.diagnosed import make_detector, residual_rate
 from fsmc_mj.core.diagnosis import Threshold
 from fsmc_mj.core.dynamics import nominal_model
-from fsmc_mj.core.faults import is_mechanical
+from fsmc_mj.core.faults import TIME_EPS, is_mechanical
 from fsmc_mj.core.result import RunResult
 
 #: Samples per internal block. The accumulator cuts the samples it is fed into blocks
@@ -177,8 +177,6 @@ class _Totals:
 #: after each fault's end (its decay) in which a rising alarm is no false alarm:
 #: five leave e⁻⁵ < 1 % of a step.
 QUIET_TIME_CONSTANTS = 5.0
-# Sample times k·T are compared with window bounds; this absorbs the rounding of k·T.
-_TIME_EPS = 1e-9
 
 
 def _real(x: float) -> float:
@@ -303,7 +301,7 @@ class Scores:
             onset = self.onset[e]
             if np.isnan(onset):
                 continue
-            inside = (t + _TIME_EPS >= onset) & (t + _TIME_EPS < onset + self.window)
+            inside = (t + TIME_EPS >= onset) & (t + TIME_EPS < onset + self.window)
             own = inside & alarm[:, j]
             if np.isnan(self.first_own[e]) and own.any():
                 self.first_own[e] = t[np.argmax(own)]
@@ -315,7 +313,7 @@ class Scores:
                 k = int(np.argmax(anyone))
                 self.first_any[e], self.isolated[e] = t[k], int(np.argmax(unexplained[k]))
             self.observable[e] |= bool((inside & ideal[:, j]).any())
-            scored = on & (t + _TIME_EPS >= onset + self.settle) & np.isfinite(rho[:, j])
+            scored = on & (t + TIME_EPS >= onset + self.settle) & np.isfinite(rho[:, j])
             if scored.any():
                 self.errors[e] += (np.abs(rho[scored, j] - gain[scored, j]).sum(),
                                    np.abs(offset[scored, j] - bias[scored, j]).sum())
@@ -327,8 +325,8 @@ class Scores:
         ends = np.where(before & ~any_active, t, -np.inf)
         since = np.maximum.accumulate(np.concatenate([[self.last_end], ends]))[1:]
         self.last_end, self.last_active = float(since[-1]), bool(any_active[-1])
-        quiet = (~any_active & (t + _TIME_EPS >= self.quiet)
-                 & (t + _TIME_EPS >= since + self.quiet))
+        quiet = (~any_active & (t + TIME_EPS >= self.quiet)
+                 & (t + TIME_EPS >= since + self.quiet))
         self.false_alarms += int(rising[quiet].sum())
         self.quiet_samples += int(quiet.sum())
 
